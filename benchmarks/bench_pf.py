@@ -1,14 +1,16 @@
 """Particle-filter step time: 1k, 10k and 100k particles × 6 anchors, with walls and map-aware LOS.
 
     python benchmarks/bench_pf.py [--particles 1000 10000 100000] [--steps 30] [--map office]
-                                  [--los exact raster] [--json]
+                                  [--los exact raster traced] [--json]
 
 Each step includes everything a mapped filter does: CV propagation with speed and
 acceleration bounds, the wall test of every move (``WallMap.crosses_wall`` and
 ``contains``), the LOS/NLOS mixture likelihood with per-particle line of sight from
 the wall map (``FloorPlanLos``: "exact" = wall-shadow polygons per anchor, "raster" =
-a 0.05 m precomputed grid), the speed-of-light constraint, the estimate (with the
-mode test), and resampling with roughening when the ESS drops.
+a 0.05 m precomputed grid; "traced" = the traced bias map's per-cell TOA density,
+``raytrack.simulation.biasmap``, built once before timing, needs ``--map``), the
+speed-of-light constraint, the estimate (with the mode test), and resampling with
+roughening when the ESS drops.
 
 Without ``--map`` the wall map is synthetic: 100 random wall segments inside a
 50 m × 40 m building outline, segment queries through Embree (embreex, as the tracer
@@ -123,13 +125,15 @@ def anchors_for(wall_map, rng: np.random.Generator) -> np.ndarray:
     return np.c_[pts, np.full(6, 2.5)]
 
 
-def bench(wall_map, anchors: np.ndarray, n: int, steps: int, los: str, rng: np.random.Generator) -> dict:
+def bench(wall_map, anchors: np.ndarray, n: int, steps: int, los: str, rng: np.random.Generator,
+          traced=None) -> dict:
     dt = 0.1
     truth = free_walk(wall_map, rng, steps + 5, dt)
-    hook = FloorPlanLos(wall_map, anchors, raster_m=0.05 if los == "raster" else None)
+    geometric = FloorPlanLos(wall_map, anchors, raster_m=0.05 if los == "raster" else None)
+    hook = traced if los == "traced" else geometric
     model = MeasurementModel(anchors, HEIGHT_M, ToaModel(sigma_s=1e-9), los_hook=hook)
     d = model.ranges_m(truth)
-    blocked = ~hook.line_of_sight_all(truth)
+    blocked = ~geometric.line_of_sight_all(truth)
     toa = (d + blocked * rng.exponential(0.9, d.shape)) / SPEED_OF_LIGHT_M_S + 1e-9 * rng.standard_normal(d.shape)
     config = ParticleFilterConfig(num_particles=n)
     pf = ParticleFilter(model, config, np.random.default_rng(1), wall_map=wall_map)
@@ -148,7 +152,10 @@ def bench(wall_map, anchors: np.ndarray, n: int, steps: int, los: str, rng: np.r
         t0 = time.perf_counter()
         wall_map.crosses_wall(xy, moved)
         wall_map.contains(moved)
-        hook.expected_bias_all(xy)
+        if los == "traced":
+            hook.toa_logpdf(xy, np.zeros((len(xy), len(anchors))), np.arange(len(anchors)))
+        else:
+            hook.expected_bias_all(xy)
         wm.append(time.perf_counter() - t0)
     return {
         "particles": n,
@@ -164,7 +171,7 @@ def main() -> None:
     ap.add_argument("--particles", type=int, nargs="+", default=[1000, 10000, 100000])
     ap.add_argument("--steps", type=int, default=30)
     ap.add_argument("--map", help="a bundled map (its FloorPlan) instead of the synthetic walls")
-    ap.add_argument("--los", nargs="+", choices=("exact", "raster"), default=["exact", "raster"])
+    ap.add_argument("--los", nargs="+", choices=("exact", "raster", "traced"), default=["exact", "raster"])
     ap.add_argument("--seed", type=int, default=0)
     ap.add_argument("--json", action="store_true", help="print JSON lines instead of a table")
     args = ap.parse_args()
@@ -176,17 +183,28 @@ def main() -> None:
         building = load_building(args.map)
         wall_map = floor_plan(building, HEIGHT_M)
         anchors = building.anchor_positions_m()[:6]
+        traced = None
+        if "traced" in args.los:
+            from dataclasses import replace
+
+            from raytrack.simulation.biasmap import traced_bias_map
+
+            six = replace(building, anchors=building.anchors[:6])
+            traced = traced_bias_map(six, wall_map, np.random.default_rng(args.seed), samples_per_cell=4, height_m=HEIGHT_M)
         label = f"map {args.map} ({len(wall_map.walls_m)} wall segments, {len(anchors)} anchors)"
     else:
+        if "traced" in args.los:
+            ap.error("--los traced needs --map")
         wall_map = RandomWalls(rng)
         anchors = anchors_for(wall_map, rng)
+        traced = None
         label = f"synthetic ({len(wall_map.walls_m)} wall segments, {wall_map.backend} queries, 6 anchors)"
     if not args.json:
         print(f"PF step, {label}; medians over {args.steps} steps")
         print(f"{'particles':>10} {'los':>7} {'step ms':>9} {'wall map ms':>12} {'error m':>8}")
     for n in args.particles:
         for los in args.los:
-            r = bench(wall_map, anchors, n, args.steps, los, np.random.default_rng(args.seed + n))
+            r = bench(wall_map, anchors, n, args.steps, los, np.random.default_rng(args.seed + n), traced)
             if args.json:
                 print(json.dumps(r))
             else:

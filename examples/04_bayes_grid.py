@@ -9,9 +9,10 @@ reports a range several metres too long. On a grid over the floor:
 * the prior is a Gaussian around a predicted position (what a motion model would say);
 * the naive likelihood treats every TOA as LOS with Gaussian noise: the biased range
   drags the posterior to a *ghost* peak where nobody stands, the truth gets no mass;
-* the map-aware likelihood asks the traced bias map, per grid cell, whether each
-  anchor is LOS there and how late its first arrival would be (a LOS/NLOS mixture):
-  the ghost vanishes and the posterior sits on the truth. A LOS/NLOS mixture from
+* the map-aware likelihood asks the traced bias map, per grid cell, how late each
+  anchor's first arrival would be there — a density traced and detected by the same
+  receiver at several points of the cell: the ghost vanishes and the posterior sits on
+  the truth. A LOS/NLOS mixture from
   the floor plan alone (FloorPlanLos) and a map-free mixture are printed for comparison
   (with six anchors a robust mixture can outvote one late anchor even without a map;
   the map says which anchor is late, and by how much).
@@ -38,6 +39,7 @@ from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.geometry.floorplan import floor_plan
 from raytrack.io import load_building
 from raytrack.simulation.biasmap import traced_bias_map
+from raytrack.simulation.measurements import RadioConfig
 from raytrack.tracing import Tracer, TraceConfig
 from raytrack.tracking import FloorPlanLos, MeasurementModel, ToaModel
 
@@ -55,7 +57,9 @@ anchors_m, ids, h = building.anchor_positions_m(), [a.id for a in building.ancho
 truth_xy = np.array([11.5, 5.4])
 tracer = Tracer(building, TraceConfig(max_order=2))
 paths = [tracer.trace(a, np.array([[*truth_xy, h]])) for a in anchors_m]
-toa = np.array([ch.measure_toa(p, 1, bandwidth_hz=500e6, rng=rng, snr_db=25.0).toa_s[0] for p in paths])
+radio, snr_db = RadioConfig(threshold_db=10.0), 25.0  # first path within 10 dB of the strongest; AGC to 25 dB SNR
+toa = np.array([ch.measure_toa(p, 1, bandwidth_hz=radio.bandwidth_hz, rng=rng, snr_db=snr_db,
+                               threshold_db=radio.threshold_db).toa_s[0] for p in paths])
 los = np.array([bool(p.los.any()) for p in paths])
 bias_m = SPEED_OF_LIGHT_M_S * toa - np.linalg.norm(anchors_m - [*truth_xy, h], axis=1)  # measured - true range
 
@@ -67,7 +71,8 @@ xy = np.stack(np.meshgrid(gx, gy, indexing="xy"), axis=-1).reshape(-1, 2)  # row
 predicted = truth_xy + rng.normal(0.0, 0.4, 2)
 log_prior = -0.5 * np.sum((xy - predicted) ** 2, axis=1) / 1.0**2  # N(predicted, (1 m)^2 I)
 toa_model = ToaModel(sigma_s=0.5e-9)
-bias_map = traced_bias_map(building, plan, cell_m=0.5 if args.quick else 0.25, tracers={i: tracer for i in ids})
+bias_map = traced_bias_map(building, plan, rng, radio=radio, snr_db=snr_db, cell_m=0.5 if args.quick else 0.25,
+                           samples_per_cell=4 if args.quick else 8, kernel_sigma_s=0.5e-9, tracers={i: tracer for i in ids})
 models = {
     "naive": MeasurementModel(anchors_m, h, ToaModel(sigma_s=0.5e-9, p_los=1.0)),  # every link LOS, Gaussian
     "mixture, no map": MeasurementModel(anchors_m, h, toa_model),

@@ -72,8 +72,7 @@ w = 1.0 / np.maximum(dist, 1e-6)
 knn_xy = np.einsum("tk,tkd->td", w / w.sum(axis=1, keepdims=True), train_xy[idx])
 
 # %% Physics: the map-aware particle filter, as `raytrack simulate` runs "pf"
-bias_map = traced_bias_map(building, plan, cell_m=bias_cell_m, bandwidth_hz=radio.bandwidth_hz,
-                           max_order=radio.max_order, tracers=tracers)
+bias_map = traced_bias_map(building, plan, rng, radio=radio, cell_m=bias_cell_m, kernel_sigma_s=0.5e-9, tracers=tracers)
 model = MeasurementModel(meas.anchors_m, h, ToaModel(sigma_s=0.5e-9), los_hook=bias_map)
 pf = make_tracker("pf", model, wall_map=plan, limits=limits, num_particles=num_particles, rng=rng)
 steps, clouds = [], []

@@ -111,3 +111,34 @@ def test_models_validate_parameters():
         RssModel(sigma_db=-1.0)
     with pytest.raises(InputError):
         MeasurementModel(np.zeros((3, 2)))
+
+
+class _OffsetDensity:
+    """A hook whose TOA density is N(r; 2 ns · anchor, σ²) — and whose LOS interface must go unused for TOA."""
+
+    def toa_logpdf(self, xy, residual_s, anchors):
+        assert residual_s.shape == (len(xy), len(anchors))
+        return gaussian_logpdf(residual_s - 2e-9 * np.asarray(anchors)[None, :], 0.7e-9)
+
+    def expected_bias_all(self, xy):
+        raise AssertionError("the TOA density replaces the LOS/NLOS mixture")
+
+
+def test_toa_density_hook_replaces_the_mixture_and_skips_missing():
+    model = MeasurementModel(ANCHORS, 1.0, ToaModel(sigma_s=1e-9), los_hook=_OffsetDensity())
+    xy = np.array([[4.0, 4.0], [6.0, 2.0], [1.0, 7.0]])
+    toa = model.toa_s(np.array([[5.0, 3.0]]))[0] + 2e-9 * np.arange(4)
+    toa[1] = np.nan
+    used = np.array([0, 2, 3])
+    r = toa[used] - model.toa_s(xy)[:, used]
+    expect = gaussian_logpdf(r - 2e-9 * used[None, :], 0.7e-9).sum(axis=1)
+    np.testing.assert_allclose(model.log_likelihood(xy, toa), expect, rtol=1e-12)
+    # the density's maximum is where the residuals equal its offsets: at the truth
+    assert np.argmax(model.log_likelihood(np.array([[5.0, 3.0], [5.2, 3.0], [4.8, 3.1]]), toa)) == 0
+
+
+def test_mixture_and_ndtr_accept_scalars():
+    r = 1.5e-9
+    np.testing.assert_allclose(mixture_logpdf(np.float64(r), 1e-9, 0.9, 3e-9, "exponential"),
+                               mixture_logpdf(np.array([r]), 1e-9, 0.9, 3e-9, "exponential")[0])
+    assert log_ndtr_fast(0.0) == pytest.approx(np.log(0.5), abs=2e-7)

@@ -132,15 +132,15 @@ def make_case(name: str, cfg: ScorecardConfig) -> MapCase:
     building = raytrack.io.load_building(name)
     plan = floor_plan(building)
     radio = RadioConfig()
-    r_train, r_truth, r_meas, r_feat = (np.random.default_rng(s) for s in _seeds(cfg.seed, name).spawn(4))
+    r_train, r_truth, r_meas, r_feat, r_map = (np.random.default_rng(s) for s in _seeds(cfg.seed, name).spawn(5))
     tcfg = TraceConfig(max_order=radio.max_order, frequency_hz=radio.frequency_hz, transmission=radio.transmission)
     tracers = {a.id: Tracer(building, tcfg) for a in building.anchors}
     train = simulate_samples(building, plan, cfg.train_points, r_train, radio=radio, tracers=tracers)
     truth = make_truth(building, plan, ScenarioConfig(seconds=cfg.seconds, limits=PEDESTRIAN), r_truth)
     meas = simulate_measurements(building, truth.time_s, truth.position_m, r_meas, radio=radio, tracers=tracers)
     test = from_measurements(meas, truth.position_m, r_feat, radio=radio, map_name=name)
-    bias_map = traced_bias_map(building, plan, cell_m=0.5, bandwidth_hz=radio.bandwidth_hz, max_order=radio.max_order,
-                               frequency_hz=radio.frequency_hz, tracers=tracers)
+    bias_map = traced_bias_map(building, plan, r_map, radio=radio, cell_m=0.5, kernel_sigma_s=_TOA_SIGMA_S,
+                               tracers=tracers)
     return MapCase(name, building, plan, train, test, truth, bias_map, radio)
 
 

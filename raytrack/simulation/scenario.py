@@ -84,7 +84,7 @@ class ScenarioConfig:
     limits: MotionLimits = MotionLimits(v_max_m_s=2.0, a_max_m_s2=3.0)
     radio: RadioConfig = RadioConfig()
     bias_map_cell_m: float = 0.5
-    accel_psd_m2_s3: float = 0.5
+    accel_psd_m2_s3: float = 1.5
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -172,15 +172,25 @@ def make_truth(building: Building, plan: FloorPlan, cfg: ScenarioConfig, rng: np
     return truth
 
 
+def scenario_bias_map(building: Building, plan: FloorPlan, cfg: ScenarioConfig, rng: np.random.Generator,
+                      tracers: dict | None = None) -> TracedBiasMap:
+    """The traced bias map ``pf`` uses: the scenario's radio and detector, the trackers' σ as kernel."""
+    return traced_bias_map(building, plan, rng, radio=cfg.radio, cell_m=cfg.bias_map_cell_m,
+                           kernel_sigma_s=cfg.toa_sigma_s, tracers=tracers)
+
+
 def run_scenario(building: Building, cfg: ScenarioConfig, *,
-                 progress: Callable[[str, float], None] | None = None, keep_particles: bool = False) -> ScenarioResult:
+                 progress: Callable[[str, float], None] | None = None, keep_particles: bool = False,
+                 bias_map: TracedBiasMap | None = None) -> ScenarioResult:
     """Simulate, track and score (see module doc).
 
     ``progress(stage, fraction)`` is called as stages complete (for a progress bar);
-    ``keep_particles`` stores each particle filter's cloud per epoch (timing excludes it).
+    ``keep_particles`` stores each particle filter's cloud per epoch (timing excludes it);
+    ``bias_map`` reuses a :func:`scenario_bias_map` of the same building and config
+    (it depends on neither the trajectory nor the measurement noise).
     """
     report = progress or (lambda stage, frac: None)
-    seeds = np.random.SeedSequence(cfg.seed).spawn(3 + len(cfg.filters))
+    seeds = np.random.SeedSequence(cfg.seed).spawn(4 + len(cfg.filters))
     rng_truth, rng_meas, rng_pf = (np.random.default_rng(s) for s in seeds[:3])
     plan = floor_plan(building)
     truth = make_truth(building, plan, cfg, rng_truth)
@@ -190,10 +200,8 @@ def run_scenario(building: Building, cfg: ScenarioConfig, *,
     tracers = {a.id: Tracer(building, tcfg) for a in building.anchors}
     meas = simulate_measurements(building, truth.time_s, truth.position_m, rng_meas, radio=cfg.radio, tracers=tracers)
     report("measurements", 0.3)
-    bias_map = None
-    if "pf" in cfg.filters:
-        bias_map = traced_bias_map(building, plan, cell_m=cfg.bias_map_cell_m, bandwidth_hz=cfg.radio.bandwidth_hz,
-                                   max_order=cfg.radio.max_order, frequency_hz=cfg.radio.frequency_hz, tracers=tracers)
+    if "pf" in cfg.filters and bias_map is None:
+        bias_map = scenario_bias_map(building, plan, cfg, np.random.default_rng(seeds[-1]), tracers)
         report("bias map", 0.5)
     runs = {}
     for i, name in enumerate(cfg.filters):

@@ -65,6 +65,8 @@ def log_ndtr_fast(x: np.ndarray) -> np.ndarray:
     evaluated in place: it runs once per particle and anchor every epoch.
     """
     x = np.asarray(x, dtype=np.float64)
+    if x.ndim == 0:  # the in-place arithmetic below needs an array
+        return log_ndtr_fast(x.reshape(1))[0]
     z = np.abs(x)
     z *= _SQRT_HALF  # Φ(x) = erfc(−x/√2)/2
     t = 0.5 * z
@@ -109,6 +111,8 @@ def mixture_logpdf(
     ``shape="exponential"``: ``f_NLOS`` is :func:`exp_gaussian_logpdf`; ``"gaussian"``:
     ``N(r; μ_b, σ² + μ_b²)``, a shifted Gaussian whose spread equals its mean.
     """
+    if np.ndim(residual) == 0:  # the in-place arithmetic below needs arrays
+        return mixture_logpdf(np.reshape(residual, 1), sigma, p_los, mean_bias, shape)[0]
     p = np.minimum(np.maximum(p_los, 0.0), 1.0)  # faster than np.clip on big arrays
     log_los = gaussian_logpdf(residual, sigma)
     if np.ndim(p) == 0 and p >= 1.0:
@@ -235,6 +239,9 @@ class MeasurementModel:
         a first-arrival excess delay the map *predicts* for each hypothesis (a traced
         NLOS bias), subtracted from the TOA residual before the LOS/NLOS mixture — so
         a blocked link becomes a measurement of the map's delay instead of an outlier.
+        A hook with ``toa_logpdf(xy (n, 2), residual_s (n, K), anchors (K,)) -> (n, K)``
+        supplies the density of the TOA residual itself (the traced bias map does),
+        replacing the mixture for TOA.
     """
 
     anchors_m: np.ndarray
@@ -312,28 +319,33 @@ class MeasurementModel:
         out = np.zeros(len(xy))
         if len(used) == 0:
             return out
-        # per-hypothesis LOS probability and NLOS bias of each used anchor, (n, K)
-        batch = getattr(self.los_hook, "expected_bias_all", None)
-        if batch is not None:  # optional batch form: all anchors in one call
-            b_all, p_all = batch(xy)
-            bias = b_all if np.ndim(b_all) == 0 else np.asarray(b_all, dtype=np.float64)[:, used]
-            p_los = np.asarray(p_all, dtype=np.float64)[:, used]
-        elif self.los_hook is not None:
-            hooked = [self.los_hook(xy, int(m)) for m in used]
-            bias = np.stack([np.asarray(b, dtype=np.float64) for b, _ in hooked], axis=1)
-            p_los = np.stack([np.asarray(p, dtype=np.float64) for _, p in hooked], axis=1)
+        density = getattr(self.los_hook, "toa_logpdf", None)
         kt = use_t[used]
+        kr = use_r[used]
+        need_hook = self.los_hook is not None and (kr.any() or (kt.any() and density is None))
+        if need_hook:  # per-hypothesis LOS probability and NLOS bias of each used anchor, (n, K)
+            batch = getattr(self.los_hook, "expected_bias_all", None)
+            if batch is not None:  # optional batch form: all anchors in one call
+                b_all, p_all = batch(xy)
+                bias = b_all if np.ndim(b_all) == 0 else np.asarray(b_all, dtype=np.float64)[:, used]
+                p_los = np.asarray(p_all, dtype=np.float64)[:, used]
+            else:
+                hooked = [self.los_hook(xy, int(m)) for m in used]
+                bias = np.stack([np.asarray(b, dtype=np.float64) for b, _ in hooked], axis=1)
+                p_los = np.stack([np.asarray(p, dtype=np.float64) for _, p in hooked], axis=1)
         if kt.any():
             r = toa[used[kt]] - d[:, used[kt]] / SPEED_OF_LIGHT_M_S  # residual of eq. 16, seconds
-            offset = getattr(self.los_hook, "expected_offset_all", None)
-            if offset is not None:
-                r = r - np.asarray(offset(xy), dtype=np.float64)[:, used[kt]]  # map-predicted excess delay
-            if self.los_hook is None:
-                p, b = self.toa.p_los, self.toa.nlos_bias_mean_s
+            if density is not None:  # the map's own density of the residual
+                out += np.asarray(density(xy, r, used[kt]), dtype=np.float64).sum(axis=1)
             else:
-                p, b = p_los[:, kt], (bias if np.ndim(bias) == 0 else bias[:, kt])
-            out += mixture_logpdf(r, self.toa.sigma_s, p, b, self.toa.nlos_shape).sum(axis=1)
-        kr = use_r[used]
+                offset = getattr(self.los_hook, "expected_offset_all", None)
+                if offset is not None:
+                    r = r - np.asarray(offset(xy), dtype=np.float64)[:, used[kt]]  # map-predicted excess delay
+                if self.los_hook is None:
+                    p, b = self.toa.p_los, self.toa.nlos_bias_mean_s
+                else:
+                    p, b = p_los[:, kt], (bias if np.ndim(bias) == 0 else bias[:, kt])
+                out += mixture_logpdf(r, self.toa.sigma_s, p, b, self.toa.nlos_shape).sum(axis=1)
         if kr.any():
             assert self.rss is not None
             loss = self.rss.mean_dbm(d[:, used[kr]]) - rss[used[kr]]  # extra loss: a positive residual

@@ -1,0 +1,153 @@
+"""The traced bias map: a calibrated per-cell density of the receiver's first-arrival bias."""
+
+from __future__ import annotations
+
+from dataclasses import replace
+
+import numpy as np
+import pytest
+
+from raytrack.channel.toa import measure_toa
+from raytrack.constants import SPEED_OF_LIGHT_M_S
+from raytrack.errors import InputError
+from raytrack.geometry.floorplan import floor_plan, free_space_points
+from raytrack.io import load_building
+from raytrack.simulation.biasmap import traced_bias_map
+from raytrack.simulation.measurements import RadioConfig
+from raytrack.tracing import Tracer, TraceConfig
+from raytrack.tracking.measurement import mixture_logpdf
+
+SIGMA_S = 1e-9
+
+
+@pytest.fixture(scope="module")
+def office():
+    building = load_building("office")
+    plan = floor_plan(building)
+    radio = RadioConfig()
+    tracers = {a.id: Tracer(building, TraceConfig(max_order=radio.max_order)) for a in building.anchors}
+    bm = traced_bias_map(building, plan, np.random.default_rng(3), radio=radio, cell_m=1.0, samples_per_cell=6,
+                         kernel_sigma_s=SIGMA_S, tracers=tracers)
+    return building, plan, radio, tracers, bm
+
+
+@pytest.fixture(scope="module")
+def mall():
+    building = load_building("mall")
+    plan = floor_plan(building)
+    radio = RadioConfig()
+    tracers = {a.id: Tracer(building, TraceConfig(max_order=radio.max_order)) for a in building.anchors}
+    bm = traced_bias_map(building, plan, np.random.default_rng(3), radio=radio, cell_m=1.5, samples_per_cell=4,
+                         kernel_sigma_s=SIGMA_S, tracers=tracers)
+    return building, plan, radio, tracers, bm
+
+
+def _grid(bm):
+    return bm.grid_start_s + bm.grid_step_s * np.arange(bm.log_density.shape[2])
+
+
+def test_densities_integrate_to_one(office):
+    *_, bm = office
+    M = bm.num_anchors
+    known = bm.known.reshape(M, -1)
+    mass = np.exp(bm.log_density.astype(np.float64)).sum(axis=2) * bm.grid_step_s
+    # Only the fallback's far tail (weight ε) lies beyond the grid.
+    assert np.all(np.abs(mass[known] - 1.0) < 0.02), f"mass range {mass[known].min():.4f}..{mass[known].max():.4f}"
+
+
+def test_lookup_interpolates_the_table_and_falls_back_outside(office):
+    _, plan, _, _, bm = office
+    m, cell = 2, int(np.flatnonzero(bm.known[2].ravel())[5])
+    nx, ny = bm.bias_s.shape[1:]
+    ix, iy = divmod(cell, ny)
+    xy = bm.origin_xy_m + (np.array([ix, iy]) + 0.5) * bm.cell_m
+    grid = _grid(bm)
+    k = 40
+    r = np.array([[grid[k]], [0.5 * (grid[k] + grid[k + 1])]])
+    got = bm.toa_logpdf(np.vstack([xy, xy]), r, np.array([m]))[:, 0]
+    row = bm.log_density[m, cell].astype(np.float64)
+    np.testing.assert_allclose(got, [row[k], 0.5 * (row[k] + row[k + 1])], rtol=0, atol=1e-6)
+    # Off the raster: the map-free mixture alone.
+    far = np.array([[-50.0, -50.0]])
+    f = bm.fallback
+    np.testing.assert_allclose(bm.toa_logpdf(far, np.array([[2e-9]]), np.array([m]))[0, 0],
+                               mixture_logpdf(np.array(2e-9), f.sigma_s, f.p_los, f.nlos_bias_mean_s, f.nlos_shape))
+
+
+def test_los_cells_are_unbiased_and_nlos_cells_late(office):
+    *_, bm = office
+    known = bm.known
+    los_bias = bm.bias_s[known & bm.los]
+    nlos_bias = bm.bias_s[known & ~bm.los]
+    assert len(los_bias) > 50 and len(nlos_bias) > 20
+    # A clear link's detected first path is the direct one: |median| well under a pulse period.
+    assert abs(np.median(los_bias)) < 0.3e-9, f"LOS median bias {np.median(los_bias) * 1e9:.2f} ns"
+    # Office walls are drywall: the through-wall direct path is detected, late by its slab
+    # excess delay (a few tenths of a ns), and later still where it is too weak.
+    assert np.median(nlos_bias) > np.median(los_bias) + 0.15e-9, f"NLOS median bias {np.median(nlos_bias) * 1e9:.2f} ns"
+    assert np.percentile(nlos_bias, 99) > 1e-9, f"NLOS p99 bias {np.percentile(nlos_bias, 99) * 1e9:.2f} ns"
+
+
+def test_density_is_calibrated_on_fresh_measurements(office):
+    """Fresh receiver draws at new positions: the map's central 90 % intervals cover ~90 %."""
+    building, plan, radio, tracers, bm = office
+    rng = np.random.default_rng(11)
+    xy = free_space_points(plan, 300, rng, clearance_m=0.1)
+    pts = np.column_stack([xy, np.full(len(xy), building.tracking_height_m)])
+    grid = _grid(bm)
+    pit = []
+    for m, anchor in enumerate(building.anchors):
+        paths = tracers[anchor.id].trace(anchor.position_m, pts)
+        toa = measure_toa(paths, len(pts), bandwidth_hz=radio.bandwidth_hz, rng=rng,
+                          noise_power=radio.noise_power_relative(), threshold_db=radio.threshold_db)
+        r = toa.toa_s + rng.normal(0.0, SIGMA_S, len(pts)) - np.linalg.norm(pts - anchor.position_m, axis=1) / SPEED_OF_LIGHT_M_S
+        flat, inside = bm.cell_index(xy)
+        use = np.isfinite(r) & inside & bm.known[m].ravel()[flat]
+        dens = np.exp(bm.log_density[m, flat[use]].astype(np.float64))
+        cdf = np.cumsum(dens, axis=1) * bm.grid_step_s
+        idx = np.clip(np.searchsorted(grid, r[use]), 0, len(grid) - 1)
+        pit.append(cdf[np.arange(use.sum()), idx])
+    pit = np.concatenate(pit)
+    inside90 = np.mean((pit > 0.05) & (pit < 0.95))
+    assert len(pit) > 1000
+    assert 0.82 <= inside90 <= 0.97, f"central 90 % intervals cover {inside90:.3f} of {len(pit)} links"
+
+
+def test_map_density_beats_the_mixture_on_nlos_links(mall):
+    """Per blocked link, the map's density explains the fresh measurement better than the generic mixture.
+
+    The mall's concrete and glass give biases of nanoseconds (the office's drywall, tenths).
+    """
+    building, plan, radio, tracers, bm = mall
+    rng = np.random.default_rng(5)
+    xy = free_space_points(plan, 300, rng, clearance_m=0.1)
+    pts = np.column_stack([xy, np.full(len(xy), building.tracking_height_m)])
+    f = bm.fallback
+    gain = {True: [], False: []}
+    for m, anchor in enumerate(building.anchors):
+        paths = tracers[anchor.id].trace(anchor.position_m, pts)
+        toa = measure_toa(paths, len(pts), bandwidth_hz=radio.bandwidth_hz, rng=rng,
+                          noise_power=radio.noise_power_relative(), threshold_db=radio.threshold_db)
+        r = toa.toa_s + rng.normal(0.0, SIGMA_S, len(pts)) - np.linalg.norm(pts - anchor.position_m, axis=1) / SPEED_OF_LIGHT_M_S
+        ok = np.isfinite(r)
+        ll_map = bm.toa_logpdf(xy[ok], r[ok, None], np.array([m]))[:, 0]
+        ll_free = mixture_logpdf(r[ok], f.sigma_s, f.p_los, f.nlos_bias_mean_s, f.nlos_shape)
+        for los in (True, False):
+            gain[los].append((ll_map - ll_free)[toa.los[ok] == los])
+    g_nlos, g_los = np.mean(np.concatenate(gain[False])), np.mean(np.concatenate(gain[True]))
+    assert g_nlos > 0.4, f"mean log-likelihood gain on NLOS links {g_nlos:.3f} nats"
+    # 1.5 m cells mix clear and blocked samples near shadow edges: a small loss on clear links
+    assert g_los > -0.3, f"mean log-likelihood change on LOS links {g_los:.3f} nats"
+
+
+def test_seeded_and_validated(office):
+    building, plan, radio, tracers, _ = office
+    kw = dict(radio=radio, cell_m=2.0, samples_per_cell=2, tracers=tracers)
+    a = traced_bias_map(building, plan, np.random.default_rng(1), **kw)
+    b = traced_bias_map(building, plan, np.random.default_rng(1), **kw)
+    np.testing.assert_array_equal(a.log_density, b.log_density)
+    for bad in (dict(cell_m=0.0), dict(samples_per_cell=0), dict(outlier_weight=1.0), dict(kernel_sigma_s=-1.0)):
+        with pytest.raises(InputError):
+            traced_bias_map(building, plan, np.random.default_rng(1), **{**kw, **bad})
+    with pytest.raises(InputError, match="no anchors"):
+        traced_bias_map(replace(building, anchors=()), plan, np.random.default_rng(1), **kw)
