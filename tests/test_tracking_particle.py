@@ -13,14 +13,9 @@ from raytrack.tracking.constraints import ConstraintSet, Penalty
 from raytrack.tracking.kalman import kf_predict, kf_update
 from raytrack.tracking.measurement import MeasurementModel, ToaModel, gaussian_logpdf
 from raytrack.tracking.motion import MotionLimits, cv_process_noise, cv_transition
-from raytrack.tracking.particle import (
-    ParticleFilter,
-    ParticleFilterConfig,
-    dominant_mode,
-    measurement_log_weights,
-    move_particles,
-    sample_free_space,
-)
+from raytrack.tracking.particle import ParticleFilter, ParticleFilterConfig, measurement_log_weights, move_particles
+from raytrack.tracking.proposal import sample_free_space
+from raytrack.tracking.summaries import dominant_mode
 from raytrack.tracking.runner import run_filter
 from tests.tracking_walls import SegmentWalls, one_wall
 

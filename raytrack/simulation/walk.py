@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 import shapely
 
-from raytrack.errors import GeometryError
+from raytrack.geometry.floorplan import free_space_points
 from raytrack.simulation.trajectory import TruthTrajectory
 
 CANDIDATES = 16
@@ -64,7 +64,7 @@ def bounded_walk(plan, rng: np.random.Generator, *, rate_hz: float, seconds: flo
     pos = np.zeros((T, 2))
     vel = np.zeros((T, 2))
     walkable = _eroded(plan, clearance_m)
-    pos[0] = _start(plan, rng, _eroded(plan, 2.0 * clearance_m))
+    pos[0] = free_space_points(plan, 1, rng, clearance_m=2.0 * clearance_m)[0]
     heading = rng.uniform(-np.pi, np.pi)
     spread = np.linspace(0.0, np.pi, CANDIDATES)  # first candidate keeps the heading, the last may turn back
     for k in range(1, T):
@@ -106,14 +106,3 @@ def _eroded(plan, clearance_m: float):
     geom = shapely.buffer(plan.free_space, -clearance_m)
     shapely.prepare(geom)
     return geom
-
-
-def _start(plan, rng: np.random.Generator, walkable) -> np.ndarray:
-    """A uniformly drawn point of ``walkable``."""
-    minx, miny, maxx, maxy = plan.free_space.bounds
-    for _ in range(200):
-        p = rng.uniform([minx, miny], [maxx, maxy], size=(64, 2))
-        ok = plan.contains(p) & shapely.contains_xy(walkable, p[:, 0], p[:, 1])
-        if ok.any():
-            return p[int(np.argmax(ok))]
-    raise GeometryError("no free-space point far enough from the walls to start a random walk")

@@ -20,12 +20,14 @@ from typing import Literal
 
 import numpy as np
 
-from raytrack.errors import GeometryError, InputError
+from raytrack.errors import InputError
 from raytrack.tracking import constraints as C
 from raytrack.tracking.measurement import MeasurementModel, position_fix
 from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, clip_norm, propagate_particles
+from raytrack.tracking.proposal import sample_free_space
 from raytrack.tracking.resampling import effective_sample_size, get_resampler, normalise_log_weights
 from raytrack.tracking.runner import StepResult
+from raytrack.tracking.summaries import dominant_mode, weighted_moments
 
 logger = logging.getLogger(__name__)
 
@@ -117,118 +119,6 @@ class ParticleFilterConfig:
 
 
 # --- pure building blocks ----------------------------------------------------------------
-
-
-def sample_free_space(
-    rng: np.random.Generator,
-    n: int,
-    wall_map: C.WallMap,
-    box_xy: np.ndarray,
-    centre_xy: np.ndarray | None = None,
-    sigma_m: float = 1.0,
-    uniform_fraction: float = 1.0,
-    max_rounds: int = 100,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Rejection-sample ``n`` free-space points from a uniform/Gaussian mixture proposal.
-
-    Parameters
-    ----------
-    rng : numpy.random.Generator
-    n : int
-    wall_map : WallMap
-        Points where ``contains`` is False are rejected.
-    box_xy : (2, 2) float64
-        ``[[x_min, y_min], [x_max, y_max]]`` of the uniform part.
-    centre_xy : (2,) float64 or None
-        Centre of the Gaussian part (None: uniform only).
-    sigma_m : float
-    uniform_fraction : float
-
-    Returns
-    -------
-    xy : (n, 2) float64
-    log_q : (n,) float64
-        Log proposal density (up to the constant the rejection adds), for importance weights.
-
-    Raises
-    ------
-    GeometryError
-        No free space found (the box lies in walls or outside the building).
-    """
-    box = np.asarray(box_xy, dtype=np.float64).reshape(2, 2)
-    area = float(np.prod(box[1] - box[0]))
-    f = 1.0 if centre_xy is None else float(uniform_fraction)
-    out: list[np.ndarray] = []
-    have = 0
-    for _ in range(max_rounds):
-        m = max(2 * (n - have), 64)
-        uni = rng.random(m) < f
-        pts = np.empty((m, 2))
-        pts[uni] = box[0] + rng.random((int(uni.sum()), 2)) * (box[1] - box[0])
-        if centre_xy is not None:
-            pts[~uni] = np.asarray(centre_xy, float) + sigma_m * rng.standard_normal((int((~uni).sum()), 2))
-        keep = np.asarray(wall_map.contains(pts), dtype=bool)
-        out.append(pts[keep])
-        have += int(keep.sum())
-        if have >= n:
-            break
-    if have < n:
-        raise GeometryError(
-            f"found only {have} of {n} free-space points in box {box.tolist()} after {max_rounds} rounds: "
-            "is the box inside the building?"
-        )
-    xy = np.concatenate(out)[:n]
-    in_box = np.all((xy >= box[0]) & (xy <= box[1]), axis=1)
-    density = f * in_box / area
-    if centre_xy is not None and f < 1.0:
-        r2 = np.sum((xy - np.asarray(centre_xy, float)) ** 2, axis=1)
-        density = density + (1.0 - f) * np.exp(-0.5 * r2 / sigma_m**2) / (2.0 * np.pi * sigma_m**2)
-    with np.errstate(divide="ignore"):
-        return xy, np.log(density)
-
-
-def weighted_moments(states: np.ndarray, weights: np.ndarray, about: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Weighted mean ``(d,)`` and second moment ``(d, d)`` about ``about`` (default: the mean)."""
-    mean = weights @ states
-    centre = mean if about is None else about
-    D = states - centre
-    cov = (weights[:, None] * D).T @ D
-    return mean, 0.5 * (cov + cov.T)
-
-
-def dominant_mode(xy: np.ndarray, weights: np.ndarray, bandwidth_m: float, iterations: int = 5) -> tuple[np.ndarray, float]:
-    """Centre ``(2,)`` and weight share of the heaviest cluster of particles.
-
-    A weighted 2-D histogram with ``bandwidth_m`` cells, smoothed 3×3, picks the heaviest
-    region; a few flat-kernel mean-shift iterations (radius 1.5 bandwidths) centre it.
-    """
-    bw = max(float(bandwidth_m), 1e-6)
-    x, y = xy[:, 0], xy[:, 1]
-    lo = np.array([x.min(), y.min()])  # per column: much faster than min(axis=0) on (n, 2)
-    extent = np.array([x.max(), y.max()]) - lo
-    cell = max(bw, float(extent.max()) / 512.0)  # cap the histogram at 512² cells
-    ix = ((x - lo[0]) / cell).astype(np.int64)  # non-negative: truncation is floor
-    iy = ((y - lo[1]) / cell).astype(np.int64)
-    shape = (int(ix.max()) + 1, int(iy.max()) + 1)
-    hist = np.bincount(ix * shape[1] + iy, weights=weights, minlength=shape[0] * shape[1])
-    padded = np.pad(hist.reshape(shape), 1)
-    smooth = sum(padded[i : i + shape[0], j : j + shape[1]] for i in range(3) for j in range(3))
-    peak = np.array(np.unravel_index(int(np.argmax(smooth)), shape))
-    centre = lo + (peak + 0.5) * cell
-    radius2 = (1.5 * max(bw, cell)) ** 2
-    share = 0.0
-    for _ in range(iterations):
-        sel = (x - centre[0]) ** 2 + (y - centre[1]) ** 2 <= radius2
-        ws = weights * sel
-        share = float(ws.sum())
-        if share <= 0:
-            break
-        new = np.array([ws @ x, ws @ y]) / share
-        done = bool(np.all(np.abs(new - centre) <= 1e-3 * bw))
-        centre = new
-        if done:
-            break
-    return centre, share
 
 
 def measurement_log_weights(
