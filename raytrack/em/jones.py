@@ -27,6 +27,10 @@ wave (θ̂(k̂₀), φ̂(k̂₀)), k̂₀ the propagation direction of the first
 
 f_tx = (C_θ, C_φ) of the transmit pattern towards k̂₀, and f_rx the receive pattern
 evaluated towards −k̂ₑ (the angle of arrival) and expressed in the basis of k̂ₑ.
+
+These vectorised functions are the reference implementation; the tracer evaluates the same
+per path in compiled form (:mod:`raytrack.tracing.fieldkernel`, :mod:`raytrack.em.scalar`),
+cross-checked against them in ``tests/test_field_kernel.py``.
 """
 
 from __future__ import annotations
