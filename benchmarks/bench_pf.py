@@ -133,8 +133,16 @@ def bench(wall_map, anchors: np.ndarray, n: int, steps: int, los: str, rng: np.r
     hook = traced if los == "traced" else geometric
     model = MeasurementModel(anchors, HEIGHT_M, ToaModel(sigma_s=1e-9), los_hook=hook)
     d = model.ranges_m(truth)
-    blocked = ~geometric.line_of_sight_all(truth)
-    toa = (d + blocked * rng.exponential(0.9, d.shape)) / SPEED_OF_LIGHT_M_S + 1e-9 * rng.standard_normal(d.shape)
+    if los == "traced":  # measurements from the same physics: a traced sample of the truth's cell per link
+        cell, _ = traced.cell_index(truth)
+        samples = traced.bias_samples_s[:, cell]  # (M, T, J)
+        pick = rng.integers(0, samples.shape[2], samples.shape[:2])
+        bias = np.take_along_axis(samples, pick[..., None], axis=2)[..., 0].T
+        bias = np.where(np.isfinite(bias), bias, np.nanmedian(samples, axis=2).T)
+        toa = d / SPEED_OF_LIGHT_M_S + np.nan_to_num(bias) + 1e-9 * rng.standard_normal(d.shape)
+    else:
+        blocked = ~geometric.line_of_sight_all(truth)
+        toa = (d + blocked * rng.exponential(0.9, d.shape)) / SPEED_OF_LIGHT_M_S + 1e-9 * rng.standard_normal(d.shape)
     config = ParticleFilterConfig(num_particles=n)
     pf = ParticleFilter(model, config, np.random.default_rng(1), wall_map=wall_map)
     times, errors = [], []

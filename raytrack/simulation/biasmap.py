@@ -54,7 +54,7 @@ class TracedBiasMap:
     grid_start_s, grid_step_s : float
         Residual grid of ``log_density``: ``start + step · arange(G)``.
     log_density : (M, nx·ny, G) float32
-        Eq. (1) in log form on the grid (rows of unknown cells are unused).
+        Eq. (1) in log form on the grid; rows of unknown cells hold ``log p_free``.
     known : (M, nx, ny) bool
         The cell has enough detected samples for eq. (1); elsewhere ``fallback`` alone.
     fallback : ToaModel
@@ -148,20 +148,20 @@ class TracedBiasMap:
         r = np.asarray(residual_s, dtype=np.float64)
         flat, inside = self.cell_index(xy)
         M, C, G = self.log_density.shape
-        known = inside[:, None] & self.known.reshape(M, -1)[anchors][:, flat].T  # (n, K)
         pos = (r - self.grid_start_s) / self.grid_step_s
-        on_grid = (pos >= 0.0) & (pos <= G - 1)
-        i0 = np.clip(np.floor(pos), 0, G - 2).astype(np.int64)
+        i0 = np.clip(pos, 0, G - 2).astype(np.int64)  # truncation is floor for the non-negative
         w = np.clip(pos - i0, 0.0, 1.0)
         base = (anchors[None, :] * C + flat[:, None]) * G + i0
         table = self.log_density.reshape(-1)
         lo = table.take(base).astype(np.float64)
-        out = lo + w * (table.take(base + 1) - lo)
-        odd = ~(known & on_grid)
-        if odd.any():
+        out = lo + w * (table.take(base + 1) - lo)  # unknown cells' rows hold p_free itself
+        odd = np.flatnonzero(~(inside[:, None] & (pos >= 0.0) & (pos <= G - 1)))  # off the raster or the grid
+        if len(odd):
             f = self.fallback
-            free = mixture_logpdf(r[odd], f.sigma_s, f.p_los, f.nlos_bias_mean_s, f.nlos_shape)
-            out[odd] = np.where(known[odd], np.log(self.outlier_weight) + free, free)
+            rows, cols = np.divmod(odd, len(anchors))
+            free = mixture_logpdf(r.reshape(-1)[odd], f.sigma_s, f.p_los, f.nlos_bias_mean_s, f.nlos_shape)
+            known = inside[rows] & self.known.reshape(M, -1)[anchors[cols], flat[rows]]
+            out.reshape(-1)[odd] = np.where(known, np.log(self.outlier_weight) + free, free)
         return out
 
 
@@ -297,6 +297,8 @@ def _assemble(origin, cell_m, bias, los, known, median, count, kernel_sigma_s, e
     grid = lo + step * np.arange(G)
     fallback = ToaModel(sigma_s=kernel_sigma_s)
     log_density = np.stack([_kde_log_density(b, grid, kernel_sigma_s, eps, fallback) for b in bias])
+    free = mixture_logpdf(grid, kernel_sigma_s, fallback.p_los, fallback.nlos_bias_mean_s, fallback.nlos_shape)
+    log_density[~known.reshape(len(bias), -1)] = free.astype(np.float32)  # no density of its own: p_free alone
     return TracedBiasMap(
         origin_xy_m=origin, cell_m=cell_m, bias_s=median, los=los, grid_start_s=float(lo), grid_step_s=float(step),
         log_density=log_density, known=known, fallback=fallback, outlier_weight=float(eps), samples=count,
