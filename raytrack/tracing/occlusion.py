@@ -4,6 +4,10 @@ Embree (through embreex) answers first-hit queries in float32; the segment is wa
 hit by hit in float64, starting ``eps_m`` past each endpoint. Hits on the plane of a
 segment's own end points are round-off (a straight line meets a plane once) and are
 skipped, so a ray leaving a wall at a grazing angle does not occlude itself.
+
+Where only a yes/no is asked (``max_hits=0``) the first query returns the face alone and
+only the few segments whose first hit lies on their own planes walk on: the answer is
+the walk's. (Most segments of a trace never get here: ``legs`` decides them first.)
 """
 
 from __future__ import annotations
@@ -34,6 +38,8 @@ def segment_hits(
         these surfaces' planes are ignored.
     max_hits : int
         Record at most this many hits; ``more`` flags segments with further hits.
+    eps_m : float
+        Distance skipped past each end point and each hit.
 
     Returns
     -------
@@ -41,6 +47,36 @@ def segment_hits(
     t_m : (n, max_hits) float64 distance of each hit from ``a_m``, NaN padded
     more : (n,) bool — the segment meets more than ``max_hits`` faces
     """
+    if max_hits > 0:
+        return _walk(scene, a_m, b_m, start_surface, end_surface, max_hits, eps_m)
+    n = len(a_m)
+    faces = np.full((n, 0), -1, dtype=np.int64)
+    t_out = np.full((n, 0), np.nan)
+    more = np.zeros(n, dtype=bool)
+    if n == 0:
+        return faces, t_out, more
+    seg = b_m - a_m
+    length = np.linalg.norm(seg, axis=1)
+    live = np.flatnonzero(length > 2 * eps_m)
+    if len(live):
+        # Yes/no: one face-only query; only segments whose first hit is on an own plane walk on.
+        d = seg[live] / length[live, None]
+        face = scene.first_faces(a_m[live] + eps_m * d, d, length[live] - eps_m - eps_m)  # the walk's first ray
+        hit = face >= 0
+        plane = scene.plane_id
+        p = plane[scene.face_surface[np.maximum(face, 0)]]
+        sa, sb = start_surface[live], end_surface[live]
+        own = hit & (((sa >= 0) & (p == plane[np.maximum(sa, 0)])) | ((sb >= 0) & (p == plane[np.maximum(sb, 0)])))
+        more[live[hit & ~own]] = True
+        rest = live[own]
+        if len(rest):
+            more[rest] = _walk(scene, a_m[rest], b_m[rest], start_surface[rest], end_surface[rest], 0, eps_m)[2]
+    return faces, t_out, more
+
+
+def _walk(scene: TraceScene, a_m: np.ndarray, b_m: np.ndarray, start_surface: np.ndarray, end_surface: np.ndarray,
+          max_hits: int, eps_m: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The hit-by-hit walk of :func:`segment_hits`."""
     n = len(a_m)
     faces = np.full((n, max_hits), -1, dtype=np.int64)
     t_out = np.full((n, max_hits), np.nan)

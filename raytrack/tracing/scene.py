@@ -10,11 +10,12 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
-import shapely
 import trimesh
 
 from raytrack.errors import GeometryError
 from raytrack.geometry.building import Building
+from raytrack.tracing.cells import FreeCells, build_free_cells
+from raytrack.tracing.polygon import PolygonIndex, index_polygons, intersects_xy
 
 try:  # embree through embreex: ~3–9 M rays/s instead of ~1 k/s for the numpy fallback
     from embreex import mesh_construction as _embree_mesh
@@ -52,6 +53,10 @@ class TraceScene:
     plane_id : (S,) int64
         Surfaces on one geometric plane (either orientation) share an id: a straight
         segment leaving a plane cannot meet it again, so ray hits there are round-off.
+    polygon_index : PolygonIndex
+        Grids and edges of the surface polygons, for the compiled point-in-polygon test.
+    cells : FreeCells
+        Empty axis-aligned cells of the building: segments inside one skip the ray query.
     """
 
     building: Building
@@ -66,6 +71,8 @@ class TraceScene:
     face_surface: np.ndarray
     solid_surface: np.ndarray
     plane_id: np.ndarray
+    polygon_index: PolygonIndex
+    cells: FreeCells
     scale_m: float
     _center: np.ndarray
     _embree: object
@@ -105,14 +112,7 @@ class TraceScene:
         inside = in_box.copy()
         todo = np.flatnonzero(inside & ~self.is_rectangle[surface])
         if len(todo):
-            polys = self.building.surfaces.polygons
-            order = np.argsort(surface[todo], kind="stable")
-            todo = todo[order]
-            ids, starts = np.unique(surface[todo], return_index=True)
-            bounds = np.append(starts, len(todo))
-            for k, sid in enumerate(ids):  # one vectorised shapely call per surface
-                rows = todo[bounds[k]:bounds[k + 1]]
-                inside[rows] = shapely.intersects_xy(polys[int(sid)], u[rows], v[rows])  # boundary included
+            inside[todo] = intersects_xy(self.polygon_index, surface[todo], u[todo], v[todo])  # boundary included
         return inside
 
     # -- ray queries ---------------------------------------------------------------------
@@ -145,6 +145,19 @@ class TraceScene:
         face[idx[hit]] = prim[hit]
         t[idx[hit]] = np.asarray(out["tfar"], dtype=np.float64)[hit]
         return face, t
+
+    def first_faces(self, origins_m: np.ndarray, directions: np.ndarray, max_t_m: np.ndarray) -> np.ndarray:
+        """``(n,) int64``: the first face hit along each ray within ``max_t_m`` (−1: none).
+
+        The face of :meth:`first_hits` without the hit record (embree's cheaper query).
+        """
+        face = np.full(len(origins_m), -1, dtype=np.int64)
+        live = max_t_m > 0
+        if live.any():
+            o = (origins_m[live] - self._center).astype(np.float32)
+            d = directions[live].astype(np.float32)
+            face[live] = self._embree.run(o, d, dists=max_t_m[live].astype(np.float32))
+        return face
 
     def inside_solid(self, points_m: np.ndarray) -> np.ndarray:
         """``(n,) bool``: the point is inside a closed solid body (inside a wall, a pillar ...)."""
@@ -182,7 +195,6 @@ def build_trace_scene(building: Building) -> TraceScene:
         uv_max[i] = (x1, y1)
         box_area = (x1 - x0) * (y1 - y0)
         is_rect[i] = box_area > 0 and abs(poly.area - box_area) <= 1e-9 * box_area
-        shapely.prepare(poly)
 
     # Which surfaces have vertices in front of / behind each surface's plane: prunes image
     # sequences whose next mirror cannot be reached (independent of TX and RX).
@@ -225,6 +237,10 @@ def build_trace_scene(building: Building) -> TraceScene:
     return TraceScene(
         building=building, normal=s.normal, offset_m=s.offset_m, two_sided=np.asarray(s.two_sided, dtype=bool),
         uv_min=uv_min, uv_max=uv_max, is_rectangle=is_rect, front_has=front, back_has=back,
-        face_surface=face_surface, solid_surface=solid, plane_id=plane_id.reshape(-1), scale_m=scale, _center=center, _embree=scene,
+        face_surface=face_surface, solid_surface=solid, plane_id=plane_id.reshape(-1),
+        polygon_index=index_polygons(s.polygons, plain=is_rect),
+        cells=build_free_cells(verts[mesh.faces], face_surface, s.normal, s.offset_m,
+                               plane_id.reshape(-1), np.asarray(building.bounds_m), scale),
+        scale_m=scale, _center=center, _embree=scene,
         _solid_mesh=solid_mesh,
     )

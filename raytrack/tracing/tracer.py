@@ -2,8 +2,9 @@
 
 Stages (each its own module): virtual sources of the TX (``images``, cached per TX) →
 exact reflection points per receiver (``specular``) → occlusion and wall penetration
-(``occlusion``) → polarimetric field (``raytrack.em``). ``trace`` is the one obvious
-call; :class:`Tracer` keeps the per-building and per-TX caches between calls.
+(``legs`` decides most legs from the building's empty ``cells``, ``occlusion`` asks the
+ray tracer about the rest) → polarimetric field (``raytrack.em``). ``trace`` is the one
+obvious call; :class:`Tracer` keeps the per-building and per-TX caches between calls.
 """
 
 from __future__ import annotations
@@ -18,7 +19,9 @@ from raytrack.errors import GeometryError, InputError
 from raytrack.geometry.building import Building
 from raytrack.materials import material_table
 from raytrack.tracing.field import compute_field
+from raytrack.tracing.cells import locate_points
 from raytrack.tracing.images import ImageTree, build_image_tree
+from raytrack.tracing.legs import CLEAR, QUERY, classify_legs
 from raytrack.tracing.occlusion import segment_hits
 from raytrack.tracing.paths import NONE, REFLECTION, TRANSMISSION, Paths
 from raytrack.tracing.scene import TraceScene, build_trace_scene
@@ -151,10 +154,12 @@ class Tracer:
         frequency_hz = float(cfg.frequency_hz or self.building.frequency_hz)
         table = material_table(self.building.materials, frequency_hz)  # raises on out-of-range materials
         tree = self.image_tree(tx_m, cfg.max_order, cfg.max_images) if cfg.max_order > 0 else None
-        parts = [self._direct(tx_m, rx_m, cfg)]
+        ends = _Ends(tx_m, int(locate_points(self.scene.cells, tx_m[None])[0]), rx_m,
+                     locate_points(self.scene.cells, rx_m))
+        parts = [self._direct(ends, cfg)]
         if tree is not None:
             for k in range(1, tree.max_order + 1):
-                parts.extend(self._reflected(tree, k, tx_m, rx_m, cfg))
+                parts.extend(self._reflected(tree, k, ends, cfg))
         return compute_field(self.scene, tx_m, rx_m, parts, cfg, table, frequency_hz)
 
     # -- validation of inputs ------------------------------------------------------------
@@ -198,11 +203,14 @@ class Tracer:
         return tx, rx
 
     # -- paths by kind -------------------------------------------------------------------
-    def _direct(self, tx: np.ndarray, rx: np.ndarray, cfg: TraceConfig) -> "PathSet":
+    def _direct(self, ends: "_Ends", cfg: TraceConfig) -> "PathSet":
+        tx, rx = ends.tx_m, ends.rx_m
         R = len(rx)
         a = np.broadcast_to(tx, (R, 3))
         t_max = 0 if cfg.transmission == "none" else cfg.max_transmissions
-        trans = _penetrations(self.scene, a, rx, np.full(R, -1), np.full(R, -1), t_max)
+        _, status = classify_legs(self.scene, tx, ends.tx_leaf, rx, ends.rx_leaf, np.arange(R), np.zeros((R, 0, 3)),
+                                  np.zeros((R, 0), dtype=np.int64), cfg.min_segment_m, False)
+        trans = _penetrations(self.scene, a, rx, np.full(R, -1), np.full(R, -1), t_max, status[:, 0] == CLEAR)
         ok = trans.valid
         rows = np.flatnonzero(ok)
         w = max(t_max, 1)
@@ -213,27 +221,30 @@ class Tracer:
             virtual_tx_m=np.broadcast_to(tx, (len(rows), 3)).copy(),
         )
 
-    def _reflected(self, tree: ImageTree, k: int, tx: np.ndarray, rx: np.ndarray, cfg: TraceConfig) -> list["PathSet"]:
+    def _reflected(self, tree: ImageTree, k: int, ends: "_Ends", cfg: TraceConfig) -> list["PathSet"]:
         chain, seq = tree.images[k - 1], tree.sequences[k - 1]
+        tx, rx = ends.tx_m, ends.rx_m
         out = []
         t_max = cfg.max_transmissions if cfg.transmission == "all" else 0
         for node, rxi, pts in backtrack(self.scene, chain, seq, rx, cfg.chunk):
-            m = len(node)
-            verts = np.concatenate([np.broadcast_to(tx, (m, 1, 3)), pts, rx[rxi][:, None, :]], axis=1)
             surf = seq[node]
-            ends = np.concatenate([np.full((m, 1), -1), surf, np.full((m, 1), -1)], axis=1)
-            seg_len = np.linalg.norm(np.diff(verts, axis=1), axis=2)
-            ok = np.all(seg_len >= cfg.min_segment_m, axis=1)
+            # Lengths, and the legs the empty cells decide (most of them) without a ray query.
+            valid, status = classify_legs(self.scene, tx, ends.tx_leaf, rx, ends.rx_leaf, rxi, pts, surf,
+                                          cfg.min_segment_m, t_max == 0)
             if t_max == 0:
-                # Opaque walls: test one leg at a time and drop a candidate at its first
-                # blocked leg, so later legs are queried only for the survivors.
-                keep = np.flatnonzero(ok)
-                for leg in range(k, -1, -1):  # the receiver's leg first: it fails most often
-                    if len(keep) == 0:
-                        break
-                    _, _, blocked = segment_hits(self.scene, verts[keep, leg], verts[keep, leg + 1],
-                                                 ends[keep, leg], ends[keep, leg + 1], 0)
-                    keep = keep[~blocked]
+                # Opaque walls: query the undecided legs one at a time, the receiver's leg first
+                # (it fails most often), so later legs are queried only for the survivors.
+                alive = valid
+                for leg in range(k, -1, -1):
+                    ask = np.flatnonzero(alive & (status[:, leg] == QUERY))
+                    if len(ask) == 0:
+                        continue
+                    a = np.broadcast_to(tx, (len(ask), 3)) if leg == 0 else pts[ask, leg - 1]
+                    b = rx[rxi[ask]] if leg == k else pts[ask, leg]
+                    sa = np.full(len(ask), -1) if leg == 0 else surf[ask, leg - 1]
+                    sb = np.full(len(ask), -1) if leg == k else surf[ask, leg]
+                    alive[ask[segment_hits(self.scene, a, b, sa, sb, 0)[2]]] = False
+                keep = np.flatnonzero(alive)
                 if len(keep) == 0:
                     continue
                 interaction = np.full((len(keep), k), REFLECTION, dtype=np.int8)
@@ -241,28 +252,41 @@ class Tracer:
                 points = pts[keep]
             else:
                 # One batch of segment queries for all k + 1 legs of all candidates.
-                idx = np.flatnonzero(ok)
-                a = verts[idx, :-1].reshape(-1, 3)
-                b = verts[idx, 1:].reshape(-1, 3)
-                sa = ends[idx, :-1].reshape(-1)
-                sb = ends[idx, 1:].reshape(-1)
-                trans = _penetrations(self.scene, a, b, sa, sb, t_max)
-                per_path_valid = trans.valid.reshape(len(idx), k + 1).all(axis=1)
-                n_trans = trans.count.reshape(len(idx), k + 1).sum(axis=1)
+                idx = np.flatnonzero(valid)
+                m = len(idx)
+                verts = np.concatenate([np.broadcast_to(tx, (m, 1, 3)), pts[idx], rx[rxi[idx]][:, None, :]], axis=1)
+                ends_s = np.concatenate([np.full((m, 1), -1), surf[idx], np.full((m, 1), -1)], axis=1)
+                a = verts[:, :-1].reshape(-1, 3)
+                b = verts[:, 1:].reshape(-1, 3)
+                sa = ends_s[:, :-1].reshape(-1)
+                sb = ends_s[:, 1:].reshape(-1)
+                trans = _penetrations(self.scene, a, b, sa, sb, t_max, status[idx].reshape(-1) == CLEAR)
+                per_path_valid = trans.valid.reshape(m, k + 1).all(axis=1)
+                n_trans = trans.count.reshape(m, k + 1).sum(axis=1)
                 per_path_valid &= n_trans <= t_max
                 keep = idx[per_path_valid]
                 if len(keep) == 0:
                     continue
                 interaction, surfaces, points = _interleave(
                     surf[keep], pts[keep],
-                    trans.surface.reshape(len(idx), k + 1, -1)[per_path_valid],
-                    trans.points_m.reshape(len(idx), k + 1, -1, 3)[per_path_valid],
+                    trans.surface.reshape(m, k + 1, -1)[per_path_valid],
+                    trans.points_m.reshape(m, k + 1, -1, 3)[per_path_valid],
                 )
             out.append(PathSet(
                 rx_index=rxi[keep], order=k, interaction=interaction, surface=surfaces, points_m=points,
                 virtual_tx_m=chain[node[keep], -1],
             ))
         return out
+
+
+@dataclass(frozen=True, slots=True)
+class _Ends:
+    """The path ends of one trace and the leaves of the empty cells holding them."""
+
+    tx_m: np.ndarray
+    tx_leaf: int
+    rx_m: np.ndarray
+    rx_leaf: np.ndarray
 
 
 @dataclass(frozen=True, slots=True)
@@ -285,11 +309,20 @@ class _Penetration:
     points_m: np.ndarray  # (n, t, 3)
 
 
-def _penetrations(scene: TraceScene, a: np.ndarray, b: np.ndarray, sa: np.ndarray, sb: np.ndarray, t_max: int) -> _Penetration:
-    """Walls a segment passes through: thin surfaces once, solid bodies at their entry face."""
+def _penetrations(scene: TraceScene, a: np.ndarray, b: np.ndarray, sa: np.ndarray, sb: np.ndarray, t_max: int,
+                  clear: np.ndarray) -> _Penetration:
+    """Walls a segment passes through: thin surfaces once, solid bodies at their entry face.
+
+    ``clear`` marks segments known to meet nothing (they are not queried).
+    """
     n = len(a)
     raw = 2 * t_max + 1  # a solid wall is met twice (entry and exit face)
-    faces, t, more = segment_hits(scene, a, b, sa, sb, raw)
+    faces = np.full((n, raw), -1, dtype=np.int64)
+    t = np.full((n, raw), np.nan)
+    more = np.zeros(n, dtype=bool)
+    ask = np.flatnonzero(~clear)
+    if len(ask):
+        faces[ask], t[ask], more[ask] = segment_hits(scene, a[ask], b[ask], sa[ask], sb[ask], raw)
     w = max(t_max, 1)
     surface = np.full((n, w), -1, dtype=np.int64)
     points = np.full((n, w, 3), np.nan)
