@@ -7,39 +7,46 @@ from dataclasses import replace
 import numpy as np
 import pytest
 
-from raytrack.channel.toa import measure_toa
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
 from raytrack.geometry.floorplan import floor_plan, free_space_points
 from raytrack.io import load_building
 from raytrack.simulation.biasmap import traced_bias_map
-from raytrack.simulation.measurements import RadioConfig
+from raytrack.simulation.measurements import RadioConfig, simulate_measurements
 from raytrack.tracing import Tracer, TraceConfig
 from raytrack.tracking.measurement import mixture_logpdf
 
 SIGMA_S = 1e-9
 
 
-@pytest.fixture(scope="module")
-def office():
-    building = load_building("office")
+def _case(name: str, cell_m: float, samples_per_cell: int):
+    building = load_building(name)
     plan = floor_plan(building)
     radio = RadioConfig()
     tracers = {a.id: Tracer(building, TraceConfig(max_order=radio.max_order)) for a in building.anchors}
-    bm = traced_bias_map(building, plan, np.random.default_rng(3), radio=radio, cell_m=1.0, samples_per_cell=6,
-                         kernel_sigma_s=SIGMA_S, tracers=tracers)
+    bm = traced_bias_map(building, plan, np.random.default_rng(3), radio=radio, cell_m=cell_m,
+                         samples_per_cell=samples_per_cell, kernel_sigma_s=SIGMA_S, tracers=tracers)
     return building, plan, radio, tracers, bm
+
+
+@pytest.fixture(scope="module")
+def office():
+    return _case("office", 1.0, 6)
 
 
 @pytest.fixture(scope="module")
 def mall():
-    building = load_building("mall")
-    plan = floor_plan(building)
-    radio = RadioConfig()
-    tracers = {a.id: Tracer(building, TraceConfig(max_order=radio.max_order)) for a in building.anchors}
-    bm = traced_bias_map(building, plan, np.random.default_rng(3), radio=radio, cell_m=1.5, samples_per_cell=4,
-                         kernel_sigma_s=SIGMA_S, tracers=tracers)
-    return building, plan, radio, tracers, bm
+    return _case("mall", 1.5, 4)
+
+
+def _fresh_links(case, rng: np.random.Generator, n: int):
+    """New positions measured by the receiver (with the kernel's jitter): ``xy (n, 2)``, residuals and LOS ``(n, M)``."""
+    building, plan, radio, tracers, _ = case
+    xy = free_space_points(plan, n, rng, clearance_m=0.1)
+    pts = np.column_stack([xy, np.full(n, building.tracking_height_m)])
+    meas = simulate_measurements(building, 0.1 * np.arange(n), pts, rng, radio=replace(radio, toa_jitter_s=SIGMA_S),
+                                 tracers=tracers)
+    return xy, meas.toa_s - meas.distance_m / SPEED_OF_LIGHT_M_S, meas.los
 
 
 def _grid(bm):
@@ -90,18 +97,13 @@ def test_los_cells_are_unbiased_and_nlos_cells_late(office):
 
 def test_density_is_calibrated_on_fresh_measurements(office):
     """Fresh receiver draws at new positions: the map's central 90 % intervals cover ~90 %."""
-    building, plan, radio, tracers, bm = office
-    rng = np.random.default_rng(11)
-    xy = free_space_points(plan, 300, rng, clearance_m=0.1)
-    pts = np.column_stack([xy, np.full(len(xy), building.tracking_height_m)])
+    bm = office[-1]
+    xy, residual, _ = _fresh_links(office, np.random.default_rng(11), 300)
     grid = _grid(bm)
+    flat, inside = bm.cell_index(xy)
     pit = []
-    for m, anchor in enumerate(building.anchors):
-        paths = tracers[anchor.id].trace(anchor.position_m, pts)
-        toa = measure_toa(paths, len(pts), bandwidth_hz=radio.bandwidth_hz, rng=rng,
-                          noise_power=radio.noise_power_relative(), threshold_db=radio.threshold_db)
-        r = toa.toa_s + rng.normal(0.0, SIGMA_S, len(pts)) - np.linalg.norm(pts - anchor.position_m, axis=1) / SPEED_OF_LIGHT_M_S
-        flat, inside = bm.cell_index(xy)
+    for m in range(bm.num_anchors):
+        r = residual[:, m]
         use = np.isfinite(r) & inside & bm.known[m].ravel()[flat]
         dens = np.exp(bm.log_density[m, flat[use]].astype(np.float64))
         cdf = np.cumsum(dens, axis=1) * bm.grid_step_s
@@ -118,22 +120,17 @@ def test_map_density_beats_the_mixture_on_nlos_links(mall):
 
     The mall's concrete and glass give biases of nanoseconds (the office's drywall, tenths).
     """
-    building, plan, radio, tracers, bm = mall
-    rng = np.random.default_rng(5)
-    xy = free_space_points(plan, 300, rng, clearance_m=0.1)
-    pts = np.column_stack([xy, np.full(len(xy), building.tracking_height_m)])
+    bm = mall[-1]
+    xy, residual, link_los = _fresh_links(mall, np.random.default_rng(5), 300)
     f = bm.fallback
     gain = {True: [], False: []}
-    for m, anchor in enumerate(building.anchors):
-        paths = tracers[anchor.id].trace(anchor.position_m, pts)
-        toa = measure_toa(paths, len(pts), bandwidth_hz=radio.bandwidth_hz, rng=rng,
-                          noise_power=radio.noise_power_relative(), threshold_db=radio.threshold_db)
-        r = toa.toa_s + rng.normal(0.0, SIGMA_S, len(pts)) - np.linalg.norm(pts - anchor.position_m, axis=1) / SPEED_OF_LIGHT_M_S
+    for m in range(bm.num_anchors):
+        r = residual[:, m]
         ok = np.isfinite(r)
         ll_map = bm.toa_logpdf(xy[ok], r[ok, None], np.array([m]))[:, 0]
         ll_free = mixture_logpdf(r[ok], f.sigma_s, f.p_los, f.nlos_bias_mean_s, f.nlos_shape)
         for los in (True, False):
-            gain[los].append((ll_map - ll_free)[toa.los[ok] == los])
+            gain[los].append((ll_map - ll_free)[link_los[ok, m] == los])
     g_nlos, g_los = np.mean(np.concatenate(gain[False])), np.mean(np.concatenate(gain[True]))
     assert g_nlos > 0.4, f"mean log-likelihood gain on NLOS links {g_nlos:.3f} nats"
     # 1.5 m cells mix clear and blocked samples near shadow edges: a small loss on clear links

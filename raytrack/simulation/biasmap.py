@@ -249,8 +249,8 @@ def traced_bias_map(
     los = np.zeros((M, C * J), dtype=bool)
     cfg = TraceConfig(max_order=radio.max_order, frequency_hz=radio.frequency_hz, transmission=radio.transmission)
     noise = radio.noise_power_relative()
+    pts = np.column_stack([xy, np.full(len(xy), h)])
     for m, anchor in enumerate(building.anchors):
-        pts = np.column_stack([xy, np.full(len(xy), h)])
         use = ok & (np.linalg.norm(pts - anchor.position_m, axis=1) > 1e-2)  # the tracer rejects coincident points
         idx = np.flatnonzero(use)
         tracer = (tracers or {}).get(anchor.id) or Tracer(building, cfg)
@@ -265,8 +265,7 @@ def traced_bias_map(
     valid = ok.reshape(C, J)
     count = np.sum(np.isfinite(bias), axis=2)
     known = count >= min_samples
-    with np.errstate(invalid="ignore"):
-        los_frac = np.sum(los & valid, axis=2) / np.maximum(valid.sum(axis=1), 1)
+    los_frac = np.sum(los & valid, axis=2) / np.maximum(valid.sum(axis=1), 1)
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN cells: NaN median, flagged unknown
         median = np.nanmedian(bias, axis=2)
