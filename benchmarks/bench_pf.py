@@ -131,7 +131,10 @@ def bench(wall_map, anchors: np.ndarray, n: int, steps: int, los: str, rng: np.r
     truth = free_walk(wall_map, rng, steps + 5, dt)
     geometric = FloorPlanLos(wall_map, anchors, raster_m=0.05 if los == "raster" else None)
     hook = traced if los == "traced" else geometric
-    model = MeasurementModel(anchors, HEIGHT_M, ToaModel(sigma_s=1e-9), los_hook=hook)
+    if los == "traced":
+        model = MeasurementModel(anchors, HEIGHT_M, ToaModel(sigma_s=1e-9), toa_likelihood=traced, los_prior=traced)
+    else:
+        model = MeasurementModel(anchors, HEIGHT_M, ToaModel(sigma_s=1e-9), los_prior=hook)
     d = model.ranges_m(truth)
     if los == "traced":  # measurements from the same physics: a traced sample of the truth's cell per link
         cell, _ = traced.cell_index(truth)
@@ -161,9 +164,9 @@ def bench(wall_map, anchors: np.ndarray, n: int, steps: int, los: str, rng: np.r
         wall_map.crosses_wall(xy, moved)
         wall_map.contains(moved)
         if los == "traced":
-            hook.toa_logpdf(xy, np.zeros((len(xy), len(anchors))), np.arange(len(anchors)))
+            hook.log_pdf(xy, np.zeros((len(xy), len(anchors))), np.arange(len(anchors)))
         else:
-            hook.expected_bias_all(xy)
+            hook.los_and_bias(xy)
         wm.append(time.perf_counter() - t0)
     return {
         "particles": n,

@@ -76,8 +76,8 @@ bias_map = traced_bias_map(building, plan, rng, radio=radio, snr_db=snr_db, cell
 models = {
     "naive": MeasurementModel(anchors_m, h, ToaModel(sigma_s=0.5e-9, p_los=1.0)),  # every link LOS, Gaussian
     "mixture, no map": MeasurementModel(anchors_m, h, toa_model),
-    "floor-plan LOS": MeasurementModel(anchors_m, h, toa_model, los_hook=FloorPlanLos(plan, anchors_m, raster_m=cell)),
-    "map": MeasurementModel(anchors_m, h, toa_model, los_hook=bias_map),
+    "floor-plan LOS": MeasurementModel(anchors_m, h, toa_model, los_prior=FloorPlanLos(plan, anchors_m, raster_m=cell)),
+    "map": MeasurementModel(anchors_m, h, toa_model, toa_likelihood=bias_map, los_prior=bias_map),
 }
 log_lik = {name: m.log_likelihood(xy, toa) for name, m in models.items()}
 

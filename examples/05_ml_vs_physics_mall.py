@@ -73,7 +73,7 @@ knn_xy = np.einsum("tk,tkd->td", w / w.sum(axis=1, keepdims=True), train_xy[idx]
 
 # %% Physics: the map-aware particle filter, as `raytrack simulate` runs "pf"
 bias_map = traced_bias_map(building, plan, rng, radio=radio, cell_m=bias_cell_m, kernel_sigma_s=0.5e-9, tracers=tracers)
-model = MeasurementModel(meas.anchors_m, h, ToaModel(sigma_s=0.5e-9), los_hook=bias_map)
+model = MeasurementModel(meas.anchors_m, h, ToaModel(sigma_s=0.5e-9), toa_likelihood=bias_map, los_prior=bias_map)
 pf = make_tracker("pf", model, wall_map=plan, limits=limits, num_particles=num_particles, rng=rng)
 steps, clouds = [], []
 for t in range(meas.num_epochs):

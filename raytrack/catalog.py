@@ -7,6 +7,9 @@ source checkout reads ``maps/`` next to the package.
 
 from __future__ import annotations
 
+import hashlib
+import os
+import re
 from pathlib import Path
 
 from raytrack.errors import MapError
@@ -54,3 +57,32 @@ def resolve_map(name_or_path: str | Path) -> Path:
     if p.suffix or "/" in str(name_or_path):
         raise MapError(f"map file not found: {p}")
     raise MapError(f"unknown map {str(name_or_path)!r}: not a file, and the bundled maps are {', '.join(bundled) or 'none'}")
+
+
+# Files a mesh pulls in: Mitsuba <string name="filename" value=...>, OBJ mtllib, glTF buffer/image uris.
+_XML_FILE = re.compile(r'name\s*=\s*"filename"\s+value\s*=\s*"([^"]+)"')
+_OBJ_MTL = re.compile(r"^\s*mtllib\s+(.+?)\s*$", re.MULTILINE)
+_GLTF_URI = re.compile(r'"uri"\s*:\s*"([^"]+)"')
+
+
+def map_files(mesh: Path) -> list[Path]:
+    """The mesh, its sidecar and the files it references (those that exist), sorted."""
+    mesh = Path(mesh)
+    found = {mesh, mesh.with_suffix(".toml")}
+    suffix = mesh.suffix.lower()
+    if suffix in (".xml", ".obj", ".gltf"):
+        text = mesh.read_text(encoding="utf-8", errors="replace")
+        pattern = {".xml": _XML_FILE, ".obj": _OBJ_MTL, ".gltf": _GLTF_URI}[suffix]
+        found |= {mesh.parent / ref for ref in pattern.findall(text) if not ref.startswith("data:")}
+    return sorted(p for p in found if p.is_file())
+
+
+def map_digest(mesh: Path) -> tuple[str, dict[str, str]]:
+    """SHA-256 of each of :func:`map_files` (names relative to the mesh's folder) and of all of them."""
+    mesh = Path(mesh)
+    per_file = {}
+    for path in map_files(mesh):
+        rel = os.path.relpath(path, mesh.parent).replace(os.sep, "/")
+        per_file[rel] = hashlib.sha256(path.read_bytes()).hexdigest()
+    whole = hashlib.sha256("".join(f"{k}:{v}\n" for k, v in sorted(per_file.items())).encode()).hexdigest()
+    return whole, per_file

@@ -63,39 +63,38 @@ def test_recovers_the_generating_model(fitted):
         assert abs(got / mean - 1) < 0.25, f"NLOS excess mean {got:.3g} s vs {mean:.3g} s (rise > 0: {positive})"
 
 
-def test_epoch_hook_in_the_measurement_model(fitted):
+def test_epoch_likelihood_in_the_measurement_model(fitted):
     lik, rng = fitted
     test = synthetic_links(rng, n=1)
-    hook = lik.epoch_hook(test.link_features()[0])
+    epoch = lik.epoch_likelihood(test.link_features()[0])
     xy = rng.uniform(0, 10, (7, 2))
-    bias, p = hook.expected_bias_all(xy)
+    bias, p = epoch.los_and_bias(xy)
     assert bias.shape == p.shape == (7, 4)
     np.testing.assert_allclose(p, np.broadcast_to(lik.p_los(test.link_features()[0]), (7, 4)))
-    np.testing.assert_allclose(hook.expected_offset_all(xy), lik.offset_s)
-    b1, p1 = hook(xy, 2)
-    np.testing.assert_allclose(b1, bias[:, 2])
-    np.testing.assert_allclose(p1, p[:, 2])
-    # inside the tracker's model the log-likelihood of a hypothesis is eq. (1) at its residual
+    # given per epoch, the log-likelihood of a hypothesis is eq. (1) at its residual; the
+    # model's own (default) density is not used and the model is not changed
     anchors = np.array([[0, 0, 2.0], [10, 0, 2.0], [10, 10, 2.0], [0, 10, 2.0]])
-    model = MeasurementModel(anchors, 1.0, ToaModel(sigma_s=lik.sigma_s), los_hook=hook)
+    model = MeasurementModel(anchors, 1.0, ToaModel(sigma_s=lik.sigma_s))
     toa = model.toa_s(np.array([[4.0, 5.0]]))[0] + np.array([0.0, 1e-9, 3e-9, 0.2e-9])
-    ll = model.log_likelihood(xy, toa)
+    ll = model.log_likelihood(xy, toa, likelihood=epoch)
     resid = toa[None, :] - model.toa_s(xy)
     want = sum(lik.log_density(resid[:, m], test.link_features()[0][m : m + 1])[0] for m in range(4))
     np.testing.assert_allclose(ll, want, rtol=1e-6, atol=1e-6)
+    assert model.toa_likelihood is None
+    assert not np.allclose(model.log_likelihood(xy, toa), ll)
 
 
 def test_map_prior_fusion_is_bayes_in_odds():
     class Prior:
-        def expected_bias_all(self, xy):
+        def los_and_bias(self, xy):
             n = len(xy)
             return np.zeros((n, 2)), np.tile([0.9, 0.2], (n, 1))
 
     xy = np.zeros((3, 2))
     # an uninformative classifier (its output equals the training rate) leaves the map prior unchanged
-    flat = EpochLikelihood(np.array([0.3, 0.3]), np.full(2, 1e-9), 0.0, Prior(), prior_los_rate=0.3)
-    np.testing.assert_allclose(flat.expected_bias_all(xy)[1], np.tile([0.9, 0.2], (3, 1)), rtol=1e-9)
+    flat = EpochLikelihood(np.array([0.3, 0.3]), np.full(2, 1e-9), 0.0, 1e-9, Prior(), prior_los_rate=0.3)
+    np.testing.assert_allclose(flat.los_and_bias(xy)[1], np.tile([0.9, 0.2], (3, 1)), rtol=1e-9)
     # odds multiply: 0.9/0.1 × (0.8/0.2) / 1 = 36 → p = 36/37
-    sure = EpochLikelihood(np.array([0.8, 0.8]), np.full(2, 1e-9), 0.0, Prior(), prior_los_rate=0.5)
-    p = sure.expected_bias_all(xy)[1]
+    sure = EpochLikelihood(np.array([0.8, 0.8]), np.full(2, 1e-9), 0.0, 1e-9, Prior(), prior_los_rate=0.5)
+    p = sure.los_and_bias(xy)[1]
     np.testing.assert_allclose(p[0], [36 / 37, (0.25 * 4) / (1 + 0.25 * 4)], rtol=1e-9)

@@ -14,7 +14,7 @@ from raytrack.io import load_building
 from raytrack.simulation.biasmap import traced_bias_map
 from raytrack.simulation.measurements import RadioConfig, simulate_measurements
 from raytrack.tracing import Tracer, TraceConfig
-from raytrack.tracking.measurement import mixture_logpdf
+from raytrack.tracking.noise import mixture_logpdf
 
 SIGMA_S = 1e-9
 
@@ -71,13 +71,13 @@ def test_lookup_interpolates_the_table_and_falls_back_outside(office):
     grid = _grid(bm)
     k = 40
     r = np.array([[grid[k]], [0.5 * (grid[k] + grid[k + 1])]])
-    got = bm.toa_logpdf(np.vstack([xy, xy]), r, np.array([m]))[:, 0]
+    got = bm.log_pdf(np.vstack([xy, xy]), r, np.array([m]))[:, 0]
     row = bm.log_density[m, cell].astype(np.float64)
     np.testing.assert_allclose(got, [row[k], 0.5 * (row[k] + row[k + 1])], rtol=0, atol=1e-6)
     # Off the raster: the map-free mixture alone.
     far = np.array([[-50.0, -50.0]])
     f = bm.fallback
-    np.testing.assert_allclose(bm.toa_logpdf(far, np.array([[2e-9]]), np.array([m]))[0, 0],
+    np.testing.assert_allclose(bm.log_pdf(far, np.array([[2e-9]]), np.array([m]))[0, 0],
                                mixture_logpdf(np.array(2e-9), f.sigma_s, f.p_los, f.nlos_bias_mean_s, f.nlos_shape))
 
 
@@ -127,7 +127,7 @@ def test_map_density_beats_the_mixture_on_nlos_links(mall):
     for m in range(bm.num_anchors):
         r = residual[:, m]
         ok = np.isfinite(r)
-        ll_map = bm.toa_logpdf(xy[ok], r[ok, None], np.array([m]))[:, 0]
+        ll_map = bm.log_pdf(xy[ok], r[ok, None], np.array([m]))[:, 0]
         ll_free = mixture_logpdf(r[ok], f.sigma_s, f.p_los, f.nlos_bias_mean_s, f.nlos_shape)
         for los in (True, False):
             gain[los].append((ll_map - ll_free)[link_los[ok, m] == los])

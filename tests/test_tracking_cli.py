@@ -127,7 +127,7 @@ def test_bad_numbers_and_columns(files, capsys, tmp_path):
     _write_meas(meas, rows)
     _expect_error(capsys, _run(anchors, meas, tmp_path / "nowhere" / "est.csv"), "does not exist")
     (tmp_path / "adir").mkdir()
-    _expect_error(capsys, _run(anchors, meas, tmp_path / "adir", "--filter", "ekf"), "cannot write")
+    _expect_error(capsys, _run(anchors, meas, tmp_path / "adir", "--filter", "ekf"), "is a folder")
     assert [p.name for p in tmp_path.iterdir() if p.name.endswith(".tmp")] == []
     _expect_error(capsys, _run(anchors, meas, out, "--toa-sigma-s", "-1"), "--toa-sigma-s")
     (tmp_path / "a2.csv").write_text("anchor_id,x_m,y_m\nA,0,0\nA,1,1\n")

@@ -19,8 +19,8 @@ def test_floor_plan_los_exact_and_raster():
     pts = np.array([[8.0, 4.0], [3.0, 4.0], [8.0, 8.5], [8.0, 3.0]])
     exact = FloorPlanLos(walls, anchors, use_shadows=False)
     np.testing.assert_array_equal(exact.line_of_sight(pts, 0), [False, True, True, False])
-    bias, p = exact(pts, 0)
-    np.testing.assert_allclose(p, [exact.p_los_blocked, exact.p_los_clear, exact.p_los_clear, exact.p_los_blocked])
+    bias, p = exact.los_and_bias(pts)
+    np.testing.assert_allclose(p[:, 0], [exact.p_los_blocked, exact.p_los_clear, exact.p_los_clear, exact.p_los_blocked])
     np.testing.assert_allclose(bias, exact.nlos_bias_mean_s)
     raster = FloorPlanLos(walls, anchors, raster_m=0.05)  # bounds from walls.bounds_xy
     rng = np.random.default_rng(3)
@@ -38,7 +38,7 @@ def test_map_aware_likelihood_prefers_consistent_hypothesis():
     walls = SegmentWalls([[[5.0, 2.0], [5.0, 6.0]]], [[-1.0, -1.0], [11.0, 9.0]])
     anchors = np.array([[0.0, 4.0, 1.0]])
     hook = FloorPlanLos(walls, anchors, nlos_bias_mean_s=3e-9, p_los_clear=0.99, p_los_blocked=0.01)
-    aware = MeasurementModel(anchors, 1.0, ToaModel(sigma_s=1e-9, p_los=0.5), los_hook=hook)
+    aware = MeasurementModel(anchors, 1.0, ToaModel(sigma_s=1e-9, p_los=0.5), los_prior=hook)
     blind = MeasurementModel(anchors, 1.0, ToaModel(sigma_s=1e-9, p_los=0.5))
     behind, front = np.array([[8.0, 4.0]]), np.array([[8.0, 8.5]])
     toa = aware.toa_s(behind)[0] + 2.0 / C  # 2 m of excess delay
@@ -95,9 +95,11 @@ def test_batch_hook_matches_per_anchor_calls(rng):
         for m in range(3):
             np.testing.assert_array_equal(all_clear[:, m], hook.line_of_sight(pts, m))
 
-        def per_anchor(xy, m, hook=hook):  # the same hook without its batch form
-            return hook(xy, m)
+        class PerAnchor:  # the same prior assembled one anchor at a time from line_of_sight
+            def los_and_bias(self, xy, hook=hook):
+                clear = np.stack([hook.line_of_sight(xy, m) for m in range(3)], axis=1)
+                return hook.nlos_bias_mean_s, np.where(clear, hook.p_los_clear, hook.p_los_blocked)
 
-        a = MeasurementModel(anchors, 1.0, ToaModel(), los_hook=hook).log_likelihood(pts, toa)
-        b = MeasurementModel(anchors, 1.0, ToaModel(), los_hook=per_anchor).log_likelihood(pts, toa)
+        a = MeasurementModel(anchors, 1.0, ToaModel(), los_prior=hook).log_likelihood(pts, toa)
+        b = MeasurementModel(anchors, 1.0, ToaModel(), los_prior=PerAnchor()).log_likelihood(pts, toa)
         np.testing.assert_allclose(a, b, rtol=1e-12)

@@ -10,15 +10,14 @@ from scipy.stats import norm
 
 from raytrack.constants import SPEED_OF_LIGHT_M_S as C
 from raytrack.errors import InputError
-from raytrack.tracking.measurement import (
-    MeasurementModel,
+from raytrack.tracking.measurement import MeasurementModel, position_fix
+from raytrack.tracking.noise import (
     RssModel,
     ToaModel,
     exp_gaussian_logpdf,
     gaussian_logpdf,
     log_ndtr_fast,
     mixture_logpdf,
-    position_fix,
 )
 
 ANCHORS = np.array([[0.0, 0.0, 2.5], [10.0, 0.0, 2.5], [10.0, 8.0, 2.5], [0.0, 8.0, 2.5]])
@@ -114,18 +113,19 @@ def test_models_validate_parameters():
 
 
 class _OffsetDensity:
-    """A hook whose TOA density is N(r; 2 ns · anchor, σ²) — and whose LOS interface must go unused for TOA."""
+    """A ToaLikelihood N(r; 2 ns · anchor, σ²) — and a LosPrior that must go unused for TOA."""
 
-    def toa_logpdf(self, xy, residual_s, anchors):
+    def log_pdf(self, xy, residual_s, anchors):
         assert residual_s.shape == (len(xy), len(anchors))
         return gaussian_logpdf(residual_s - 2e-9 * np.asarray(anchors)[None, :], 0.7e-9)
 
-    def expected_bias_all(self, xy):
+    def los_and_bias(self, xy):
         raise AssertionError("the TOA density replaces the LOS/NLOS mixture")
 
 
-def test_toa_density_hook_replaces_the_mixture_and_skips_missing():
-    model = MeasurementModel(ANCHORS, 1.0, ToaModel(sigma_s=1e-9), los_hook=_OffsetDensity())
+def test_toa_density_replaces_the_mixture_and_skips_missing():
+    density = _OffsetDensity()
+    model = MeasurementModel(ANCHORS, 1.0, ToaModel(sigma_s=1e-9), toa_likelihood=density, los_prior=density)
     xy = np.array([[4.0, 4.0], [6.0, 2.0], [1.0, 7.0]])
     toa = model.toa_s(np.array([[5.0, 3.0]]))[0] + 2e-9 * np.arange(4)
     toa[1] = np.nan

@@ -11,7 +11,8 @@ import pytest
 from raytrack.constants import SPEED_OF_LIGHT_M_S as C
 from raytrack.tracking.constraints import ConstraintSet, Penalty
 from raytrack.tracking.kalman import kf_predict, kf_update
-from raytrack.tracking.measurement import MeasurementModel, ToaModel, gaussian_logpdf
+from raytrack.tracking.measurement import MeasurementModel
+from raytrack.tracking.noise import ToaModel, gaussian_logpdf
 from raytrack.tracking.motion import MotionLimits, cv_process_noise, cv_transition
 from raytrack.tracking.particle import ParticleFilter, ParticleFilterConfig, measurement_log_weights, move_particles
 from raytrack.tracking.proposal import sample_free_space
@@ -25,14 +26,20 @@ OFF = ConstraintSet(*(Penalty("off"),) * 1, delay_ordering=Penalty("off"), path_
 
 
 @dataclass(frozen=True, slots=True)
-class PositionModel(MeasurementModel):
-    """Linear-Gaussian test model: the two 'TOA' slots carry a direct position measurement z = [x, y]."""
+class PositionLikelihood:
+    """Linear-Gaussian test likelihood, given per epoch: a direct position measurement z = [x, y].
 
+    The two 'TOA' slots only mark the epoch as measured; column 0 carries the whole density.
+    """
+
+    z: np.ndarray
     sigma_pos_m: float = 0.5
 
-    def log_likelihood(self, xy, toa_s, rss_dbm=None, ranges=None):
-        z = np.asarray(toa_s)[:2]
-        return gaussian_logpdf(xy[:, 0] - z[0], self.sigma_pos_m) + gaussian_logpdf(xy[:, 1] - z[1], self.sigma_pos_m)
+    def log_pdf(self, xy, residual_s, anchors):
+        out = np.zeros(residual_s.shape)
+        out[:, 0] = gaussian_logpdf(xy[:, 0] - self.z[0], self.sigma_pos_m) + gaussian_logpdf(
+            xy[:, 1] - self.z[1], self.sigma_pos_m)
+        return out
 
 
 def test_pf_mean_converges_to_kf_on_linear_gaussian_model(rng):
@@ -44,7 +51,7 @@ def test_pf_mean_converges_to_kf_on_linear_gaussian_model(rng):
     mean and every single filter within 3 SE; variances within 5 %.
     """
     n, reps, steps, dt, q, sp = 20_000, 8, 15, 0.2, 0.8, 0.5
-    model = PositionModel(np.zeros((2, 3)), 0.0, sigma_pos_m=sp)
+    model = MeasurementModel(np.zeros((2, 3)), 0.0)
     config = ParticleFilterConfig(num_particles=n, accel_psd_m2_s3=q, limits=None, constraints=OFF,
                                   roughening=0.0, estimator="mean")
     x0, P0 = np.array([1.0, -1.0, 0.5, 0.2]), np.diag([1.0, 1.0, 0.25, 0.25])
@@ -64,7 +71,7 @@ def test_pf_mean_converges_to_kf_on_linear_gaussian_model(rng):
         pf = ParticleFilter(model, config, np.random.default_rng([r, 1]))
         pf.initialise(np.random.default_rng([r, 2]).multivariate_normal(x0, P0, size=n), time_s=0.0)
         for k, z in enumerate(zs):
-            res = pf.step((k + 1) * dt, z)
+            res = pf.step((k + 1) * dt, z, likelihood=PositionLikelihood(z, sp))
             means[r, k], vars_[r, k] = res.state, np.diag(res.covariance)
     kx = np.array([a for a, _ in kf])
     kv = np.array([np.diag(b) for _, b in kf])

@@ -5,6 +5,7 @@ from __future__ import annotations
 import argparse
 import logging
 import math
+import os
 import sys
 import warnings
 from pathlib import Path
@@ -12,6 +13,8 @@ from pathlib import Path
 import numpy as np
 
 from raytrack.errors import InputError, MapError
+from raytrack.tracking.models import LIKELIHOODS
+from raytrack.tracking.motion import PRESETS
 
 DESCRIPTION = """\
 Estimate the track of one target from per-epoch TOA (and optionally RSS) measurements
@@ -30,12 +33,20 @@ Output
                 one row per epoch, written atomically.
 
 Filters (--filter)
-  pf    particle filter (default): LOS/NLOS-robust likelihood, hard speed-of-light and
-        motion bounds; with --map it rejects moves through walls and knows, per
-        hypothesis, which anchors are in line of sight.
+  pf    particle filter (default): robust TOA likelihood (an outlier component whose
+        weight adapts to the log), hard speed-of-light and motion bounds; with --map it
+        rejects moves through walls and weighs each hypothesis with the map (--likelihood).
   ekf   extended Kalman filter on the ranges c*toa (and RSS), with a 5-sigma gate.
   ukf   unscented Kalman filter on the same measurements.
   kf    linear Kalman filter on per-epoch least-squares position fixes (>= 3 anchors).
+
+Likelihoods of the pf with --map (--likelihood)
+  traced     (default) the map's traced first-arrival density: per hypothesis, the bias the
+             receiver (the radio options below) would report there, and how likely it
+             reports anything at all, so a missing TOA is evidence. Traced once per mesh,
+             anchors and radio, then cached (--cache-dir).
+  floorplan  LOS/NLOS mixture with the floor plan's line of sight per hypothesis.
+  mixture    the map-free LOS/NLOS mixture (walls still constrain the motion).
 
 RSS is used only when --rss-ref-dbm (received power at 1 m) is given.
 
@@ -46,9 +57,9 @@ the row, and treated as missing.
 Examples
   raytrack track --anchors anchors.csv --measurements meas.csv --out est.csv
   raytrack track --map office --measurements meas.csv --out est.csv --filter ekf
+  raytrack track --map office --anchors ANCHORS.csv --measurements MEAS.csv --out est.csv \
+      --radio-from my-dataset/
 """
-
-_PRESETS = {"pedestrian": (2.0, 3.0, 0.5), "vehicle": (40.0, 10.0, 4.0)}
 
 
 def register(subparsers: argparse._SubParsersAction) -> None:
@@ -81,17 +92,19 @@ def register(subparsers: argparse._SubParsersAction) -> None:
              "(default: 0.05 m; 0 = exact for every particle, slower)",
     )
     m = p.add_argument_group("motion")
-    m.add_argument("--preset", choices=tuple(_PRESETS), default="pedestrian",
-                   help="defaults for the three options below: pedestrian 2 m/s, 3 m/s², q 0.5; "
-                        "vehicle 40 m/s, 10 m/s², q 4 (default: pedestrian)")
+    m.add_argument("--preset", choices=tuple(PRESETS), default="pedestrian",
+                   help="defaults for the three options below: "
+                        + "; ".join(f"{k} {v.limits.v_max_m_s:g} m/s, {v.limits.a_max_m_s2:g} m/s², "
+                                    f"q {v.accel_psd_m2_s3:g}" for k, v in PRESETS.items())
+                        + " (default: pedestrian)")
     m.add_argument("--v-max-m-s", type=float, metavar="V", help="largest speed, m/s")
     m.add_argument("--a-max-m-s2", type=float, metavar="A", help="largest acceleration, m/s²")
     m.add_argument("--accel-psd", type=float, metavar="Q", help="CV process-noise density, m²/s³")
     m.add_argument("--height-m", type=float, metavar="H",
                    help="height of the target's antenna (default: the map's tracking height, else 1.0)")
     s = p.add_argument_group("measurement noise")
-    s.add_argument("--toa-sigma-s", type=float, default=1e-9, metavar="S",
-                   help="LOS TOA standard deviation in seconds (default: 1e-9, about 0.3 m)")
+    s.add_argument("--toa-sigma-s", type=float, default=0.5e-9, metavar="S",
+                   help="LOS TOA standard deviation in seconds (default: 5e-10, about 0.15 m)")
     s.add_argument("--p-los", type=float, default=0.9, metavar="P",
                    help="prior probability that a link is LOS without a map (default: 0.9; 1 = pure Gaussian)")
     s.add_argument("--nlos-bias-s", type=float, default=3e-9, metavar="S",
@@ -99,6 +112,33 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--rss-ref-dbm", type=float, metavar="P0", help="received power at 1 m; enables RSS")
     s.add_argument("--path-loss-exponent", type=float, default=2.0, metavar="N", help="log-distance exponent (default: 2)")
     s.add_argument("--rss-sigma-db", type=float, default=4.0, metavar="S", help="RSS standard deviation (default: 4 dB)")
+    s.add_argument("--no-robust", action="store_true",
+                   help="pf: no adaptive outlier component and no missed-detection evidence")
+    lk = p.add_argument_group("map likelihood (pf with --map)")
+    lk.add_argument("--likelihood", choices=LIKELIHOODS, default="traced",
+                    help="traced first-arrival density, floor-plan line of sight, or map-free mixture (default: traced)")
+    lk.add_argument("--map-cell-m", type=float, default=0.5, metavar="M",
+                    help="raster of the traced map (default: 0.5 m)")
+    lk.add_argument("--map-samples", type=int, default=8, metavar="N",
+                    help="traced points per raster cell and anchor (default: 8)")
+    lk.add_argument("--cache-dir", type=Path, metavar="DIR",
+                    help="where traced maps are cached (default: $RAYTRACK_CACHE_DIR, else ~/.cache/raytrack)")
+    lk.add_argument("--no-cache", action="store_true", help="trace the map afresh and do not cache it")
+    r = p.add_argument_group("receiver (the traced map's radio; defaults: UWB channel 5, "
+                             "a DW1000-class receiver)")
+    r.add_argument("--radio-from", metavar="DATASET_DIR", type=Path,
+                   help="take the radio below from a raytrack dataset's dataset.json (the receiver that made it)")
+    r.add_argument("--frequency-hz", type=float, metavar="F", help="carrier (default: the map's)")
+    r.add_argument("--bandwidth-hz", type=float, metavar="B", help="signal bandwidth (default: 5e8)")
+    r.add_argument("--max-order", type=int, metavar="K", help="reflections traced (default: 2)")
+    r.add_argument("--detector", choices=("threshold", "leading_edge"), help="first-path detector (default: threshold)")
+    r.add_argument("--threshold-db", type=float, metavar="DB",
+                   help="first-path threshold below the strongest CIR sample (default: 12)")
+    r.add_argument("--tx-power-dbm", type=float, metavar="P", help="transmit EIRP over the band (default: -14.3)")
+    r.add_argument("--noise-figure-db", type=float, metavar="NF", help="receiver noise figure (default: 6)")
+    r.add_argument("--processing-gain-db", type=float, metavar="G", help="preamble integration gain (default: 30)")
+    r.add_argument("--snr-db", type=float, metavar="SNR",
+                   help="an AGC receiver: noise this far below each link's strongest path, instead of the link budget")
     p.set_defaults(func=run)
 
 
@@ -118,23 +158,89 @@ def _load_map(name: str, height_m: float | None):  # noqa: ANN202 - Building/Flo
     return building, floor_plan(building, h), h
 
 
+def _radio(args: argparse.Namespace):  # noqa: ANN202 - RadioConfig comes from simulation
+    """The receiver of the traced map: ``--radio-from``'s, then each radio flag given."""
+    import json
+    from dataclasses import fields, replace
+
+    from raytrack.simulation.measurements import RadioConfig
+
+    radio = RadioConfig()
+    if args.radio_from is not None:
+        path = args.radio_from / "dataset.json" if args.radio_from.is_dir() else args.radio_from
+        try:
+            manifest = json.loads(path.read_text(encoding="utf-8"))
+            stored = manifest["config"]["radio"]
+        except FileNotFoundError:
+            raise InputError(f"--radio-from: {path} not found (give a dataset folder or its dataset.json)") from None
+        except (OSError, UnicodeDecodeError, json.JSONDecodeError, KeyError, TypeError) as exc:
+            raise InputError(f"--radio-from: {path} is not a raytrack dataset manifest ({type(exc).__name__}: {exc})") from None
+        known = {f.name for f in fields(RadioConfig)}
+        if not isinstance(stored, dict) or set(stored) - known:
+            raise InputError(f"--radio-from: {path}: unknown radio keys {sorted(set(stored) - known)}")
+        radio = RadioConfig(**stored)
+    flags = {"frequency_hz": args.frequency_hz, "bandwidth_hz": args.bandwidth_hz, "max_order": args.max_order,
+             "detection": args.detector, "threshold_db": args.threshold_db, "tx_power_dbm": args.tx_power_dbm,
+             "noise_figure_db": args.noise_figure_db, "processing_gain_db": args.processing_gain_db}
+    given = {k: v for k, v in flags.items() if v is not None}
+    for name in ("frequency_hz", "bandwidth_hz"):
+        if name in given and not (math.isfinite(given[name]) and given[name] > 0):
+            raise InputError(f"--{name.replace('_', '-')} must be a finite number > 0, got {given[name]}")
+    if "max_order" in given and not 0 <= given["max_order"] <= 6:
+        raise InputError(f"--max-order must be in 0..6, got {given['max_order']}")
+    for name in ("threshold_db", "tx_power_dbm", "noise_figure_db", "processing_gain_db"):
+        if name in given and not math.isfinite(given[name]):
+            raise InputError(f"--{name.replace('_', '-')} must be finite, got {given[name]}")
+    return replace(radio, **given)
+
+
+def _check_paths(args: argparse.Namespace) -> None:
+    """Before any work: the output is none of the inputs and its folder exists."""
+    out = args.out
+    inputs = {"--measurements": args.measurements, "--anchors": args.anchors, "--rrd": args.rrd}
+    if args.map and Path(args.map).expanduser().is_file():
+        inputs["--map"] = Path(args.map).expanduser()
+    for flag, path in inputs.items():
+        if path is None:
+            continue
+        same = Path(path).resolve() == out.resolve()
+        try:
+            same = same or (out.exists() and Path(path).exists() and os.path.samefile(path, out))
+        except OSError:
+            pass
+        if same:
+            raise InputError(f"--out {out} is the same file as {flag} {path}: choose another output")
+    folder = out.resolve().parent
+    if not folder.is_dir():
+        raise InputError(f"--out {out}: folder {folder} does not exist")
+    if out.is_dir():
+        raise InputError(f"--out {out} is a folder; give a file name")
+
+
 def run(args: argparse.Namespace) -> int:
-    v0, a0, q0 = _PRESETS[args.preset]
-    v_max = v0 if args.v_max_m_s is None else args.v_max_m_s
-    a_max = a0 if args.a_max_m_s2 is None else args.a_max_m_s2
-    q = q0 if args.accel_psd is None else args.accel_psd
+    preset = PRESETS[args.preset]
+    v_max = preset.limits.v_max_m_s if args.v_max_m_s is None else args.v_max_m_s
+    a_max = preset.limits.a_max_m_s2 if args.a_max_m_s2 is None else args.a_max_m_s2
+    q = preset.accel_psd_m2_s3 if args.accel_psd is None else args.accel_psd
     for name, value in (("--v-max-m-s", v_max), ("--a-max-m-s2", a_max), ("--accel-psd", q),
                         ("--toa-sigma-s", args.toa_sigma_s), ("--nlos-bias-s", args.nlos_bias_s),
-                        ("--rss-sigma-db", args.rss_sigma_db), ("--path-loss-exponent", args.path_loss_exponent)):
+                        ("--rss-sigma-db", args.rss_sigma_db), ("--path-loss-exponent", args.path_loss_exponent),
+                        ("--map-cell-m", args.map_cell_m)):
         _positive(name, value)
     if not (math.isfinite(args.los_raster_m) and args.los_raster_m >= 0):
         raise InputError(f"--los-raster-m must be >= 0, got {args.los_raster_m}")
     if args.particles < 1:
         raise InputError(f"--particles must be >= 1, got {args.particles}")
+    if args.map_samples < 1:
+        raise InputError(f"--map-samples must be >= 1, got {args.map_samples}")
     if not 0.0 <= args.p_los <= 1.0:
         raise InputError(f"--p-los must be in [0, 1], got {args.p_los}")
     if args.height_m is not None and not math.isfinite(args.height_m):
         raise InputError(f"--height-m must be finite, got {args.height_m}")
+    if args.snr_db is not None and not math.isfinite(args.snr_db):
+        raise InputError(f"--snr-db must be finite, got {args.snr_db}")
+    _check_paths(args)
+    radio = _radio(args)
 
     caught: list[warnings.WarningMessage] = []
     quiet = logging.NullHandler()  # the recovery warnings below are the user-facing copy
@@ -143,7 +249,7 @@ def run(args: argparse.Namespace) -> int:
     try:
         with warnings.catch_warnings(record=True) as caught:
             warnings.simplefilter("always")
-            result, out, ids, anchors, building, wall_map, height = _track(args, v_max, a_max, q)
+            result, out, ids, anchors, building, wall_map, height, how = _track(args, v_max, a_max, q, radio)
     finally:
         log.removeHandler(quiet)
         _print_warnings(caught)
@@ -152,7 +258,7 @@ def run(args: argparse.Namespace) -> int:
         print(f"recording: {args.rrd}")
     n_rec = int(result.recovered.sum())
     extra = f", {n_rec} recoveries from weight collapse (see warnings)" if n_rec else ""
-    print(f"wrote {len(result)} epochs to {out} (filter {args.filter}, {len(ids)} anchors{extra})")
+    print(f"wrote {len(result)} epochs to {out} (filter {args.filter}{how}, {len(ids)} anchors{extra})")
     return 0
 
 
@@ -163,15 +269,36 @@ def _print_warnings(caught: list[warnings.WarningMessage], limit: int = 20) -> N
         print(f"raytrack track: warning: ... and {len(caught) - limit} more warnings", file=sys.stderr)
 
 
-def _track(args: argparse.Namespace, v_max: float, a_max: float, q: float):  # noqa: ANN202
-    from raytrack.tracking.constraints import ConstraintSet
+def _traced_map(args: argparse.Namespace, building, wall_map, anchors: np.ndarray, height: float, radio):  # noqa: ANN202
+    """The traced map of ``--map`` for these anchors and this receiver, from the cache when it has it."""
+    import time
+
+    from raytrack.catalog import resolve_map
+    from raytrack.simulation.mapcache import TracedMapSpec, load_or_build
+
+    spec = TracedMapSpec(radio=radio, cell_m=args.map_cell_m, samples_per_cell=args.map_samples,
+                         kernel_sigma_s=args.toa_sigma_s, snr_db=args.snr_db)
+    t0 = time.perf_counter()
+
+    def progress(done: int, total: int) -> None:
+        elapsed = time.perf_counter() - t0
+        eta = elapsed / done * (total - done)
+        print(f"raytrack track: tracing the map: anchor {done}/{total}, {elapsed:.1f} s, ETA {eta:.1f} s",
+              file=sys.stderr, flush=True)
+
+    tm, status = load_or_build(building, wall_map, resolve_map(args.map), anchors, spec, height_m=height,
+                               cache_dir=args.cache_dir, use_cache=not args.no_cache, progress=progress)
+    print(f"raytrack track: traced map {status} ({time.perf_counter() - t0:.1f} s)", file=sys.stderr, flush=True)
+    return tm
+
+
+def _track(args: argparse.Namespace, v_max: float, a_max: float, q: float, radio):  # noqa: ANN202
+    from raytrack.simulation.scenario import receiver_constraints
     from raytrack.tracking.csvio import read_anchors, read_measurements, write_estimates
-    from raytrack.tracking.kalman import ExtendedKalmanFilter, KalmanConfig, KalmanFilter, UnscentedKalmanFilter
-    from raytrack.tracking.los import FloorPlanLos
-    from raytrack.tracking.measurement import MeasurementModel, RssModel, ToaModel
+    from raytrack.tracking.models import make_measurement_model
     from raytrack.tracking.motion import MotionLimits
-    from raytrack.tracking.particle import ParticleFilter, ParticleFilterConfig
-    from raytrack.tracking.runner import run_filter
+    from raytrack.tracking.noise import RssModel, ToaModel
+    from raytrack.tracking.runner import make_tracker, run_filter
 
     building = wall_map = None
     height = 1.0 if args.height_m is None else args.height_m
@@ -201,24 +328,19 @@ def _track(args: argparse.Namespace, v_max: float, a_max: float, q: float):  # n
     rss_model = None
     if args.rss_ref_dbm is not None:
         rss_model = RssModel(ref_dbm=args.rss_ref_dbm, exponent=args.path_loss_exponent, sigma_db=args.rss_sigma_db)
-    limits = MotionLimits(v_max, a_max)
-    hook = None
-    if wall_map is not None and args.filter == "pf":
-        raster = args.los_raster_m if args.los_raster_m > 0 else None
-        hook = FloorPlanLos(wall_map, anchors, nlos_bias_mean_s=args.nlos_bias_s, raster_m=raster)
-    model = MeasurementModel(anchors, height, toa_model, rss_model, hook)
-    if args.filter == "pf":
-        config = ParticleFilterConfig(
-            num_particles=args.particles, accel_psd_m2_s3=q, limits=limits,
-            constraints=ConstraintSet(), wall_policy=args.wall_policy,
-        )
-        tracker = ParticleFilter(model, config, np.random.default_rng(args.seed), wall_map=wall_map)
-    else:
-        cls = {"kf": KalmanFilter, "ekf": ExtendedKalmanFilter, "ukf": UnscentedKalmanFilter}[args.filter]
-        tracker = cls(model, KalmanConfig(accel_psd_m2_s3=q, limits=limits))
+    kind = args.likelihood if (wall_map is not None and args.filter == "pf") else "mixture"
+    traced = _traced_map(args, building, wall_map, anchors, height, radio) if kind == "traced" else None
+    robust = args.filter == "pf" and not args.no_robust
+    model = make_measurement_model(anchors, height, toa_model, likelihood=kind, traced_map=traced, wall_map=wall_map,
+                                   rss=rss_model, robust=robust, missed=robust,
+                                   los_raster_m=args.los_raster_m if args.los_raster_m > 0 else None)
+    tracker = make_tracker(args.filter, model, wall_map=wall_map, limits=MotionLimits(v_max, a_max),
+                           accel_psd_m2_s3=q, num_particles=args.particles, rng=np.random.default_rng(args.seed),
+                           constraints=receiver_constraints(radio, args.toa_sigma_s), wall_policy=args.wall_policy)
     result = run_filter(tracker, meas.times_s, meas.toa_s, meas.rss_dbm if rss_model is not None else None)
     out = write_estimates(args.out, result)
-    return result, out, ids, anchors, building, wall_map, height
+    how = f", likelihood {kind}" + (", robust" if robust else "") if args.filter == "pf" else ""
+    return result, out, ids, anchors, building, wall_map, height, how
 
 
 def _record(path, name: str, result, ids, anchors, building, wall_map, height: float) -> None:

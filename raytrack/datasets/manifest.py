@@ -9,13 +9,11 @@ the same command writes the same bytes.
 
 from __future__ import annotations
 
-import hashlib
 import json
-import os
-import re
 from pathlib import Path
 
 from raytrack.atomic import write_text
+from raytrack.catalog import map_digest, map_files  # noqa: F401 - map_files re-exported
 from raytrack.datasets.config import DatasetConfig
 from raytrack.datasets.schema import SCHEMA_VERSION, tables_for
 from raytrack.errors import InputError, MapError
@@ -23,12 +21,6 @@ from raytrack.geometry.building import Building
 
 FORMAT = "raytrack-dataset"
 MANIFEST = "dataset.json"
-
-# Files a mesh pulls in: Mitsuba <string name="filename" value=...>, OBJ mtllib, glTF buffer/image uris.
-_XML_FILE = re.compile(r'name\s*=\s*"filename"\s+value\s*=\s*"([^"]+)"')
-_OBJ_MTL = re.compile(r"^\s*mtllib\s+(.+?)\s*$", re.MULTILINE)
-_GLTF_URI = re.compile(r'"uri"\s*:\s*"([^"]+)"')
-
 
 def normalise_map(spec: str) -> str:
     """A bundled map's name (lower case) as is, any other map as an absolute path.
@@ -48,29 +40,6 @@ def normalise_map(spec: str) -> str:
     if not Path(spec).expanduser().is_file() and key in list_maps():
         return key
     return str(path.resolve())
-
-
-def map_files(mesh: Path) -> list[Path]:
-    """The mesh, its sidecar and the files it references (those that exist), sorted."""
-    mesh = Path(mesh)
-    found = {mesh, mesh.with_suffix(".toml")}
-    suffix = mesh.suffix.lower()
-    if suffix in (".xml", ".obj", ".gltf"):
-        text = mesh.read_text(encoding="utf-8", errors="replace")
-        pattern = {".xml": _XML_FILE, ".obj": _OBJ_MTL, ".gltf": _GLTF_URI}[suffix]
-        found |= {mesh.parent / ref for ref in pattern.findall(text) if not ref.startswith("data:")}
-    return sorted(p for p in found if p.is_file())
-
-
-def map_digest(mesh: Path) -> tuple[str, dict[str, str]]:
-    """SHA-256 of each of :func:`map_files` (names relative to the mesh's folder) and of all of them."""
-    mesh = Path(mesh)
-    per_file = {}
-    for path in map_files(mesh):
-        rel = os.path.relpath(path, mesh.parent).replace(os.sep, "/")
-        per_file[rel] = hashlib.sha256(path.read_bytes()).hexdigest()
-    whole = hashlib.sha256("".join(f"{k}:{v}\n" for k, v in sorted(per_file.items())).encode()).hexdigest()
-    return whole, per_file
 
 
 def map_entry(spec: str, building: Building) -> dict:

@@ -14,13 +14,13 @@ measured this epoch, the range bias ``b = τ̂ − d(x)/c`` has the density
   (``m(f) = E[b − μ₀ | f, NLOS]``, the exponential's maximum-likelihood mean; gradient-
   boosted trees, floored at ``min_excess_s``).
 
-Eq. (1) is exactly the LOS/NLOS mixture that
-:class:`~raytrack.tracking.measurement.MeasurementModel` evaluates (``mixture_logpdf``,
-exponential shape): :meth:`LearnedLikelihood.epoch_hook` returns a LOS hook whose
-``p_los`` is ``π(f)``, whose NLOS mean is ``m(f)`` and whose ``expected_offset_all`` is
-``μ₀``, and :func:`run_with_likelihood` swaps the hook into the tracker's model every
-epoch (the features change per epoch; the hooks are immutable). With a map prior (the
-traced LOS map), ``π`` is fused with the map's per-hypothesis ``P(LOS | x)`` in odds
+Eq. (1) is the LOS/NLOS mixture of :mod:`raytrack.tracking.noise` (``mixture_logpdf``,
+exponential shape): :meth:`LearnedLikelihood.epoch_likelihood` returns one epoch's
+:class:`EpochLikelihood`, a :class:`~raytrack.tracking.likelihood.ToaLikelihood` (and
+``LosPrior``) whose ``p_los`` is ``π(f)``, whose NLOS mean is ``m(f)`` and whose offset is
+``μ₀``; :func:`run_with_likelihood` hands each epoch's to the particle filter's ``step``
+(the features change per epoch; the tracker's model is never touched). With a map prior
+(the traced LOS map), ``π`` is fused with the map's per-hypothesis ``P(LOS | x)`` in odds
 (Bayes with the classifier's training prior ``π̄`` divided out):
 
     logit P(LOS | x, f) = logit π(f) + logit P_map(LOS | x) − logit π̄              (2)
@@ -28,14 +28,15 @@ traced LOS map), ``π`` is fused with the map's per-hypothesis ``P(LOS | x)`` in
 
 from __future__ import annotations
 
-from dataclasses import dataclass, replace
+from dataclasses import dataclass
 
 import numpy as np
 
 from raytrack.errors import InputError
 from raytrack.learning.features import SampleSet
-from raytrack.tracking.measurement import LosHook, exp_gaussian_logpdf, gaussian_logpdf, mixture_logpdf
-from raytrack.tracking.runner import StepResult, TrackResult
+from raytrack.tracking.likelihood import LosPrior
+from raytrack.tracking.noise import exp_gaussian_logpdf, gaussian_logpdf, mixture_logpdf
+from raytrack.tracking.results import StepResult, TrackResult
 
 _MAD_TO_SIGMA = 1.4826  # σ of a Gaussian from its median absolute deviation
 _P_EPS = 1e-4
@@ -69,7 +70,7 @@ def link_table(samples: SampleSet | list[SampleSet]) -> tuple[np.ndarray, np.nda
 
 @dataclass(frozen=True, slots=True)
 class EpochLikelihood:
-    """The learned model evaluated on one epoch's features: a LOS hook for ``MeasurementModel``.
+    """The learned model evaluated on one epoch's features: a ``ToaLikelihood`` and ``LosPrior``.
 
     Attributes
     ----------
@@ -79,8 +80,10 @@ class EpochLikelihood:
         ``m(f_m)``: mean NLOS excess delay.
     offset_s : float
         ``μ₀``, subtracted from every TOA residual.
-    prior : LosHook or None
-        Map prior fused by eq. (2) (needs ``expected_bias_all``).
+    sigma_s : float
+        ``σ`` of eq. (1).
+    prior : LosPrior or None
+        Map prior fused by eq. (2).
     prior_los_rate : float
         ``π̄``, the training share of LOS links.
     """
@@ -88,7 +91,8 @@ class EpochLikelihood:
     p_los: np.ndarray
     excess_mean_s: np.ndarray
     offset_s: float
-    prior: LosHook | None = None
+    sigma_s: float
+    prior: LosPrior | None = None
     prior_los_rate: float = 0.5
 
     def _fused(self, xy: np.ndarray) -> np.ndarray:
@@ -96,22 +100,21 @@ class EpochLikelihood:
         p = np.broadcast_to(self.p_los, (n, len(self.p_los)))
         if self.prior is None:
             return p
-        _, p_map = self.prior.expected_bias_all(xy)  # type: ignore[attr-defined]
+        _, p_map = self.prior.los_and_bias(xy)
         z = _logit(p) + _logit(np.asarray(p_map, dtype=np.float64)) - _logit(self.prior_los_rate)  # eq. (2)
         return 1.0 / (1.0 + np.exp(-z))
 
-    def expected_bias_all(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``(mean_bias_s (n, M), p_los (n, M))`` for ``(n, 2)`` hypotheses."""
+    def los_and_bias(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(mean_bias_s (n, M), p_los (n, M))`` for ``(n, 2)`` hypotheses (the ``LosPrior``)."""
         p = self._fused(xy)
         return np.broadcast_to(self.excess_mean_s, p.shape), p
 
-    def expected_offset_all(self, xy: np.ndarray) -> np.ndarray:
-        """``(n, M)``: the LOS detector offset ``μ₀``."""
-        return np.full((len(np.atleast_2d(xy)), len(self.p_los)), self.offset_s)
-
-    def __call__(self, xy: np.ndarray, anchor: int) -> tuple[np.ndarray, np.ndarray]:
-        bias, p = self.expected_bias_all(xy)
-        return np.ascontiguousarray(bias[:, anchor]), np.ascontiguousarray(p[:, anchor])
+    def log_pdf(self, xy: np.ndarray, residual_s: np.ndarray, anchors: np.ndarray) -> np.ndarray:
+        """Eq. (1) of the residuals ``(n, K)`` of anchors ``anchors (K,)`` (the ``ToaLikelihood``)."""
+        idx = np.asarray(anchors, dtype=np.int64)
+        p = np.ascontiguousarray(self._fused(xy)[:, idx])
+        r = np.asarray(residual_s, dtype=np.float64) - self.offset_s
+        return mixture_logpdf(r, self.sigma_s, p, self.excess_mean_s[idx], "exponential")
 
 
 @dataclass(frozen=True, eq=False)
@@ -178,19 +181,19 @@ class LearnedLikelihood:
         los = np.broadcast_to(gaussian_logpdf(b, self.sigma_s), (len(m), b.shape[1]))
         return los, exp_gaussian_logpdf(np.broadcast_to(b, (len(m), b.shape[1])), self.sigma_s, m)
 
-    def epoch_hook(self, link_features: np.ndarray, prior: LosHook | None = None) -> EpochLikelihood:
-        """The LOS hook of one epoch from its ``(M, F)`` link features (NaN rows: not measured)."""
-        return self.epoch_hooks(np.asarray(link_features, dtype=np.float64)[None], prior)[0]
+    def epoch_likelihood(self, link_features: np.ndarray, prior: LosPrior | None = None) -> EpochLikelihood:
+        """One epoch's likelihood from its ``(M, F)`` link features (NaN rows: not measured)."""
+        return self.epoch_likelihoods(np.asarray(link_features, dtype=np.float64)[None], prior)[0]
 
-    def epoch_hooks(self, link_features: np.ndarray, prior: LosHook | None = None) -> list[EpochLikelihood]:
-        """One hook per epoch from ``(T, M, F)`` link features: the learners run once on all links."""
+    def epoch_likelihoods(self, link_features: np.ndarray, prior: LosPrior | None = None) -> list[EpochLikelihood]:
+        """One likelihood per epoch from ``(T, M, F)`` link features: the learners run once on all links."""
         f = np.asarray(link_features, dtype=np.float64)
         if f.ndim != 3:
             raise InputError(f"link_features must be (T, M, F), got shape {f.shape}")
         flat = f.reshape(-1, f.shape[-1])
         p = self.p_los(flat).reshape(f.shape[:2])
         m = self.excess_mean(flat).reshape(f.shape[:2])
-        return [EpochLikelihood(p[k], m[k], self.offset_s, prior, self.los_rate) for k in range(len(f))]
+        return [EpochLikelihood(p[k], m[k], self.offset_s, self.sigma_s, prior, self.los_rate) for k in range(len(f))]
 
 
 def fit_likelihood(
@@ -257,31 +260,30 @@ def run_with_likelihood(
     toa_s: np.ndarray,
     link_features: np.ndarray,
     *,
-    prior: LosHook | None = None,
+    prior: LosPrior | None = None,
 ) -> TrackResult:
-    """Run a tracker whose TOA likelihood is the learned eq. (1), re-evaluated every epoch.
+    """Run a particle filter whose TOA likelihood is the learned eq. (1), re-evaluated every epoch.
 
     Parameters
     ----------
-    tracker
-        A fresh tracker with a ``model`` attribute (:class:`~raytrack.tracking.particle.ParticleFilter`);
-        its model's TOA spread becomes ``likelihood.sigma_s`` and its LOS hook the epoch's.
+    tracker : ParticleFilter
+        A fresh filter; each epoch's :class:`EpochLikelihood` goes to its ``step``
+        (``likelihood=``), its model is left as it is (build it with
+        ``ToaModel(sigma_s=likelihood.sigma_s)`` so its speed-of-light slack matches).
     likelihood : LearnedLikelihood
     times_s : (T,) float64
     toa_s : (T, M) float64
     link_features : (T, M, F) float64
         ``SampleSet.link_features()`` of the same epochs.
-    prior : LosHook, optional
+    prior : LosPrior, optional
         Map prior of eq. (2).
     """
     toa = np.asarray(toa_s, dtype=np.float64)
     feats = np.asarray(link_features, dtype=np.float64)
     if toa.ndim != 2 or feats.shape[:2] != toa.shape or len(times_s) != len(toa):
         raise InputError(f"times {np.shape(times_s)}, toa {toa.shape} and features {feats.shape} disagree")
-    base = tracker.model
-    base = replace(base, toa=replace(base.toa, sigma_s=likelihood.sigma_s))
-    steps: list[StepResult] = []
-    for k, hook in enumerate(likelihood.epoch_hooks(feats, prior)):
-        tracker.model = replace(base, los_hook=hook)
-        steps.append(tracker.step(float(times_s[k]), toa[k]))
+    steps: list[StepResult] = [
+        tracker.step(float(times_s[k]), toa[k], likelihood=epoch)
+        for k, epoch in enumerate(likelihood.epoch_likelihoods(feats, prior))
+    ]
     return TrackResult.from_steps(steps)

@@ -35,10 +35,11 @@ from raytrack.learning.features import SampleSet, from_measurements, simulate_sa
 from raytrack.learning.likelihood import fit_likelihood, run_with_likelihood
 from raytrack.simulation.biasmap import traced_bias_map
 from raytrack.simulation.measurements import RadioConfig, simulate_measurements
-from raytrack.simulation.scenario import ScenarioConfig, make_truth
+from raytrack.simulation.scenario import ScenarioConfig, make_truth, receiver_constraints
 from raytrack.tracing import Tracer, TraceConfig
-from raytrack.tracking import ConstraintSet, MeasurementModel, ToaModel, make_tracker, run_filter, track_metrics
+from raytrack.tracking import MeasurementModel, ToaModel, make_tracker, run_filter, track_metrics
 from raytrack.tracking.motion import PEDESTRIAN
+from raytrack.tracking.tracedmap import TracedBiasMap
 
 METHODS = ("pure-ml", "ekf", "pf", "pf+ml", "pinn")
 TRAINED = ("pure-ml", "pf+ml", "pinn")
@@ -175,17 +176,16 @@ def score_track(case: MapCase, states: np.ndarray, covariances: np.ndarray | Non
             "nees": m.nees_mean, "coverage_95": m.coverage_95}
 
 
-def _model(case: MapCase, hook=None) -> MeasurementModel:
+def _model(case: MapCase, density: TracedBiasMap | None = None) -> MeasurementModel:
     return MeasurementModel(case.test.anchors_m, case.building.tracking_height_m, ToaModel(sigma_s=_TOA_SIGMA_S),
-                            los_hook=hook)
+                            toa_likelihood=density, los_prior=density)
 
 
-def _pf(case: MapCase, cfg: ScorecardConfig, key: str, hook=None):
-    margin = causality_margin_s(case.radio.bandwidth_hz) + 3 * case.radio.toa_jitter_s
-    constraints = ConstraintSet(sol_slack_sigma=max(4.0, margin / _TOA_SIGMA_S))  # slack in metres as simulate's
+def _pf(case: MapCase, cfg: ScorecardConfig, key: str, density: TracedBiasMap | None = None):
+    constraints = receiver_constraints(case.radio, _TOA_SIGMA_S)  # slack as simulate's
     rng = np.random.default_rng(_seeds(cfg.seed, case.name + key))
-    return make_tracker("pf", _model(case, hook), wall_map=case.plan, num_particles=cfg.particles, rng=rng,
-                        constraints=constraints, project_estimate=True)
+    return make_tracker("pf", _model(case, density), wall_map=case.plan, num_particles=cfg.particles, rng=rng,
+                        constraints=constraints)
 
 
 def run_physics(case: MapCase, cfg: ScorecardConfig) -> dict:

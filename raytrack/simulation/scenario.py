@@ -30,13 +30,16 @@ from raytrack.simulation.walk import bounded_walk
 from raytrack.tracing import Tracer, TraceConfig
 from raytrack.channel.toa import causality_margin_s
 from raytrack.tracking.constraints import ConstraintSet
-from raytrack.tracking.measurement import MeasurementModel, ToaModel
 from raytrack.tracking.metrics import TrackMetrics, track_metrics
+from raytrack.tracking.models import make_measurement_model
 from raytrack.tracking.motion import MotionLimits
-from raytrack.tracking.runner import TrackResult, make_tracker
+from raytrack.tracking.noise import ToaModel
+from raytrack.tracking.postprocess import project_track
+from raytrack.tracking.results import TrackResult
+from raytrack.tracking.runner import make_tracker
 
 FILTERS = {
-    "pf": "map-aware constrained particle filter (traced LOS/bias map, wall and motion constraints)",
+    "pf": "map-aware constrained particle filter (traced TOA density, missed detections, walls, motion)",
     "pf-free": "map-free robust particle filter (LOS/NLOS mixture, motion constraints, no walls)",
     "ekf": "robust extended Kalman filter (TOA Jacobian, innovation gating)",
     "ukf": "unscented Kalman filter",
@@ -71,6 +74,13 @@ class ScenarioConfig:
         Raster resolution of the traced LOS/bias map used by ``pf``.
     accel_psd_m2_s3 : float
         Process-noise density of the trackers' constant-velocity model (eq. 13).
+    robust : bool
+        The particle filters mix an adaptive outlier component into their TOA density
+        (:class:`~raytrack.tracking.likelihood.OutlierModel`), and ``pf`` takes missing
+        TOAs as evidence.
+    project : bool
+        Report every tracker's track projected onto v_max and the walls
+        (:func:`~raytrack.tracking.postprocess.project_track`); False: as estimated.
     seed : int
     """
 
@@ -85,6 +95,8 @@ class ScenarioConfig:
     radio: RadioConfig = RadioConfig()
     bias_map_cell_m: float = 0.5
     accel_psd_m2_s3: float = 1.5
+    robust: bool = True
+    project: bool = False
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -93,8 +105,8 @@ class ScenarioConfig:
             raise InputError(f"unknown filter(s) {unknown}; choose from {', '.join(FILTERS)}")
         if not self.rate_hz > 0:
             raise InputError(f"rate_hz must be > 0, got {self.rate_hz}")
-        if self.seconds is not None and not self.seconds > 0:
-            raise InputError(f"seconds must be > 0, got {self.seconds}")
+        if self.seconds is not None and not (0 < self.seconds < float("inf") and self.seconds * self.rate_hz <= 1e8):
+            raise InputError(f"seconds must be finite, > 0 and give at most 1e8 epochs, got {self.seconds}")
 
     def to_dict(self) -> dict:
         return asdict(self)
@@ -172,6 +184,16 @@ def make_truth(building: Building, plan: FloorPlan, cfg: ScenarioConfig, rng: np
     return truth
 
 
+def receiver_constraints(radio: RadioConfig, toa_sigma_s: float) -> ConstraintSet:
+    """The particle filters' constraints for a receiver: the speed-of-light slack allows what its detector can do.
+
+    A noise lobe may precede the first path by up to the detector's causality margin
+    (:func:`~raytrack.channel.toa.causality_margin_s`), plus three jitter σ.
+    """
+    margin_s = causality_margin_s(radio.bandwidth_hz) + 3 * radio.toa_jitter_s
+    return ConstraintSet(sol_slack_sigma=max(4.0, margin_s / toa_sigma_s))
+
+
 def scenario_bias_map(building: Building, plan: FloorPlan, cfg: ScenarioConfig, rng: np.random.Generator,
                       tracers: dict | None = None) -> TracedBiasMap:
     """The traced bias map ``pf`` uses: the scenario's radio and detector, the trackers' σ as kernel."""
@@ -206,18 +228,16 @@ def run_scenario(building: Building, cfg: ScenarioConfig, *,
     runs = {}
     for i, name in enumerate(cfg.filters):
         rng = np.random.default_rng(seeds[3 + i])
-        model = MeasurementModel(
-            anchors_m=meas.anchors_m, height_m=building.tracking_height_m,
-            toa=ToaModel(sigma_s=cfg.toa_sigma_s), los_hook=bias_map if name == "pf" else None,
-        )
         kind = "pf" if name.startswith("pf") else name
-        # The speed-of-light test must allow what the receiver's detector can do: a noise
-        # lobe may precede the first path by up to its causality margin (channel.toa).
-        margin_s = causality_margin_s(cfg.radio.bandwidth_hz) + 3 * cfg.radio.toa_jitter_s
-        constraints = ConstraintSet(sol_slack_sigma=max(4.0, margin_s / cfg.toa_sigma_s))
+        model = make_measurement_model(
+            meas.anchors_m, building.tracking_height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
+            likelihood="traced" if name == "pf" else "mixture", traced_map=bias_map,
+            robust=cfg.robust and kind == "pf", missed=cfg.robust,
+        )
+        constraints = receiver_constraints(cfg.radio, cfg.toa_sigma_s)
         tracker = make_tracker(kind, model, wall_map=plan if name == "pf" else None, limits=cfg.limits,
                                num_particles=cfg.particles, accel_psd_m2_s3=cfg.accel_psd_m2_s3, rng=rng,
-                               constraints=constraints, project_estimate=name == "pf")
+                               constraints=constraints)
         clouds, weights, steps, elapsed = [], [], [], 0.0
         for k in range(meas.num_epochs):
             t0 = time.perf_counter()
@@ -227,6 +247,8 @@ def run_scenario(building: Building, cfg: ScenarioConfig, *,
                 clouds.append(tracker.particles[:, :2].astype(np.float32))
                 weights.append(tracker.log_weights.astype(np.float32))
         result = TrackResult.from_steps(steps)
+        if cfg.project:
+            result = project_track(result, cfg.limits, plan)
         metrics = track_metrics(result.states, truth.state, truth.time_s, v_max_m_s=cfg.limits.v_max_m_s,
                                 wall_map=plan, covariances=result.covariances)
         runs[name] = TrackerRun(name, result, metrics, 1e3 * elapsed / max(meas.num_epochs, 1),

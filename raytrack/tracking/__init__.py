@@ -3,9 +3,14 @@
 Stages, each in its own module:
 
 * :mod:`~raytrack.tracking.motion` — constant-velocity model (seed eq. 13) and motion bounds.
-* :mod:`~raytrack.tracking.measurement` — TOA/RSS models (eqs. 9, 16, 36), LOS/NLOS
-  mixtures and least-squares position fixes.
-* :mod:`~raytrack.tracking.los` — map-aware line of sight (the LOS hook of the likelihood).
+* :mod:`~raytrack.tracking.noise` — TOA/RSS noise models (eqs. 9, 16) and their densities.
+* :mod:`~raytrack.tracking.likelihood` — the likelihood seam: ``ToaLikelihood``,
+  ``LosPrior``, ``DetectionPrior``; the default mixture; outlier and missed-detection models.
+* :mod:`~raytrack.tracking.measurement` — the measurement model (eq. 36), one epoch's
+  log-likelihood and least-squares position fixes.
+* :mod:`~raytrack.tracking.adaptation` — online EM of the outlier weights and dropout rates.
+* :mod:`~raytrack.tracking.los` — map-aware line of sight (a ``LosPrior``).
+* :mod:`~raytrack.tracking.tracedmap` — the traced first-arrival density (all three protocols).
 * :mod:`~raytrack.tracking.constraints` — speed of light, multipath ordering, path loss,
   speed/acceleration, Snell reflection and wall constraints (eqs. 17–28); the ``WallMap``
   protocol.
@@ -14,7 +19,9 @@ Stages, each in its own module:
 * :mod:`~raytrack.tracking.resampling` — systematic, stratified, residual, multinomial.
 * :mod:`~raytrack.tracking.bounds` — static CRLB and posterior CRLB.
 * :mod:`~raytrack.tracking.metrics` — accuracy, plausibility and calibration metrics.
-* :mod:`~raytrack.tracking.runner` — ``StepResult``, ``TrackResult``, batch ``run_filter``.
+* :mod:`~raytrack.tracking.results` — ``StepResult``, ``TrackResult``.
+* :mod:`~raytrack.tracking.runner` — the tracker factory ``make_tracker``, batch ``run_filter``.
+* :mod:`~raytrack.tracking.postprocess` — ``project_track``, the same for every tracker.
 * :mod:`~raytrack.tracking.csvio` — the CSV files of ``raytrack track``.
 """
 
@@ -34,16 +41,18 @@ from raytrack.tracking.kalman import (
     ukf_update,
 )
 from raytrack.tracking.los import FloorPlanLos
-from raytrack.tracking.measurement import (
-    LosHook,
-    MeasurementModel,
-    PositionFix,
-    RssModel,
-    ToaModel,
-    position_fix,
+from raytrack.tracking.likelihood import (
+    DetectionPrior,
+    LosPrior,
+    MissedDetectionModel,
+    MixtureLikelihood,
+    OutlierModel,
+    ToaLikelihood,
 )
+from raytrack.tracking.measurement import AdaptiveState, MeasurementModel, PositionFix, epoch_log_likelihood, position_fix
+from raytrack.tracking.noise import RssModel, ToaModel
 from raytrack.tracking.metrics import TrackMetrics, nees, nees_bounds, track_metrics
-from raytrack.tracking.motion import PEDESTRIAN, VEHICLE, MotionLimits, cv_process_noise, cv_transition
+from raytrack.tracking.motion import PEDESTRIAN, PRESETS, VEHICLE, MotionLimits, MotionPreset, cv_process_noise, cv_transition
 from raytrack.tracking.particle import ParticleFilter, ParticleFilterConfig
 from raytrack.tracking.resampling import (
     effective_sample_size,
@@ -52,17 +61,31 @@ from raytrack.tracking.resampling import (
     stratified_resample,
     systematic_resample,
 )
-from raytrack.tracking.runner import StepResult, TrackResult, make_tracker, run_filter
+from raytrack.tracking.postprocess import project_track
+from raytrack.tracking.results import StepResult, TrackResult
+from raytrack.tracking.runner import make_tracker, run_filter
+from raytrack.tracking.tracedmap import TracedBiasMap
 
 __all__ = [
     "PEDESTRIAN",
+    "PRESETS",
     "VEHICLE",
+    "AdaptiveState",
+    "DetectionPrior",
+    "LosPrior",
+    "MissedDetectionModel",
+    "MixtureLikelihood",
+    "MotionPreset",
+    "OutlierModel",
+    "ToaLikelihood",
+    "TracedBiasMap",
+    "epoch_log_likelihood",
+    "project_track",
     "ConstraintSet",
     "ExtendedKalmanFilter",
     "FloorPlanLos",
     "KalmanConfig",
     "KalmanFilter",
-    "LosHook",
     "MeasurementModel",
     "MotionLimits",
     "OpenSpace",

@@ -7,17 +7,22 @@
 * EST.csv: ``time_s,x_m,y_m,vx_m_s,vy_m_s,cov_xx_m2,cov_xy_m2,cov_yy_m2``, one row per
   epoch, written atomically (a temporary file, then ``os.replace``).
 
-Row numbers in messages are file line numbers (the header is row 1). Malformed values
-raise :class:`~raytrack.errors.InputError`; recoverable oddities (negative or infinite
-TOA, epochs without a usable value) emit a :class:`CsvWarning` and are treated as missing.
+Row numbers in messages are file line numbers (the header is row 1). Malformed values,
+text that is not UTF-8, a line over :data:`MAX_LINE_CHARS` or a field over the csv
+module's limit raise :class:`~raytrack.errors.InputError`; recoverable oddities
+(negative or infinite TOA, epochs without a usable value) emit a :class:`CsvWarning`
+and are treated as missing. The files are read a line at a time, so a pipe
+(``--measurements <(...)``) works too.
 """
 
 from __future__ import annotations
 
+import codecs
 import csv
 import math
 import warnings
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -25,9 +30,11 @@ import numpy as np
 
 from raytrack.atomic import atomic_file
 from raytrack.errors import InputError
-from raytrack.tracking.runner import TrackResult
+from raytrack.tracking.results import TrackResult
 
 ESTIMATE_COLUMNS = ("time_s", "x_m", "y_m", "vx_m_s", "vy_m_s", "cov_xx_m2", "cov_xy_m2", "cov_yy_m2")
+MAX_LINE_CHARS = 1 << 20
+"""Longest line read (1 Mi characters; a measurement row is under 100): a longer one is an error."""
 
 
 class CsvWarning(UserWarning):
@@ -75,14 +82,71 @@ def _open_rows(path: Path, required: Sequence[str], what: str) -> tuple[csv.Dict
         fh = open(path, newline="", encoding="utf-8-sig")
     except OSError as exc:
         raise InputError(f"cannot read {what} file {path}: {exc.strerror or exc}") from None
-    reader = csv.DictReader(fh, skipinitialspace=True)
-    header = [h.strip() for h in (reader.fieldnames or [])]
+    reader = csv.DictReader(_lines(fh, path), skipinitialspace=True)
+    try:
+        with _row_errors(path, reader):
+            fieldnames = reader.fieldnames
+    except InputError:
+        fh.close()
+        raise
+    header = [h.strip() for h in (fieldnames or [])]
     reader.fieldnames = header
     missing = [c for c in required if c not in header]
     if missing:
         fh.close()
-        raise InputError(f"{path}: row 1: missing column(s) {', '.join(missing)} (header is {','.join(header) or 'empty'})")
+        shown = _short(",".join(header), 120) if header else "empty"
+        raise InputError(f"{path}: row 1: missing column(s) {', '.join(missing)} (header is {shown})")
     return reader, fh
+
+
+def _lines(fh, path: Path) -> Iterator[str]:
+    """The lines of a text file, each at most :data:`MAX_LINE_CHARS` long."""
+    row = 0
+    while True:
+        try:
+            line = fh.readline(MAX_LINE_CHARS + 1)
+        except UnicodeDecodeError as exc:
+            at = _first_bad_line(path)
+            where = f"row {at}" if at is not None else f"row {row + 1} or after"
+            raise InputError(f"{path}: {where}: not UTF-8 text ({exc.reason}); save the file as UTF-8") from None
+        if not line:
+            return
+        row += 1
+        if len(line) > MAX_LINE_CHARS and not line.endswith(("\n", "\r")):
+            raise InputError(f"{path}: row {row}: the line is longer than {MAX_LINE_CHARS} characters")
+        yield line
+
+
+@contextmanager
+def _row_errors(path: Path, reader: csv.DictReader) -> Iterator[None]:
+    """The csv module's errors while reading, as an InputError naming the file and row."""
+    try:
+        yield
+    except csv.Error as exc:  # a field over csv.field_size_limit(); a NUL before Python 3.11
+        raise InputError(f"{path}: row {reader.reader.line_num}: not a valid CSV row ({exc})") from None
+
+
+def _first_bad_line(path: Path) -> int | None:
+    """File line of the first byte that is not UTF-8; None for a pipe (it cannot be read twice)."""
+    if not path.is_file():
+        return None
+    decoder = codecs.getincrementaldecoder("utf-8")()
+    line = 1
+    try:
+        with open(path, "rb") as fh:
+            for piece in iter(lambda: fh.readline(1 << 16), b""):
+                decoder.decode(piece)
+                line += piece.endswith(b"\n")
+            decoder.decode(b"", final=True)
+    except UnicodeDecodeError:
+        return line
+    except OSError:
+        return None
+    return None
+
+
+def _short(text: str, limit: int = 60) -> str:
+    return repr(text if len(text) <= limit else text[: limit - 3] + "...")
 
 
 def _number(text: str | None, path: Path, row: int, column: str, *, allow_missing: bool) -> float:
@@ -94,7 +158,7 @@ def _number(text: str | None, path: Path, row: int, column: str, *, allow_missin
     try:
         return float(s)
     except ValueError:
-        raise InputError(f"{path}: row {row}: {column} {s!r} is not a number") from None
+        raise InputError(f"{path}: row {row}: {column} {_short(s)} is not a number") from None
 
 
 def read_anchors(path: str | Path, default_z_m: float) -> AnchorTable:
@@ -110,20 +174,21 @@ def read_anchors(path: str | Path, default_z_m: float) -> AnchorTable:
     ids: list[str] = []
     pos: list[list[float]] = []
     rows: list[int] = []
-    with fh:  # type: ignore[attr-defined]
+    with fh, _row_errors(path, reader):  # type: ignore[attr-defined]
         for rec in reader:
             row = reader.line_num
             aid = (rec.get("anchor_id") or "").strip()
             if not aid:
                 raise InputError(f"{path}: row {row}: anchor_id is empty")
             if aid in ids:
-                raise InputError(f"{path}: row {row}: anchor {aid!r} already defined at row {rows[ids.index(aid)]}")
+                first = rows[ids.index(aid)]
+                raise InputError(f"{path}: row {row}: anchor {_short(aid)} already defined at row {first}")
             x = _number(rec.get("x_m"), path, row, "x_m", allow_missing=False)
             y = _number(rec.get("y_m"), path, row, "y_m", allow_missing=False)
             z = _number(rec.get("z_m"), path, row, "z_m", allow_missing=True)
             z = default_z_m if math.isnan(z) else z
             if not all(math.isfinite(v) for v in (x, y, z)):
-                raise InputError(f"{path}: row {row}: anchor {aid!r} position ({x}, {y}, {z}) is not finite")
+                raise InputError(f"{path}: row {row}: anchor {_short(aid)} position ({x}, {y}, {z}) is not finite")
             ids.append(aid)
             pos.append([x, y, z])
             rows.append(row)
@@ -155,7 +220,7 @@ def read_measurements(path: str | Path, anchor_ids: Sequence[str]) -> Measuremen
     rss: list[np.ndarray] = []
     seen: dict[int, int] = {}
     M = len(anchor_ids)
-    with fh:  # type: ignore[attr-defined]
+    with fh, _row_errors(path, reader):  # type: ignore[attr-defined]
         for rec in reader:
             row = reader.line_num
             t = _number(rec.get("time_s"), path, row, "time_s", allow_missing=False)
@@ -164,7 +229,7 @@ def read_measurements(path: str | Path, anchor_ids: Sequence[str]) -> Measuremen
             aid = (rec.get("anchor_id") or "").strip()
             if aid not in index:
                 known = ", ".join(anchor_ids)
-                raise InputError(f"{path}: row {row}: unknown anchor id {aid!r} (the anchors are {known})")
+                raise InputError(f"{path}: row {row}: unknown anchor id {_short(aid)} (the anchors are {known})")
             if not times or t != times[-1]:
                 if times and t < times[-1]:
                     raise InputError(

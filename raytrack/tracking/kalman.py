@@ -26,7 +26,7 @@ from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
 from raytrack.tracking.measurement import MeasurementModel, position_fix
 from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, cv_process_noise, cv_transition
-from raytrack.tracking.runner import StepResult
+from raytrack.tracking.results import StepResult
 
 
 @dataclass(frozen=True, slots=True)

@@ -1,4 +1,4 @@
-"""Map-aware line of sight: which anchors each hypothesis sees, for the LOS/NLOS likelihood.
+"""Map-aware line of sight: which anchors each hypothesis sees, the LOS prior of the LOS/NLOS likelihood.
 
 A link from anchor ``a`` to a point ``p`` is LOS iff the 2D segment ``a → p`` crosses no
 wall (walls are full height, so the tracking height does not matter). Three evaluations,
@@ -61,7 +61,7 @@ def shadow_region(anchor_xy: np.ndarray, walls_m: np.ndarray, reach_m: float) ->
 
 @dataclass(frozen=True, eq=False)
 class FloorPlanLos:
-    """A LOS hook from a floor plan (``expected_bias(xy, anchor) -> (mean_bias_s, p_los)``).
+    """A :class:`~raytrack.tracking.likelihood.LosPrior` from a floor plan: geometric line of sight per hypothesis.
 
     Parameters
     ----------
@@ -165,13 +165,7 @@ class FloorPlanLos:
             out[outside] = np.stack([self._clear_exact(xy[outside], m) for m in range(len(clear))], axis=1)
         return out
 
-    def __call__(self, xy: np.ndarray, anchor: int) -> tuple[np.ndarray, np.ndarray]:
-        """The LOS hook: ``(mean_bias_s (n,), p_los (n,))`` of anchor ``anchor`` for points ``(n, 2)``."""
-        clear = self.line_of_sight(xy, anchor)
-        p_los = np.where(clear, self.p_los_clear, self.p_los_blocked)
-        return np.full(len(clear), self.nlos_bias_mean_s), p_los
-
-    def expected_bias_all(self, xy: np.ndarray) -> tuple[float, np.ndarray]:
-        """All anchors at once: ``(mean_bias_s, p_los (n, M))`` (the optional batch form of the hook)."""
+    def los_and_bias(self, xy: np.ndarray) -> tuple[float, np.ndarray]:
+        """The :class:`~raytrack.tracking.likelihood.LosPrior`: ``(mean_bias_s, p_los (n, M))``."""
         p_los = np.where(self.line_of_sight_all(xy), self.p_los_clear, self.p_los_blocked)
         return self.nlos_bias_mean_s, p_los

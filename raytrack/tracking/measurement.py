@@ -1,35 +1,39 @@
-"""TOA and RSS measurement models (seed eqs. 9, 16, 36), robust LOS/NLOS mixtures and the map hook.
-
-* TOA (eq. 16): ``τ_m = ||p − a_m||/c + b_m + n``, ``n ~ N(0, σ²)``, with a bias ``b_m = 0``
-  on a line-of-sight (LOS) link and ``b_m ≥ 0`` otherwise. The NLOS bias is exponential
-  (giving an exponentially-modified Gaussian residual) or a shifted Gaussian.
-* RSS (eq. 9): ``P_m = P_0 − 10 n log10(d_m/d_0) − L_m + n``, extra loss ``L_m ≥ 0`` in NLOS.
+"""The measurement model of the trackers: anchors, noise models and the likelihood seam (seed eqs. 9, 16, 36).
 
 Ranges are 3D: the target moves in the plane ``z = height_m``, anchors are 3D points.
-Which links are LOS can depend on the hypothesis: a *LOS hook*
-``expected_bias(particles_xy (n, 2), anchor_index) -> (mean_bias_s (n,), p_los (n,))``
-supplied by the map gives, per hypothesis, the probability that the link is LOS and the
-mean of its NLOS bias (:class:`~raytrack.tracking.los.FloorPlanLos` is the floor-plan one).
+:class:`MeasurementModel` holds what weighs a hypothesis, each part through a typed
+protocol of :mod:`~raytrack.tracking.likelihood`:
+
+* ``toa_likelihood`` — the density of the TOA residual (default: the LOS/NLOS mixture of
+  ``toa``, with ``los_prior``'s per-hypothesis LOS probabilities when given);
+* ``los_prior`` — per-hypothesis LOS probability and NLOS bias (also weighs RSS);
+* ``detection`` with ``missed`` — missing TOAs as evidence;
+* ``outlier`` — a uniform outlier component with adaptive weights.
+
+:func:`epoch_log_likelihood` evaluates one epoch for many hypotheses and also returns the
+per-link responsibilities the online adaptation (:mod:`~raytrack.tracking.adaptation`)
+needs. A per-epoch ``likelihood`` (the learned one, whose density changes with each
+epoch's CIR features) replaces ``toa_likelihood`` for that epoch only.
 """
 
 from __future__ import annotations
 
-from collections.abc import Callable
 from dataclasses import dataclass
-from typing import Literal
 
 import numpy as np
 
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
+from raytrack.tracking.likelihood import (
+    DetectionPrior,
+    LosPrior,
+    MissedDetectionModel,
+    MixtureLikelihood,
+    OutlierModel,
+    ToaLikelihood,
+)
+from raytrack.tracking.noise import RssModel, ToaModel, mixture_logpdf
 
-LosHook = Callable[[np.ndarray, int], tuple[np.ndarray, np.ndarray]]
-"""``expected_bias(particles_xy (n, 2), anchor_index) -> (mean_bias_s (n,), p_los (n,))``."""
-
-NlosShape = Literal["exponential", "gaussian"]
-_LOG_2PI = float(np.log(2.0 * np.pi))
-_LN2 = float(np.log(2.0))
-_SQRT_HALF = float(np.sqrt(0.5))
 _TEN_OVER_LN10 = 10.0 / np.log(10.0)
 
 
@@ -43,186 +47,25 @@ def ranges_m(xy: np.ndarray, anchors_m: np.ndarray, height_m: float) -> np.ndarr
     return np.sqrt(dx * dx + dy * dy + dz * dz)
 
 
-def gaussian_logpdf(residual: np.ndarray, sigma: float | np.ndarray) -> np.ndarray:
-    """``log N(residual; 0, σ²)``, elementwise."""
-    z = np.square(residual / sigma)
-    z += _LOG_2PI
-    z *= -0.5
-    z -= np.log(sigma)
-    return z
-
-
-# Chebyshev fit of erfc (Press et al., Numerical Recipes 3rd ed. 2007, §6.2.2, "erfcc"):
-# erfc(z) = t exp(−z² + P(t)), t = 1/(1 + z/2), z ≥ 0, fractional error < 1.2e-7 everywhere.
-_ERFCC = (-1.26551223, 1.00002368, 0.37409196, 0.09678418, -0.18628806,
-          0.27886807, -1.13520398, 1.48851587, -0.82215223, 0.17087277)
-
-
-def log_ndtr_fast(x: np.ndarray) -> np.ndarray:
-    """``log Φ(x)`` of the standard normal CDF, vectorised and finite in both tails.
-
-    The erfc Chebyshev fit above in log form (absolute error < 2e-7 in the result),
-    evaluated in place: it runs once per particle and anchor every epoch.
-    """
-    x = np.asarray(x, dtype=np.float64)
-    if x.ndim == 0:  # the in-place arithmetic below needs an array
-        return log_ndtr_fast(x.reshape(1))[0]
-    z = np.abs(x)
-    z *= _SQRT_HALF  # Φ(x) = erfc(−x/√2)/2
-    t = 0.5 * z
-    t += 1.0
-    np.reciprocal(t, out=t)
-    log_erfc = np.full_like(t, _ERFCC[-1])
-    for c in _ERFCC[-2::-1]:  # Horner
-        log_erfc *= t
-        log_erfc += c
-    log_erfc -= np.square(z, out=z)
-    log_erfc += np.log(t, out=t)  # log erfc(|x|/√2) = log t − z² + P(t)
-    upper = np.exp(log_erfc)
-    upper *= -0.5
-    upper += 1.0
-    np.log(upper, out=upper)  # x ≥ 0: log Φ = log(1 − erfc(x/√2)/2), argument in [1/2, 1]
-    log_erfc -= _LN2  # x < 0: log Φ = log(erfc(|x|/√2)/2)
-    # select by the sign of x with arithmetic (both branches are finite): faster than np.where
-    log_erfc -= upper
-    log_erfc *= x < 0
-    log_erfc += upper
-    return log_erfc
-
-
-def exp_gaussian_logpdf(residual: np.ndarray, sigma: float, mean_bias: np.ndarray | float) -> np.ndarray:
-    """Log-density of ``Gaussian(0, σ²) + Exponential(mean)``: the exponentially-modified Gaussian.
-
-    ``f(r) = λ Φ((r − λσ²)/σ) exp(λ²σ²/2 − λ r)`` with ``λ = 1/mean``; evaluated in log
-    form (:func:`log_ndtr_fast`) so both tails stay finite.
-    """
-    lam = 1.0 / np.maximum(mean_bias, 1e-3 * sigma)  # a vanishing bias tends to the Gaussian
-    out = log_ndtr_fast((residual - lam * sigma**2) / sigma)
-    out += np.log(lam) + 0.5 * (lam * sigma) ** 2
-    out -= lam * residual
-    return out
-
-
-def mixture_logpdf(
-    residual: np.ndarray, sigma: float, p_los: np.ndarray | float, mean_bias: np.ndarray | float, shape: NlosShape
-) -> np.ndarray:
-    """``log[p_los N(r; 0, σ²) + (1 − p_los) f_NLOS(r)]`` with a positive-bias NLOS part.
-
-    ``shape="exponential"``: ``f_NLOS`` is :func:`exp_gaussian_logpdf`; ``"gaussian"``:
-    ``N(r; μ_b, σ² + μ_b²)``, a shifted Gaussian whose spread equals its mean.
-    """
-    if np.ndim(residual) == 0:  # the in-place arithmetic below needs arrays
-        return mixture_logpdf(np.reshape(residual, 1), sigma, p_los, mean_bias, shape)[0]
-    p = np.minimum(np.maximum(p_los, 0.0), 1.0)  # faster than np.clip on big arrays
-    log_los = gaussian_logpdf(residual, sigma)
-    if np.ndim(p) == 0 and p >= 1.0:
-        return log_los
-    if np.ndim(mean_bias) and np.min(mean_bias) == np.max(mean_bias):
-        mean_bias = float(np.min(mean_bias))  # a constant bias: scalar arithmetic below
-    if shape == "exponential":
-        log_nlos = exp_gaussian_logpdf(residual, sigma, mean_bias)
-    else:
-        spread = np.sqrt(sigma**2 + np.square(mean_bias))
-        log_nlos = gaussian_logpdf(residual - mean_bias, spread)
-    # log(p e^a + (1−p) e^b) = m + log(p e^(a−m) + (1−p) e^(b−m)), m = max(a, b): SIMD exps,
-    # no log of p, and finite whenever either component is
-    m = np.maximum(log_los, log_nlos)
-    np.maximum(m, -1e300, out=m)  # both −inf: the result stays −inf instead of NaN
-    log_los -= m
-    log_nlos -= m
-    np.exp(log_los, out=log_los)
-    np.exp(log_nlos, out=log_nlos)
-    log_los *= p
-    log_nlos *= 1.0 - p
-    log_los += log_nlos
-    with np.errstate(divide="ignore"):
-        np.log(log_los, out=log_los)
-    log_los += m
-    return log_los
-
-
 @dataclass(frozen=True, slots=True)
-class ToaModel:
-    """One-way time-of-arrival noise model (seed eq. 16).
+class AdaptiveState:
+    """The online-estimated weights of one track: outlier weight and dropout rate per anchor.
 
-    Parameters
+    Attributes
     ----------
-    sigma_s : float
-        Standard deviation of the LOS timing noise (1 ns ≈ 0.3 m, UWB-like).
-    p_los : float
-        Prior probability a link is LOS when no LOS hook says otherwise; 1 gives the
-        plain Gaussian model.
-    nlos_bias_mean_s : float
-        Mean positive NLOS excess delay (3 ns ≈ 0.9 m).
-    nlos_shape : {"exponential", "gaussian"}
+    outlier_weight : (M,) float64
+        ``ε_m`` of :class:`~raytrack.tracking.likelihood.OutlierModel`.
+    dropout : (M,) float64
+        ``q_m`` of :class:`~raytrack.tracking.likelihood.MissedDetectionModel`.
     """
 
-    sigma_s: float = 1e-9
-    p_los: float = 0.9
-    nlos_bias_mean_s: float = 3e-9
-    nlos_shape: NlosShape = "exponential"
-
-    def __post_init__(self) -> None:
-        if not (self.sigma_s > 0 and np.isfinite(self.sigma_s)):
-            raise InputError(f"TOA sigma_s must be a finite number > 0, got {self.sigma_s}")
-        if not (0.0 <= self.p_los <= 1.0):
-            raise InputError(f"TOA p_los must be in [0, 1], got {self.p_los}")
-        if not (self.nlos_bias_mean_s > 0 and np.isfinite(self.nlos_bias_mean_s)):
-            raise InputError(f"nlos_bias_mean_s must be finite and > 0, got {self.nlos_bias_mean_s}")
-        if self.nlos_shape not in ("exponential", "gaussian"):
-            raise InputError(f"nlos_shape must be 'exponential' or 'gaussian', got {self.nlos_shape!r}")
-
-    @property
-    def sigma_m(self) -> float:
-        """Range standard deviation ``c σ``."""
-        return SPEED_OF_LIGHT_M_S * self.sigma_s
-
-
-@dataclass(frozen=True, slots=True)
-class RssModel:
-    """Log-distance received-power model (seed eq. 9).
-
-    Parameters
-    ----------
-    ref_dbm : float
-        Received power ``P_0`` at the reference distance ``d_0`` in free space.
-    ref_distance_m : float
-    exponent : float
-        Path-loss exponent ``n`` (2 in free space).
-    sigma_db : float
-        Shadowing standard deviation.
-    p_los : float
-        Prior LOS probability when no LOS hook is given.
-    nlos_loss_mean_db : float
-        Mean extra loss of an NLOS link (exponential).
-    """
-
-    ref_dbm: float = -40.0
-    ref_distance_m: float = 1.0
-    exponent: float = 2.0
-    sigma_db: float = 4.0
-    p_los: float = 0.9
-    nlos_loss_mean_db: float = 8.0
-
-    def __post_init__(self) -> None:
-        for name in ("ref_distance_m", "exponent", "sigma_db", "nlos_loss_mean_db"):
-            value = getattr(self, name)
-            if not (value > 0 and np.isfinite(value)):
-                raise InputError(f"RSS {name} must be a finite number > 0, got {value}")
-        if not np.isfinite(self.ref_dbm):
-            raise InputError(f"RSS ref_dbm must be finite, got {self.ref_dbm}")
-        if not (0.0 <= self.p_los <= 1.0):
-            raise InputError(f"RSS p_los must be in [0, 1], got {self.p_los}")
-
-    def mean_dbm(self, ranges_m: np.ndarray) -> np.ndarray:
-        """LOS received power at the given ranges (eq. 9)."""
-        d = np.maximum(ranges_m, 1e-3)  # the model is not meant for the near field
-        return self.ref_dbm - self.exponent * 10.0 * np.log10(d / self.ref_distance_m)
+    outlier_weight: np.ndarray
+    dropout: np.ndarray
 
 
 @dataclass(frozen=True, slots=True)
 class MeasurementModel:
-    """Anchors plus TOA (and optionally RSS) noise models: everything a tracker needs to weigh a hypothesis.
+    """Anchors, noise models and the likelihood seam: everything a tracker needs to weigh a hypothesis.
 
     Parameters
     ----------
@@ -230,25 +73,30 @@ class MeasurementModel:
     height_m : float
         Height of the target's antenna.
     toa : ToaModel
+        LOS timing noise (the Kalman filters' σ) and the default mixture's constants.
     rss : RssModel or None
         None: RSS columns are ignored.
-    los_hook : LosHook or None
-        Map-aware per-hypothesis LOS probabilities and NLOS bias means. A hook may also
-        offer ``expected_bias_all(xy) -> (mean_bias_s (n, M) or float, p_los (n, M))``,
-        used instead of one call per anchor, and ``expected_offset_all(xy) -> (n, M)``:
-        a first-arrival excess delay the map *predicts* for each hypothesis (a traced
-        NLOS bias), subtracted from the TOA residual before the LOS/NLOS mixture — so
-        a blocked link becomes a measurement of the map's delay instead of an outlier.
-        A hook with ``toa_logpdf(xy (n, 2), residual_s (n, K), anchors (K,)) -> (n, K)``
-        supplies the density of the TOA residual itself (the traced bias map does),
-        replacing the mixture for TOA.
+    toa_likelihood : ToaLikelihood or None
+        The TOA residual density; None: :class:`~raytrack.tracking.likelihood.MixtureLikelihood`
+        of ``toa`` and ``los_prior``.
+    los_prior : LosPrior or None
+        Per-hypothesis LOS probability and NLOS bias (map-aware); weighs the RSS term too.
+    detection : DetectionPrior or None
+        Per-hypothesis detection probability; with ``missed`` a missing TOA is evidence.
+    missed : MissedDetectionModel or None
+    outlier : OutlierModel or None
+        A uniform outlier component mixed into the TOA density, adaptive per anchor.
     """
 
     anchors_m: np.ndarray
     height_m: float = 1.0
     toa: ToaModel = ToaModel()
     rss: RssModel | None = None
-    los_hook: LosHook | None = None
+    toa_likelihood: ToaLikelihood | None = None
+    los_prior: LosPrior | None = None
+    detection: DetectionPrior | None = None
+    missed: MissedDetectionModel | None = None
+    outlier: OutlierModel | None = None
 
     def __post_init__(self) -> None:
         a = np.asarray(self.anchors_m, dtype=np.float64)
@@ -256,11 +104,27 @@ class MeasurementModel:
             raise InputError(f"anchors_m must be (M >= 1, 3) finite, got shape {a.shape}")
         if not np.isfinite(self.height_m):
             raise InputError(f"height_m must be finite, got {self.height_m}")
+        if (self.missed is None) != (self.detection is None):
+            raise InputError("missed-detection evidence needs both a detection prior and a MissedDetectionModel")
         object.__setattr__(self, "anchors_m", a)
 
     @property
     def num_anchors(self) -> int:
         return len(self.anchors_m)
+
+    @property
+    def toa_density(self) -> ToaLikelihood:
+        """The TOA residual density in force (``toa_likelihood`` or the default mixture)."""
+        if self.toa_likelihood is not None:
+            return self.toa_likelihood
+        return MixtureLikelihood(self.toa, self.los_prior)
+
+    def initial_state(self) -> AdaptiveState:
+        """The adaptive weights before any data."""
+        M = self.num_anchors
+        eps = 0.0 if self.outlier is None else self.outlier.initial_weight
+        q = 0.0 if self.missed is None else self.missed.initial_dropout
+        return AdaptiveState(np.full(M, eps), np.full(M, q))
 
     def ranges_m(self, xy: np.ndarray) -> np.ndarray:
         """``(n, M)`` 3D ranges from ``(n, 2)`` positions."""
@@ -291,67 +155,118 @@ class MeasurementModel:
         return -self.rss.exponent * _TEN_OVER_LN10 * (xy[None, :] - self.anchors_m[:, :2]) / (d * d)[:, None]
 
     def log_likelihood(
-        self, xy: np.ndarray, toa_s: np.ndarray, rss_dbm: np.ndarray | None = None, ranges: np.ndarray | None = None
+        self,
+        xy: np.ndarray,
+        toa_s: np.ndarray,
+        rss_dbm: np.ndarray | None = None,
+        ranges: np.ndarray | None = None,
+        likelihood: ToaLikelihood | None = None,
+        state: AdaptiveState | None = None,
     ) -> np.ndarray:
-        """``log p(z | x)`` per hypothesis, summed over the anchors measured (NaN = missing).
+        """``log p(z | x)`` per hypothesis, summed over the anchors (NaN = missing): ``(n,)``.
 
-        Parameters
-        ----------
-        xy : (n, 2) float64
-        toa_s : (M,) float64
-        rss_dbm : (M,) float64 or None
-        ranges : (n, M) float64, optional
-            Precomputed :meth:`ranges_m` of ``xy``.
-
-        Returns
-        -------
-        (n,) float64
+        See :func:`epoch_log_likelihood` for the parameters.
         """
-        xy = np.atleast_2d(xy)
-        d = self.ranges_m(xy) if ranges is None else ranges
-        toa = np.asarray(toa_s, dtype=np.float64).reshape(-1)
-        use_t = np.isfinite(toa)
-        use_r = np.zeros_like(use_t)
-        if self.rss is not None and rss_dbm is not None:
-            rss = np.asarray(rss_dbm, dtype=np.float64).reshape(-1)
-            use_r = np.isfinite(rss)
-        used = np.flatnonzero(use_t | use_r)
-        out = np.zeros(len(xy))
-        if len(used) == 0:
-            return out
-        density = getattr(self.los_hook, "toa_logpdf", None)
-        kt = use_t[used]
-        kr = use_r[used]
-        need_hook = self.los_hook is not None and (kr.any() or (kt.any() and density is None))
-        if need_hook:  # per-hypothesis LOS probability and NLOS bias of each used anchor, (n, K)
-            batch = getattr(self.los_hook, "expected_bias_all", None)
-            if batch is not None:  # optional batch form: all anchors in one call
-                b_all, p_all = batch(xy)
-                bias = b_all if np.ndim(b_all) == 0 else np.asarray(b_all, dtype=np.float64)[:, used]
-                p_los = np.asarray(p_all, dtype=np.float64)[:, used]
+        return epoch_log_likelihood(self, xy, toa_s, rss_dbm, ranges, likelihood, state).total
+
+
+@dataclass(frozen=True, slots=True)
+class EpochTerms:
+    """One epoch's log-likelihood for ``n`` hypotheses, with the per-link parts the adaptation uses.
+
+    Attributes
+    ----------
+    total : (n,) float64
+        ``log p(z | x_i)``.
+    toa_anchors : (K,) int64
+        Anchors with a TOA this epoch.
+    outlier_log_resp : (n, K) float64 or None
+        ``log P(outlier | x_i, τ̂_k)`` (None without an outlier model).
+    missed_anchors : (J,) int64
+        Anchors without a TOA (only with missed-detection evidence; else empty).
+    dropout_log_resp : (n, J) float64 or None
+        ``log P(dropout | x_i, missing)``.
+    """
+
+    total: np.ndarray
+    toa_anchors: np.ndarray
+    outlier_log_resp: np.ndarray | None
+    missed_anchors: np.ndarray
+    dropout_log_resp: np.ndarray | None
+
+
+def epoch_log_likelihood(
+    model: MeasurementModel,
+    xy: np.ndarray,
+    toa_s: np.ndarray,
+    rss_dbm: np.ndarray | None = None,
+    ranges: np.ndarray | None = None,
+    likelihood: ToaLikelihood | None = None,
+    state: AdaptiveState | None = None,
+) -> EpochTerms:
+    """``log p(z | x)`` of one epoch for every hypothesis.
+
+    Parameters
+    ----------
+    model : MeasurementModel
+    xy : (n, 2) float64
+    toa_s : (M,) float64
+        NaN = missing.
+    rss_dbm : (M,) float64 or None
+    ranges : (n, M) float64, optional
+        Precomputed :meth:`MeasurementModel.ranges_m` of ``xy``.
+    likelihood : ToaLikelihood, optional
+        This epoch's TOA density instead of ``model.toa_density``.
+    state : AdaptiveState, optional
+        Outlier weights and dropout rates; default ``model.initial_state()``.
+
+    Returns
+    -------
+    EpochTerms
+    """
+    xy = np.atleast_2d(xy)
+    n = len(xy)
+    d = model.ranges_m(xy) if ranges is None else ranges
+    state = model.initial_state() if state is None else state
+    toa = np.asarray(toa_s, dtype=np.float64).reshape(-1)
+    out = np.zeros(n)
+    measured = np.flatnonzero(np.isfinite(toa))
+    resp = None
+    if len(measured):
+        r = toa[measured] - d[:, measured] / SPEED_OF_LIGHT_M_S  # residual of eq. 16, seconds
+        density = model.toa_density if likelihood is None else likelihood
+        ll = np.asarray(density.log_pdf(xy, r, measured), dtype=np.float64)
+        if model.outlier is not None:  # (1 − ε) p(r | x) + ε U(r)
+            eps = state.outlier_weight[measured]
+            log_out = np.log(eps)[None, :] + model.outlier.log_pdf(r)
+            ll = np.logaddexp(np.log1p(-eps)[None, :] + ll, log_out)
+            with np.errstate(invalid="ignore"):
+                resp = log_out - ll
+            resp[~np.isfinite(resp)] = -np.inf  # both parts impossible: no outlier evidence
+        out += ll.sum(axis=1)
+    missed = np.zeros(0, dtype=np.int64)
+    drop_resp = None
+    if model.missed is not None and model.detection is not None:
+        p_d = np.asarray(model.detection.detection_probability(xy), dtype=np.float64)
+        report = model.missed.report_probability(p_d, state.dropout)  # (n, M): (1 − q) P_d
+        if len(measured):
+            out += np.log(report[:, measured]).sum(axis=1)
+        missed = np.flatnonzero(~np.isfinite(toa))
+        if len(missed):
+            log_miss = np.log1p(-report[:, missed])
+            out += log_miss.sum(axis=1)
+            drop_resp = np.log(state.dropout[missed])[None, :] - log_miss  # q / (1 − (1 − q) P_d)
+    if model.rss is not None and rss_dbm is not None:
+        rss = np.asarray(rss_dbm, dtype=np.float64).reshape(-1)
+        kr = np.flatnonzero(np.isfinite(rss))
+        if len(kr):
+            loss = model.rss.mean_dbm(d[:, kr]) - rss[kr]  # extra loss: a positive residual
+            if model.los_prior is None:
+                p: np.ndarray | float = model.rss.p_los
             else:
-                hooked = [self.los_hook(xy, int(m)) for m in used]
-                bias = np.stack([np.asarray(b, dtype=np.float64) for b, _ in hooked], axis=1)
-                p_los = np.stack([np.asarray(p, dtype=np.float64) for _, p in hooked], axis=1)
-        if kt.any():
-            r = toa[used[kt]] - d[:, used[kt]] / SPEED_OF_LIGHT_M_S  # residual of eq. 16, seconds
-            if density is not None:  # the map's own density of the residual
-                out += np.asarray(density(xy, r, used[kt]), dtype=np.float64).sum(axis=1)
-            else:
-                offset = getattr(self.los_hook, "expected_offset_all", None)
-                if offset is not None:
-                    r = r - np.asarray(offset(xy), dtype=np.float64)[:, used[kt]]  # map-predicted excess delay
-                if self.los_hook is None:
-                    p, b = self.toa.p_los, self.toa.nlos_bias_mean_s
-                else:
-                    p, b = p_los[:, kt], (bias if np.ndim(bias) == 0 else bias[:, kt])
-                out += mixture_logpdf(r, self.toa.sigma_s, p, b, self.toa.nlos_shape).sum(axis=1)
-        if kr.any():
-            assert self.rss is not None
-            loss = self.rss.mean_dbm(d[:, used[kr]]) - rss[used[kr]]  # extra loss: a positive residual
-            p = self.rss.p_los if self.los_hook is None else p_los[:, kr]
-            out += mixture_logpdf(loss, self.rss.sigma_db, p, self.rss.nlos_loss_mean_db, "exponential").sum(axis=1)
-        return out
+                p = np.asarray(model.los_prior.los_and_bias(xy)[1], dtype=np.float64)[:, kr]
+            out += mixture_logpdf(loss, model.rss.sigma_db, p, model.rss.nlos_loss_mean_db, "exponential").sum(axis=1)
+    return EpochTerms(out, measured, resp, missed, drop_resp)
 
 
 @dataclass(frozen=True, slots=True)

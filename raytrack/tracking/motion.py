@@ -47,6 +47,21 @@ VEHICLE = MotionLimits(v_max_m_s=40.0, a_max_m_s2=10.0)
 """A road vehicle or a fast robot (seed presets)."""
 
 
+@dataclass(frozen=True, slots=True)
+class MotionPreset:
+    """A target class: its motion bounds and the CV process-noise density the trackers assume."""
+
+    limits: MotionLimits
+    accel_psd_m2_s3: float
+
+
+PRESETS = {
+    "pedestrian": MotionPreset(PEDESTRIAN, 0.5),
+    "vehicle": MotionPreset(VEHICLE, 4.0),
+}
+"""Named presets of ``raytrack track --preset`` and :func:`~raytrack.tracking.runner.make_tracker`."""
+
+
 def _check_dt(dt_s: float) -> float:
     dt = float(dt_s)
     if not (dt > 0 and np.isfinite(dt)):

@@ -6,6 +6,14 @@ log-likelihood of the TOA/RSS (a LOS/NLOS mixture, optionally map-aware) and the
 constraint log-weights (eq. 40 = likelihood × constraints), estimate, then resample when
 the effective sample size drops below ``ess_threshold · N`` and roughen.
 
+The measurement model's outlier weights and dropout rates (the robust likelihood,
+:mod:`~raytrack.tracking.likelihood`) are re-estimated after each epoch from the posterior
+particles (:mod:`~raytrack.tracking.adaptation`). The reported estimate is a point in free
+space: the weighted mean, or the dominant cluster's mean for a multimodal posterior, moved
+to the nearest particle if it fell inside a wall. Post-processing of the reported track
+(projection onto the motion bounds) is not the filter's: see
+:func:`~raytrack.tracking.postprocess.project_track`, applied alike to every tracker.
+
 If every hypothesis is impossible (all log-weights −inf/NaN), the filter logs a warning,
 re-initialises around its last estimate in free space, flags the step ``recovered`` and
 carries on; it never reports NaN.
@@ -22,11 +30,13 @@ import numpy as np
 
 from raytrack.errors import InputError
 from raytrack.tracking import constraints as C
-from raytrack.tracking.measurement import MeasurementModel, position_fix
+from raytrack.tracking.adaptation import adapt_state
+from raytrack.tracking.likelihood import ToaLikelihood
+from raytrack.tracking.measurement import AdaptiveState, EpochTerms, MeasurementModel, epoch_log_likelihood, position_fix
 from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, clip_norm, propagate_particles
 from raytrack.tracking.proposal import sample_free_space
 from raytrack.tracking.resampling import effective_sample_size, get_resampler, normalise_log_weights
-from raytrack.tracking.runner import StepResult
+from raytrack.tracking.results import StepResult
 from raytrack.tracking.summaries import dominant_mode, weighted_moments
 
 logger = logging.getLogger(__name__)
@@ -77,11 +87,6 @@ class ParticleFilterConfig:
     bounds_xy : ((x_min, y_min), (x_max, y_max)) or None
     recovery_radius_m : float
         Spread of the re-initialisation around the last estimate.
-    project_estimate : bool
-        Report a physically consistent track: the reported position moves at most
-        ``v_max·dt`` from the previous report (estimate projection onto the motion
-        constraint, Simon & Chia 2002) and never through a wall; the covariance is then
-        the particles' spread about the reported state. The particles are untouched.
     """
 
     num_particles: int = 5000
@@ -99,7 +104,6 @@ class ParticleFilterConfig:
     init_box_margin_m: float = 5.0
     bounds_xy: tuple[tuple[float, float], tuple[float, float]] | None = None
     recovery_radius_m: float = 3.0
-    project_estimate: bool = False
 
     def __post_init__(self) -> None:
         if int(self.num_particles) < 1:
@@ -128,8 +132,27 @@ def measurement_log_weights(
     toa_s: np.ndarray,
     rss_dbm: np.ndarray | None = None,
     arrivals_s: np.ndarray | None = None,
+    likelihood: ToaLikelihood | None = None,
+    state: AdaptiveState | None = None,
 ) -> np.ndarray:
-    """Log-likelihood plus measurement-constraint log-weights of each hypothesis (eq. 40).
+    """Log-likelihood plus measurement-constraint log-weights of each hypothesis (eq. 40): ``(n,)``, possibly −inf.
+
+    See :func:`measurement_terms`, which also returns the per-link parts.
+    """
+    return measurement_terms(model, constraints, states, toa_s, rss_dbm, arrivals_s, likelihood, state)[0]
+
+
+def measurement_terms(
+    model: MeasurementModel,
+    constraints: C.ConstraintSet,
+    states: np.ndarray,
+    toa_s: np.ndarray,
+    rss_dbm: np.ndarray | None = None,
+    arrivals_s: np.ndarray | None = None,
+    likelihood: ToaLikelihood | None = None,
+    state: AdaptiveState | None = None,
+) -> tuple[np.ndarray, EpochTerms]:
+    """Eq. 40 for every hypothesis, and the epoch's per-link likelihood parts.
 
     Parameters
     ----------
@@ -142,18 +165,24 @@ def measurement_log_weights(
     rss_dbm : (M,) float64 or None
     arrivals_s : (M, K) float64 or None
         Later arrivals per anchor (ordering constraint).
+    likelihood : ToaLikelihood, optional
+        This epoch's TOA density instead of the model's.
+    state : AdaptiveState, optional
+        The robust likelihood's current weights.
 
     Returns
     -------
-    (n,) float64, possibly −inf.
+    log_weights : (n,) float64, possibly −inf
+    terms : EpochTerms
     """
     cs = constraints
     toa = np.asarray(toa_s, dtype=np.float64)
     xy = states[:, :2]
     d = model.ranges_m(xy)
-    lw = model.log_likelihood(xy, toa, rss_dbm, ranges=d)
+    terms = epoch_log_likelihood(model, xy, toa, rss_dbm, d, likelihood, state)
+    lw = terms.total.copy()
     slack = cs.sol_slack_sigma * model.toa.sigma_m
-    measured = np.flatnonzero(np.isfinite(toa))
+    measured = terms.toa_anchors
     if cs.speed_of_light.mode != "off" and len(measured):
         lw += cs.speed_of_light.total(C.sol_violation_m(d[:, measured], toa[measured], slack), axes=(1,))  # eqs. 17–18
     if arrivals_s is not None and cs.delay_ordering.mode != "off":
@@ -163,7 +192,7 @@ def measurement_log_weights(
         if np.isfinite(rss).any():
             pl_slack = cs.path_loss_slack_sigma * model.rss.sigma_db
             lw += cs.path_loss.total(C.path_loss_violation_db(rss, model.rss.mean_dbm(d), pl_slack), axes=(1,))
-    return lw
+    return lw, terms
 
 
 def move_particles(
@@ -252,6 +281,12 @@ class ParticleFilter:
         self.time_s: float | None = None
         self.estimate: np.ndarray | None = None
         self._jitter: np.ndarray | None = None
+        self._adaptive: AdaptiveState = model.initial_state()
+
+    @property
+    def adaptive_state(self) -> AdaptiveState:
+        """The robust likelihood's current outlier weights and dropout rates (read-only)."""
+        return self._adaptive
 
     # -- helpers --------------------------------------------------------------------------
 
@@ -314,7 +349,8 @@ class ParticleFilter:
         spread = np.array([c.max() - c.min() for c in self.particles.T])  # per column: faster than axis=0
         return K * spread * n ** (-1.0 / STATE_DIM)
 
-    def _recover(self, time_s: float, toa: np.ndarray, rss: np.ndarray | None, arrivals: np.ndarray | None) -> None:
+    def _recover(self, time_s: float, toa: np.ndarray, rss: np.ndarray | None, arrivals: np.ndarray | None,
+                 likelihood: ToaLikelihood | None) -> EpochTerms | None:
         # around the last estimate (the epoch may be the outlier), else this epoch's fix, else
         # anywhere; the uniform share of the proposal covers a track that was truly lost
         fix = None if self.estimate is not None else position_fix(toa, self.model)
@@ -327,11 +363,15 @@ class ParticleFilter:
         warnings.warn(msg, RuntimeWarning, stacklevel=3)
         logger.warning(msg)
         states, lw0 = self._spawn(centre, self.config.recovery_radius_m)
-        lw = lw0 + measurement_log_weights(self.model, self.config.constraints, states, toa, rss, arrivals)
+        lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
+                                           likelihood, self._adaptive)
+        lw = lw0 + lw_meas
         if not np.isfinite(lw).any():  # the epoch itself is inconsistent: keep the spread prior
             lw = np.where(np.isfinite(lw0), lw0, 0.0)
+            terms = None
         self.particles, self.log_weights = states, lw
         self._jitter = None
+        return terms
 
     # -- the step -------------------------------------------------------------------------
 
@@ -341,6 +381,7 @@ class ParticleFilter:
         toa_s: np.ndarray,
         rss_dbm: np.ndarray | None = None,
         arrivals_s: np.ndarray | None = None,
+        likelihood: ToaLikelihood | None = None,
     ) -> StepResult:
         """Advance to ``time_s`` and use one epoch of measurements.
 
@@ -353,6 +394,9 @@ class ParticleFilter:
         rss_dbm : (M,) float64 or None
         arrivals_s : (M, K) float64 or None
             Later (reflected) arrivals per anchor for the ordering constraint (eq. 19).
+        likelihood : ToaLikelihood, optional
+            This epoch's TOA density (e.g. a learned one from this epoch's CIR features)
+            instead of the model's; the model itself is never changed.
         """
         toa = np.asarray(toa_s, dtype=np.float64).reshape(-1)
         rss = None if rss_dbm is None else np.asarray(rss_dbm, dtype=np.float64).reshape(-1)
@@ -375,21 +419,28 @@ class ParticleFilter:
             )
             self._jitter = None
             lw = self.log_weights + lw_move
-        if num_used:
-            lw = lw + measurement_log_weights(self.model, self.config.constraints, states, toa, rss, arrivals)
         lw[np.isnan(lw)] = -np.inf
+        log_prior_norm = normalise_log_weights(lw)[1] if np.isfinite(lw).any() else -np.inf
+        terms = None
+        if num_used or self.model.missed is not None:
+            lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
+                                               likelihood, self._adaptive)
+            lw = lw + lw_meas
+            lw[np.isnan(lw)] = -np.inf
         self.particles, self.log_weights = states, lw
 
         recovered = not np.isfinite(lw).any()
         if recovered:
-            self._recover(time_s, toa, rss, arrivals)
+            terms = self._recover(time_s, toa, rss, arrivals, likelihood)
         assert self.particles is not None and self.log_weights is not None
         w, log_norm = normalise_log_weights(self.log_weights)
+        # log p(z_k | z_1:k−1) ≈ log Σ_i w̄_i p(z_k | x_i): posterior over prior normaliser
+        log_lik = float(log_norm - log_prior_norm) if not recovered and terms is not None else float("nan")
         self.log_weights = self.log_weights - log_norm
+        if terms is not None:
+            self._adaptive = adapt_state(self.model, self._adaptive, terms, w)
 
         state, cov, multimodal = self._estimate(w)
-        if self.config.project_estimate and not (initialised or recovered):
-            state, cov = self._project(state, cov, w, time_s - self.time_s)
         ess = effective_sample_size(w)
         if ess < self.config.ess_threshold * len(w):
             idx = self._resample(w, self.rng, len(w))
@@ -400,32 +451,22 @@ class ParticleFilter:
         self.estimate = state
         return StepResult(
             self.time_s, state, cov, ess=ess, num_used=num_used, recovered=recovered,
-            multimodal=multimodal, initialised=initialised,
+            multimodal=multimodal, initialised=initialised, log_likelihood=log_lik,
         )
 
-    def _project(self, state: np.ndarray, cov: np.ndarray, w: np.ndarray, dt_s: float) -> tuple[np.ndarray, np.ndarray]:
-        """Clip the reported step to ``v_max·dt`` (and keep it out of walls); see ``project_estimate``."""
-        lim = self.config.limits
-        prev = self.estimate
-        if lim is None or prev is None:
-            return state, cov
-        step = state[:2] - prev[:2]
-        length = float(np.hypot(*step))
-        max_step = 0.999 * lim.v_max_m_s * dt_s  # strictly inside the bound the metrics test
-        out = state.copy()
-        if length > max_step:
-            out[:2] = prev[:2] + step * (max_step / length)
-        if self.wall_map.crosses_wall(prev[None, :2], out[None, :2])[0]:
-            out[:2] = prev[:2]  # a reported move through a wall would be impossible: hold
-        speed = float(np.hypot(*out[2:4]))
-        if speed > lim.v_max_m_s:
-            out[2:4] *= lim.v_max_m_s / speed
-        if np.array_equal(out, state):
-            return state, cov
-        _, cov = weighted_moments(self.particles, w, about=out)  # honest spread about the report
-        return out, cov
-
     def _estimate(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
+        """A point in free space, its spread and whether the posterior was split (see :meth:`_summary`)."""
+        state, cov, split = self._summary(w)
+        if not self.wall_map.contains(state[None, :2])[0]:
+            # the mean of a cloud wrapped around a wall's end can lie inside it: report the
+            # nearest hypothesis instead (every particle is in free space)
+            xy = self.particles[:, :2]
+            near = int(np.argmin((xy[:, 0] - state[0]) ** 2 + (xy[:, 1] - state[1]) ** 2 + np.where(w > 0, 0.0, np.inf)))
+            state = np.r_[xy[near], state[2:]]
+            _, cov = weighted_moments(self.particles, w, about=state)
+        return state, cov, split
+
+    def _summary(self, w: np.ndarray) -> tuple[np.ndarray, np.ndarray, bool]:
         """Weighted mean and spread, or the dominant mode's mean when the posterior is split."""
         assert self.particles is not None
         mean, cov = weighted_moments(self.particles, w)

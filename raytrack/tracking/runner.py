@@ -1,4 +1,4 @@
-"""Running a tracker: the per-epoch :class:`StepResult`, the batch :func:`run_filter` and :func:`make_tracker`.
+"""Running a tracker: the one tracker factory :func:`make_tracker` and the batch :func:`run_filter`.
 
 Every tracker (:mod:`~raytrack.tracking.kalman`, :mod:`~raytrack.tracking.particle`)
 has a streaming ``step(time_s, toa_s, rss_dbm=None) -> StepResult``; :func:`run_filter`
@@ -8,132 +8,27 @@ steps into a :class:`TrackResult`.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from typing import Literal, Protocol
 
 import numpy as np
 
 from raytrack.errors import InputError
-from raytrack.tracking.constraints import WallMap
+from raytrack.tracking.constraints import ConstraintSet, WallMap
+from raytrack.tracking.kalman import ExtendedKalmanFilter, KalmanConfig, KalmanFilter, UnscentedKalmanFilter
 from raytrack.tracking.measurement import MeasurementModel
 from raytrack.tracking.motion import PEDESTRIAN, MotionLimits
+from raytrack.tracking.particle import ParticleFilter, ParticleFilterConfig, WallPolicy
+from raytrack.tracking.results import (  # noqa: F401 - re-exported: the runner's public names
+    FLAG_GATED,
+    FLAG_INITIALISED,
+    FLAG_MULTIMODAL,
+    FLAG_RECOVERED,
+    FLAG_UPDATED,
+    StepResult,
+    TrackResult,
+)
 
 FilterKind = Literal["pf", "ekf", "ukf", "kf"]
-
-FLAG_UPDATED = 1
-"""At least one measurement was used this epoch."""
-FLAG_RECOVERED = 2
-"""The particle weights collapsed and the filter re-initialised (see the log)."""
-FLAG_MULTIMODAL = 4
-"""The posterior looked multimodal; the state is the dominant mode."""
-FLAG_INITIALISED = 8
-"""The filter (re)started from this epoch's measurements."""
-FLAG_GATED = 16
-"""At least one measurement was rejected as an outlier by the innovation gate."""
-
-
-@dataclass(frozen=True, slots=True)
-class StepResult:
-    """One epoch of a tracker's output.
-
-    Attributes
-    ----------
-    time_s : float
-    state : (4,) float64
-        ``[x, y, vx, vy]`` estimate (m, m/s).
-    covariance : (4, 4) float64
-        Its error covariance (for a particle filter, the spread about ``state``).
-    ess : float
-        Effective sample size before resampling; NaN for Kalman filters.
-    num_used : int
-        Scalar measurements used.
-    recovered, multimodal, initialised : bool
-    num_gated : int
-        Measurements rejected by the innovation gate.
-    """
-
-    time_s: float
-    state: np.ndarray
-    covariance: np.ndarray
-    ess: float = float("nan")
-    num_used: int = 0
-    recovered: bool = False
-    multimodal: bool = False
-    initialised: bool = False
-    num_gated: int = 0
-
-    @property
-    def flags(self) -> int:
-        """Bitmask of the ``FLAG_*`` constants."""
-        return (
-            FLAG_UPDATED * (self.num_used > 0)
-            | FLAG_RECOVERED * self.recovered
-            | FLAG_MULTIMODAL * self.multimodal
-            | FLAG_INITIALISED * self.initialised
-            | FLAG_GATED * (self.num_gated > 0)
-        )
-
-
-@dataclass(frozen=True, slots=True)
-class TrackResult:
-    """A whole track.
-
-    Attributes
-    ----------
-    times_s : (T,) float64
-    states : (T, 4) float64
-    covariances : (T, 4, 4) float64
-    ess : (T,) float64
-        NaN for Kalman filters.
-    num_used : (T,) int64
-    flags : (T,) int64
-        Bitmask of the ``FLAG_*`` constants per epoch.
-    """
-
-    times_s: np.ndarray
-    states: np.ndarray
-    covariances: np.ndarray
-    ess: np.ndarray
-    num_used: np.ndarray
-    flags: np.ndarray
-
-    def __post_init__(self) -> None:
-        t = len(self.times_s)
-        shapes = {"states": (t, 4), "covariances": (t, 4, 4), "ess": (t,), "num_used": (t,), "flags": (t,)}
-        for name, shape in shapes.items():
-            if np.shape(getattr(self, name)) != shape:
-                raise InputError(f"TrackResult.{name} must be {shape}, got {np.shape(getattr(self, name))}")
-
-    def __len__(self) -> int:
-        return len(self.times_s)
-
-    @property
-    def positions_m(self) -> np.ndarray:
-        """``(T, 2)`` estimated positions."""
-        return self.states[:, :2]
-
-    @property
-    def recovered(self) -> np.ndarray:
-        """``(T,) bool``: epochs where the filter recovered from a weight collapse."""
-        return (self.flags & FLAG_RECOVERED) != 0
-
-    @property
-    def multimodal(self) -> np.ndarray:
-        """``(T,) bool``: epochs reported as the dominant mode of a multimodal posterior."""
-        return (self.flags & FLAG_MULTIMODAL) != 0
-
-    @classmethod
-    def from_steps(cls, steps: list[StepResult]) -> TrackResult:
-        """Stack streaming results."""
-        return cls(
-            times_s=np.array([s.time_s for s in steps], dtype=np.float64),
-            states=np.array([s.state for s in steps], dtype=np.float64).reshape(-1, 4),
-            covariances=np.array([s.covariance for s in steps], dtype=np.float64).reshape(-1, 4, 4),
-            ess=np.array([s.ess for s in steps], dtype=np.float64),
-            num_used=np.array([s.num_used for s in steps], dtype=np.int64),
-            flags=np.array([s.flags for s in steps], dtype=np.int64),
-        )
-
 
 class Tracker(Protocol):
     """Anything with the streaming step API."""
@@ -206,10 +101,10 @@ def make_tracker(
     accel_psd_m2_s3: float = 0.5,
     num_particles: int = 5000,
     rng: np.random.Generator | None = None,
-    constraints=None,
-    project_estimate: bool = False,
+    constraints: ConstraintSet | None = None,
+    wall_policy: WallPolicy = "reject",
 ) -> Tracker:
-    """A tracker of the given kind with documented defaults.
+    """A tracker of the given kind with documented defaults (the one factory of the CLI and the library).
 
     Parameters
     ----------
@@ -226,25 +121,15 @@ def make_tracker(
         Required for ``"pf"``.
     constraints : ConstraintSet, optional
         The particle filter's constraints (default :class:`ConstraintSet()`).
-    project_estimate : bool
-        Particle filter: report a track that respects v_max and the walls
-        (:class:`~raytrack.tracking.particle.ParticleFilterConfig`).
+    wall_policy : {"reject", "reflect"}
+        The particle filter's answer to a move through a wall.
     """
-    # imported here: the filters import StepResult from this module
-    from raytrack.tracking.kalman import (
-        ExtendedKalmanFilter,
-        KalmanConfig,
-        KalmanFilter,
-        UnscentedKalmanFilter,
-    )
-    from raytrack.tracking.particle import ParticleFilter, ParticleFilterConfig
-
     if kind == "pf":
         if rng is None:
             raise InputError("the particle filter needs an rng (numpy.random.Generator)")
-        extra = {} if constraints is None else {"constraints": constraints}
         config = ParticleFilterConfig(num_particles=num_particles, accel_psd_m2_s3=accel_psd_m2_s3, limits=limits,
-                                      project_estimate=project_estimate, **extra)
+                                      constraints=ConstraintSet() if constraints is None else constraints,
+                                      wall_policy=wall_policy)
         return ParticleFilter(model, config, rng, wall_map=wall_map)
     kcfg = KalmanConfig(accel_psd_m2_s3=accel_psd_m2_s3, limits=limits)
     classes = {"kf": KalmanFilter, "ekf": ExtendedKalmanFilter, "ukf": UnscentedKalmanFilter}

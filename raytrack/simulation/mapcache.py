@@ -1,0 +1,185 @@
+"""The traced first-arrival map on disk: built once per mesh, anchors and receiver, then reused.
+
+A traced map (:func:`~raytrack.simulation.biasmap.traced_bias_map`) takes seconds to tens
+of seconds to trace, and depends only on the building, the anchors and the radio — not on
+the log being tracked. :func:`load_or_build` keys it by a SHA-256 over
+
+* the map's files (mesh, sidecar and everything the mesh references:
+  :func:`~raytrack.catalog.map_digest`),
+* the anchor positions, the tracking height and every :class:`TracedMapSpec` field (radio,
+  raster, samples, kernel, seed),
+* raytrack's version and this file format's,
+
+and stores the traced *samples* (not the tabulated density, which is cheap to rebuild) as
+one ``.npz`` written atomically. A file that does not load, is from another version, or
+whose stored key differs is rebuilt, never trusted.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import json
+import os
+import warnings
+import zipfile
+from collections.abc import Callable
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from raytrack import __version__
+from raytrack.atomic import atomic_file
+from raytrack.catalog import map_digest
+from raytrack.errors import InputError
+from raytrack.geometry.building import Building
+from raytrack.simulation.biasmap import traced_bias_map
+from raytrack.simulation.measurements import RadioConfig
+from raytrack.tracking.tracedmap import TracedBiasMap, tabulate_traced_map
+
+CACHE_FORMAT = 1
+"""Version of the ``.npz`` layout; part of the key."""
+
+
+@dataclass(frozen=True, slots=True)
+class TracedMapSpec:
+    """Everything besides the building and the anchors that decides a traced map.
+
+    Parameters
+    ----------
+    radio : RadioConfig
+        The receiver that made the log (carrier, bandwidth, detector, link budget).
+    cell_m : float
+    samples_per_cell : int
+    kernel_sigma_s : float
+        σ_k of eq. (1): the LOS timing noise the trackers assume.
+    outlier_weight : float
+        ε of eq. (1).
+    snr_db : float or None
+        An AGC receiver's SNR relative to the strongest path instead of the link budget.
+    seed : int
+        Sample positions and receiver noise of the trace.
+    """
+
+    radio: RadioConfig = field(default_factory=RadioConfig)
+    cell_m: float = 0.5
+    samples_per_cell: int = 8
+    kernel_sigma_s: float = 0.5e-9
+    outlier_weight: float = 0.03
+    snr_db: float | None = None
+    seed: int = 0
+
+
+def default_cache_dir() -> Path:
+    """``$RAYTRACK_CACHE_DIR``, else ``$XDG_CACHE_HOME/raytrack``, else ``~/.cache/raytrack``; then ``traced-maps``."""
+    root = os.environ.get("RAYTRACK_CACHE_DIR")
+    if root:
+        return Path(root).expanduser() / "traced-maps"
+    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
+    return Path(base).expanduser() / "raytrack" / "traced-maps"
+
+
+def cache_key(mesh_path: str | Path, anchors_m: np.ndarray, height_m: float, spec: TracedMapSpec) -> str:
+    """The SHA-256 hex key of a traced map (see the module doc)."""
+    whole, _ = map_digest(Path(mesh_path))
+    anchors = np.ascontiguousarray(np.asarray(anchors_m, dtype=np.float64).reshape(-1, 3))
+    record = {
+        "format": CACHE_FORMAT,
+        "raytrack": __version__,
+        "map_sha256": whole,
+        "anchors_sha256": hashlib.sha256(anchors.tobytes()).hexdigest(),
+        "height_m": float(height_m),
+        "spec": asdict(spec),
+    }
+    return hashlib.sha256(json.dumps(record, sort_keys=True, default=repr).encode()).hexdigest()
+
+
+def _read(path: Path, key: str) -> TracedBiasMap:
+    """Load a cached map; any mismatch raises ValueError."""
+    with np.load(path, allow_pickle=False) as z:
+        if int(z["format"]) != CACHE_FORMAT or str(z["key"]) != key:
+            raise ValueError("written for another map, receiver or raytrack version")
+        return tabulate_traced_map(z["origin_xy_m"], float(z["cell_m"]), z["bias_samples_s"], z["los"], z["attempts"],
+                                   float(z["kernel_sigma_s"]), float(z["outlier_weight"]),
+                                   min_samples=int(z["min_samples"]))
+
+
+def _write(path: Path, key: str, tm: TracedBiasMap) -> None:
+    with atomic_file(path, "wb") as fh:
+        np.savez_compressed(
+            fh, format=np.int64(CACHE_FORMAT), key=np.str_(key), origin_xy_m=tm.origin_xy_m, cell_m=np.float64(tm.cell_m),
+            bias_samples_s=tm.bias_samples_s.astype(np.float64), los=tm.los, attempts=tm.attempts,
+            kernel_sigma_s=np.float64(tm.fallback.sigma_s), outlier_weight=np.float64(tm.outlier_weight),
+            min_samples=np.int64(tm.min_samples),
+        )
+        fh.flush()
+        os.fsync(fh.fileno())  # the cache is a product of seconds of tracing: keep it across a power loss
+
+
+def load_or_build(
+    building: Building,
+    floor_plan,
+    mesh_path: str | Path,
+    anchors_m: np.ndarray,
+    spec: TracedMapSpec,
+    *,
+    height_m: float | None = None,
+    cache_dir: str | Path | None = None,
+    use_cache: bool = True,
+    progress: Callable[[int, int], None] | None = None,
+) -> tuple[TracedBiasMap, str]:
+    """The traced map of ``building`` for ``anchors_m``, from the cache when it holds it.
+
+    Parameters
+    ----------
+    building, floor_plan
+        The loaded map and its floor plan at the tracking height.
+    mesh_path : path
+        The file ``building`` was loaded from (its files are hashed).
+    anchors_m : (M, 3) float64
+    spec : TracedMapSpec
+    height_m : float, optional
+        Tracking height (default the building's).
+    cache_dir : path, optional
+        Default :func:`default_cache_dir`.
+    use_cache : bool
+        False: trace and neither read nor write the cache.
+    progress : callable, optional
+        ``progress(done, total)`` per anchor while tracing.
+
+    Returns
+    -------
+    traced_map : TracedBiasMap
+    status : {"cached", "built", "rebuilt", "uncached"}
+        ``"rebuilt"``: a cache file existed but could not be trusted (a warning says why).
+    """
+    h = float(building.tracking_height_m if height_m is None else height_m)
+    anchors = np.asarray(anchors_m, dtype=np.float64).reshape(-1, 3)
+
+    def build() -> TracedBiasMap:
+        return traced_bias_map(building, floor_plan, np.random.default_rng(spec.seed), radio=spec.radio,
+                               cell_m=spec.cell_m, samples_per_cell=spec.samples_per_cell,
+                               kernel_sigma_s=spec.kernel_sigma_s, height_m=h, outlier_weight=spec.outlier_weight,
+                               snr_db=spec.snr_db, anchors_m=anchors, progress=progress)
+
+    if not use_cache:
+        return build(), "uncached"
+    key = cache_key(mesh_path, anchors, h, spec)
+    folder = Path(cache_dir) if cache_dir is not None else default_cache_dir()
+    path = folder / f"{key}.npz"
+    status = "built"
+    if path.is_file():
+        try:
+            return _read(path, key), "cached"
+        except (OSError, ValueError, KeyError, zipfile.BadZipFile, EOFError, InputError) as exc:
+            warnings.warn(f"traced-map cache {path} is unusable ({exc}); rebuilding it", RuntimeWarning, stacklevel=2)
+            status = "rebuilt"
+    elif path.exists():
+        raise InputError(f"traced-map cache {path} exists but is not a regular file")
+    tm = build()
+    try:
+        _write(path, key, tm)
+    except (InputError, OSError) as exc:  # a read-only cache folder costs the reuse, not the run
+        warnings.warn(f"could not write the traced-map cache ({exc}); the map is used uncached", RuntimeWarning,
+                      stacklevel=2)
+    return tm, status

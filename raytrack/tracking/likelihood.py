@@ -1,0 +1,183 @@
+"""The likelihood seam: what a map, a learner or a plain mixture tells the filters about one epoch.
+
+Three typed protocols, owned here by the consumer (the trackers) and implemented by the
+providers:
+
+* :class:`ToaLikelihood` — the density of the TOA residual ``r = τ̂ − d(x)/c`` for each
+  hypothesis and measured anchor (``log_pdf(xy (n, 2), residual_s (n, K), anchors (K,)) ->
+  (n, K)``). A proper density over ``r`` for every ``x``. Implemented by
+  :class:`MixtureLikelihood` (the default LOS/NLOS mixture, optionally with a map's LOS
+  prior), :class:`~raytrack.tracking.tracedmap.TracedBiasMap` (the traced first-arrival
+  density) and the learned per-epoch likelihood (``raytrack.learning``).
+* :class:`LosPrior` — per hypothesis and anchor, the probability that the link is LOS
+  and the mean NLOS bias (``los_and_bias(xy) -> (mean_bias_s, p_los)``), used by the
+  mixture and by the RSS term. Implemented by
+  :class:`~raytrack.tracking.los.FloorPlanLos` and the traced map.
+* :class:`DetectionPrior` — per hypothesis and anchor, the probability that the receiver
+  reports a first arrival at all (``detection_probability(xy) -> (n, M)``), so a missing
+  TOA is evidence (the traced map predicts it).
+
+Robustness to a map that is not the world lives in two small models with online weights
+(:mod:`~raytrack.tracking.adaptation` updates them): a uniform outlier component mixed into
+every TOA density, and a dropout probability for missing TOAs.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Protocol
+
+import numpy as np
+
+from raytrack.errors import InputError
+from raytrack.tracking.noise import ToaModel, mixture_logpdf
+
+
+class ToaLikelihood(Protocol):
+    """Density of TOA residuals per hypothesis: ``log p(r | x)``, ``(n, K)``."""
+
+    def log_pdf(self, xy: np.ndarray, residual_s: np.ndarray, anchors: np.ndarray) -> np.ndarray:
+        """``xy (n, 2)``, ``residual_s (n, K)`` seconds, ``anchors (K,)`` anchor indices → ``(n, K)`` 1/s (log)."""
+        ...
+
+
+class LosPrior(Protocol):
+    """Per-hypothesis LOS probability and mean NLOS bias of every anchor."""
+
+    def los_and_bias(self, xy: np.ndarray) -> tuple[np.ndarray | float, np.ndarray]:
+        """``xy (n, 2)`` → ``(mean_bias_s (n, M) or a float, p_los (n, M))``."""
+        ...
+
+
+class DetectionPrior(Protocol):
+    """Per-hypothesis probability that each anchor's first arrival is detected at all."""
+
+    def detection_probability(self, xy: np.ndarray) -> np.ndarray:
+        """``xy (n, 2)`` → ``(n, M)`` in [0, 1]."""
+        ...
+
+
+@dataclass(frozen=True, eq=False)
+class MixtureLikelihood:
+    """The LOS/NLOS mixture of :class:`ToaModel`, with per-hypothesis weights from a :class:`LosPrior`.
+
+    ``p(r | x) = p_los N(r − o; 0, σ²) + (1 − p_los) f_NLOS(r − o)`` (seed eq. 16), where
+    ``p_los`` and the NLOS mean come from ``prior`` when given (else the model's
+    constants) and ``o`` is a known detector offset.
+
+    Parameters
+    ----------
+    toa : ToaModel
+    prior : LosPrior or None
+    offset_s : float
+    """
+
+    toa: ToaModel
+    prior: LosPrior | None = None
+    offset_s: float = 0.0
+
+    def log_pdf(self, xy: np.ndarray, residual_s: np.ndarray, anchors: np.ndarray) -> np.ndarray:
+        r = np.asarray(residual_s, dtype=np.float64)
+        if self.offset_s:
+            r = r - self.offset_s
+        if self.prior is None:
+            p, b = self.toa.p_los, self.toa.nlos_bias_mean_s
+        else:
+            idx = np.asarray(anchors, dtype=np.int64)
+            b_all, p_all = self.prior.los_and_bias(xy)
+            p = np.asarray(p_all, dtype=np.float64)[:, idx]
+            b = b_all if np.ndim(b_all) == 0 else np.asarray(b_all, dtype=np.float64)[:, idx]
+        return mixture_logpdf(r, self.toa.sigma_s, p, b, self.toa.nlos_shape)
+
+
+@dataclass(frozen=True, slots=True)
+class OutlierModel:
+    """A uniform outlier component mixed into every TOA density, with an adaptive weight per anchor.
+
+    ``p(r | x) = (1 − ε_m) p_map(r | x) + ε_m U(r; low_s, high_s)``: a receiver reports a
+    value that no hypothesis explains (a false alarm, a person or cabinet the map lacks, a
+    wrong wall) with probability ``ε_m``, anywhere in its search window. ``ε_m`` is
+    estimated online per anchor (:func:`~raytrack.tracking.adaptation.adapt_outlier_weights`).
+
+    Parameters
+    ----------
+    low_s, high_s : float
+        Support of the uniform in residual seconds (the detector's search window about
+        the direct delay).
+    initial_weight : float
+        ``ε`` before any data.
+    min_weight, max_weight : float
+        Bounds on the adapted ``ε`` (a floor keeps every hypothesis recoverable).
+    forgetting : float
+        Step size ``α`` of the online update (an exponential window of about ``1/α``
+        epochs).
+    """
+
+    low_s: float = -30e-9
+    high_s: float = 150e-9
+    initial_weight: float = 0.05
+    min_weight: float = 0.005
+    max_weight: float = 0.6
+    forgetting: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.low_s) and np.isfinite(self.high_s) and self.high_s > self.low_s):
+            raise InputError(f"outlier window must be finite with high_s > low_s, got [{self.low_s}, {self.high_s}]")
+        if not 0.0 < self.min_weight <= self.initial_weight <= self.max_weight < 1.0:
+            raise InputError("outlier weights need 0 < min_weight <= initial_weight <= max_weight < 1, got "
+                             f"{self.min_weight}, {self.initial_weight}, {self.max_weight}")
+        if not 0.0 <= self.forgetting <= 1.0:
+            raise InputError(f"outlier forgetting must be in [0, 1], got {self.forgetting}")
+
+    @property
+    def log_density(self) -> float:
+        """``log U`` inside the window (1/s)."""
+        return float(-np.log(self.high_s - self.low_s))
+
+    def log_pdf(self, residual_s: np.ndarray) -> np.ndarray:
+        """``log U(r)``: the constant inside the window, −inf outside."""
+        r = np.asarray(residual_s, dtype=np.float64)
+        return np.where((r >= self.low_s) & (r <= self.high_s), self.log_density, -np.inf)
+
+
+@dataclass(frozen=True, slots=True)
+class MissedDetectionModel:
+    """Missing TOAs as evidence: ``P(reported | x) = (1 − q_m) · P_d(x)``.
+
+    ``P_d`` is the map's detection probability (:class:`DetectionPrior`), clipped to
+    ``[min_detection, max_detection]`` so a map that is wrong about a link costs a bounded
+    amount; ``q_m`` is the anchor's dropout rate (lost packets, a person in the way, an
+    anchor that did not answer), estimated online
+    (:func:`~raytrack.tracking.adaptation.adapt_dropout`). A missing TOA where the map
+    predicts a strong LOS arrival lowers that hypothesis; behind three walls it says
+    nothing.
+
+    Parameters
+    ----------
+    min_detection, max_detection : float
+    initial_dropout, min_dropout, max_dropout : float
+    forgetting : float
+        Step size of the online dropout estimate.
+    """
+
+    min_detection: float = 0.1
+    max_detection: float = 0.98
+    initial_dropout: float = 0.1
+    min_dropout: float = 0.01
+    max_dropout: float = 0.9
+    forgetting: float = 0.05
+
+    def __post_init__(self) -> None:
+        if not 0.0 < self.min_detection <= self.max_detection < 1.0:
+            raise InputError(f"need 0 < min_detection <= max_detection < 1, got {self.min_detection}, "
+                             f"{self.max_detection}")
+        if not 0.0 < self.min_dropout <= self.initial_dropout <= self.max_dropout < 1.0:
+            raise InputError("dropout rates need 0 < min_dropout <= initial_dropout <= max_dropout < 1, got "
+                             f"{self.min_dropout}, {self.initial_dropout}, {self.max_dropout}")
+        if not 0.0 <= self.forgetting <= 1.0:
+            raise InputError(f"dropout forgetting must be in [0, 1], got {self.forgetting}")
+
+    def report_probability(self, p_detect: np.ndarray, dropout: np.ndarray) -> np.ndarray:
+        """``(n, K)``: ``(1 − q) · clip(P_d)`` for ``(n, K)`` detection probabilities and ``(K,)`` dropouts."""
+        p = np.clip(np.asarray(p_detect, dtype=np.float64), self.min_detection, self.max_detection)
+        return (1.0 - np.asarray(dropout, dtype=np.float64))[None, :] * p

@@ -1,0 +1,248 @@
+"""The traced first-arrival density as the trackers see it: per anchor and raster cell, eq. (1).
+
+The ray tracer and the receiver's own detector (``raytrack.simulation.biasmap``, the
+builder) give, for several points of every cell of a raster over the free space, the bias
+``b = τ̂ − d/c`` the receiver would report there — or no report at all. This module turns
+those samples into the map the particle filter weighs hypotheses with:
+
+    p(r | cell) = (1 − ε) · (1/J) Σ_j N(r; b_j, σ_k²) + ε · p_free(r)              (1)
+
+a Gaussian kernel density of the detected biases (σ_k: the timing noise the simulation
+does not model) with ``p_free``, the map-free LOS/NLOS mixture, as a floor for what the map
+misses. Tabulated on a residual grid, eq. (1) costs one gather per particle and anchor.
+:class:`TracedBiasMap` implements the three protocols of
+:mod:`~raytrack.tracking.likelihood`: the TOA density (:meth:`TracedBiasMap.log_pdf`), the LOS
+prior (majority LOS state and median bias per cell) and the detection prior (share of a
+cell's samples the detector found).
+"""
+
+from __future__ import annotations
+
+import warnings
+from dataclasses import dataclass
+
+import numpy as np
+
+from raytrack.errors import InputError
+from raytrack.tracking.noise import ToaModel, gaussian_logpdf, mixture_logpdf
+
+MAX_GRID = 512
+"""Residual grid points per density (bounds memory: anchors × cells × grid float32)."""
+GRID_QUANTILE = 5e-4
+"""The residual grid spans the samples' quantiles ``[q, 1 − q]`` ± 6 kernels."""
+
+
+@dataclass(frozen=True, eq=False)
+class TracedBiasMap:
+    """Rasterised first-arrival bias densities per anchor: a :class:`ToaLikelihood`, :class:`LosPrior` and :class:`DetectionPrior`.
+
+    Attributes
+    ----------
+    origin_xy_m : (2,) float64 — lower-left corner of the raster
+    cell_m : float
+    bias_s : (M, nx, ny) float64 — median detected bias per cell (NaN: unknown cell)
+    los : (M, nx, ny) bool — most samples of the cell were in line of sight
+    grid_start_s, grid_step_s : float
+        Residual grid of ``log_density``: ``start + step · arange(G)``.
+    log_density : (M, nx·ny, G) float32
+        Eq. (1) in log form on the grid; rows of unknown cells hold ``log p_free``.
+    known : (M, nx, ny) bool
+        The cell has enough detected samples for eq. (1); elsewhere ``fallback`` alone.
+    fallback : ToaModel
+        The map-free mixture ``p_free`` (its σ is the kernel σ).
+    outlier_weight : float
+        ε of eq. (1).
+    samples : (M, nx, ny) int64 — detected samples behind each cell's density
+    attempts : (M, nx, ny) int64 — sample points traced in the cell (detected or not)
+    bias_samples_s : (M, nx·ny, J) float64 — the detected biases themselves (NaN: none)
+    p_los_clear, p_los_blocked : float
+        LOS probability :meth:`los_and_bias` reports for LOS / NLOS cells.
+    min_samples : int
+        Detected samples a cell needed to be ``known``.
+    min_bias_s : float
+        Floor on the NLOS mean :meth:`los_and_bias` reports.
+    """
+
+    origin_xy_m: np.ndarray
+    cell_m: float
+    bias_s: np.ndarray
+    los: np.ndarray
+    grid_start_s: float
+    grid_step_s: float
+    log_density: np.ndarray
+    known: np.ndarray
+    fallback: ToaModel
+    outlier_weight: float
+    samples: np.ndarray
+    bias_samples_s: np.ndarray
+    attempts: np.ndarray
+    min_samples: int = 2
+    p_los_clear: float = 0.95
+    p_los_blocked: float = 0.05
+    min_bias_s: float = 0.3e-9
+
+    @property
+    def num_anchors(self) -> int:
+        return int(self.bias_s.shape[0])
+
+    def with_kernel(self, kernel_sigma_s: float, outlier_weight: float | None = None) -> "TracedBiasMap":
+        """The same traced samples with another kernel σ (and ε): no tracing."""
+        eps = self.outlier_weight if outlier_weight is None else float(outlier_weight)
+        check_kernel(kernel_sigma_s, eps)
+        return tabulate_traced_map(self.origin_xy_m, self.cell_m, self.bias_samples_s, self.los, self.attempts,
+                                   kernel_sigma_s, eps, min_samples=self.min_samples)
+
+    def cell_index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """Flat cell index ``(n,)`` of ``(n, 2)`` points and whether each is on the raster."""
+        xy = np.atleast_2d(np.asarray(xy, dtype=np.float64))
+        nx, ny = self.bias_s.shape[1:]
+        ix = np.floor((xy[:, 0] - self.origin_xy_m[0]) / self.cell_m).astype(np.int64)
+        iy = np.floor((xy[:, 1] - self.origin_xy_m[1]) / self.cell_m).astype(np.int64)
+        inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
+        return np.clip(ix, 0, nx - 1) * ny + np.clip(iy, 0, ny - 1), inside
+
+    def lookup(self, xy: np.ndarray, anchor: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Nearest-cell ``(median bias_s, los, known)`` of one anchor for ``(n, 2)`` points."""
+        flat, inside = self.cell_index(xy)
+        known = inside & self.known[anchor].ravel().take(flat)
+        return self.bias_s[anchor].ravel().take(flat), self.los[anchor].ravel().take(flat), known
+
+    # -- LosPrior and DetectionPrior --------------------------------------------------
+    def los_and_bias(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``(mean_bias_s (n, M), p_los (n, M))``: the cell's LOS state and median NLOS bias (0.5 off the raster)."""
+        flat, inside = self.cell_index(xy)
+        M = self.num_anchors
+        bias = self.bias_s.reshape(M, -1)[:, flat].T
+        los = self.los.reshape(M, -1)[:, flat].T
+        known = inside[:, None] & self.known.reshape(M, -1)[:, flat].T
+        p_los = np.where(known, np.where(los, self.p_los_clear, self.p_los_blocked), 0.5)
+        mean = np.where(known & ~los, np.maximum(np.nan_to_num(bias), self.min_bias_s), 3 * self.min_bias_s)
+        return mean, p_los
+
+    def detection_probability(self, xy: np.ndarray) -> np.ndarray:
+        """``(n, M)``: share of the cell's traced samples the receiver detected (0.5 where nothing was traced)."""
+        flat, inside = self.cell_index(xy)
+        M = self.num_anchors
+        tried = self.attempts.reshape(M, -1)[:, flat].T
+        found = self.samples.reshape(M, -1)[:, flat].T
+        return np.where(inside[:, None] & (tried > 0), found / np.maximum(tried, 1), 0.5)
+
+    # -- the TOA density, eq. (1) ------------------------------------------------------
+    def log_pdf(self, xy: np.ndarray, residual_s: np.ndarray, anchors: np.ndarray) -> np.ndarray:
+        """``log p(r | x)`` of TOA residuals ``r = τ̂ − d(x)/c``.
+
+        Parameters
+        ----------
+        xy : (n, 2) float64 — hypotheses
+        residual_s : (n, K) float64
+        anchors : (K,) int — anchor index of each column
+
+        Returns
+        -------
+        (n, K) float64; linear interpolation of the tabulated eq. (1), the fallback
+        mixture in unknown cells, ``log ε + log p_free`` beyond the grid.
+        """
+        anchors = np.asarray(anchors, dtype=np.int64).reshape(-1)
+        r = np.asarray(residual_s, dtype=np.float64)
+        flat, inside = self.cell_index(xy)
+        M, C, G = self.log_density.shape
+        pos = (r - self.grid_start_s) / self.grid_step_s
+        i0 = np.clip(pos, 0, G - 2).astype(np.int64)  # truncation is floor for the non-negative
+        w = np.clip(pos - i0, 0.0, 1.0)
+        base = (anchors[None, :] * C + flat[:, None]) * G + i0
+        table = self.log_density.reshape(-1)
+        lo = table.take(base).astype(np.float64)
+        out = lo + w * (table.take(base + 1) - lo)  # unknown cells' rows hold p_free itself
+        odd = np.flatnonzero(~(inside[:, None] & (pos >= 0.0) & (pos <= G - 1)))  # off the raster or the grid
+        if len(odd):
+            f = self.fallback
+            rows, cols = np.divmod(odd, len(anchors))
+            free = mixture_logpdf(r.reshape(-1)[odd], f.sigma_s, f.p_los, f.nlos_bias_mean_s, f.nlos_shape)
+            known = inside[rows] & self.known.reshape(M, -1)[anchors[cols], flat[rows]]
+            out.reshape(-1)[odd] = np.where(known, np.log(self.outlier_weight) + free, free)
+        return out
+
+
+def _kde_log_density(samples: np.ndarray, grid: np.ndarray, sigma: float, eps: float, fallback: ToaModel) -> np.ndarray:
+    """Eq. (1) on ``grid`` for ``(C, J)`` samples (NaN = none): ``(C, G)`` float32.
+
+    Summed in the log domain: far from every sample (a rare false alarm stretches the
+    grid) both terms underflow in linear form.
+    """
+    n = np.sum(np.isfinite(samples), axis=1)
+    log_acc = np.full((len(samples), len(grid)), -np.inf)
+    for j in range(samples.shape[1]):  # J is a handful: one (C, G) pass per sample slot
+        b = samples[:, j]
+        ok = np.isfinite(b)
+        log_acc[ok] = np.logaddexp(log_acc[ok], gaussian_logpdf(grid[None, :] - b[ok, None], sigma))
+    with np.errstate(divide="ignore"):
+        log_acc -= np.log(np.maximum(n, 1))[:, None]
+    free = mixture_logpdf(grid, sigma, fallback.p_los, fallback.nlos_bias_mean_s, fallback.nlos_shape)
+    return np.logaddexp(np.log1p(-eps) + log_acc, np.log(eps) + free[None, :]).astype(np.float32)
+
+
+def check_kernel(kernel_sigma_s: float, eps: float) -> None:
+    if not (kernel_sigma_s > 0 and np.isfinite(kernel_sigma_s)):
+        raise InputError(f"kernel_sigma_s must be finite and > 0, got {kernel_sigma_s}")
+    if not 0.0 < eps < 1.0:
+        raise InputError(f"outlier_weight must be in (0, 1), got {eps}")
+
+
+def tabulate_traced_map(
+    origin_xy_m: np.ndarray,
+    cell_m: float,
+    bias_samples_s: np.ndarray,
+    los: np.ndarray,
+    attempts: np.ndarray,
+    kernel_sigma_s: float,
+    outlier_weight: float,
+    *,
+    min_samples: int = 2,
+) -> TracedBiasMap:
+    """Eq. (1) tabulated from traced samples on a residual grid spanning them ± 6 kernels.
+
+    Parameters
+    ----------
+    origin_xy_m : (2,) float64
+    cell_m : float
+    bias_samples_s : (M, C, J) float64
+        Detected first-arrival biases per anchor, cell (``C = nx·ny``, row-major in x) and
+        sample; NaN: not detected or not traced.
+    los : (M, nx, ny) bool
+        Majority LOS state of each cell.
+    attempts : (M, nx, ny) int64
+        Sample points traced per cell.
+    kernel_sigma_s, outlier_weight : float
+        σ_k and ε of eq. (1).
+    min_samples : int
+        Detected samples a cell needs for a density of its own.
+    """
+    check_kernel(kernel_sigma_s, outlier_weight)
+    bias = np.asarray(bias_samples_s, dtype=np.float64)
+    M, _, nx, ny = (*bias.shape[:2], *np.shape(los)[1:])
+    eps = float(outlier_weight)
+    count = np.sum(np.isfinite(bias), axis=2)
+    known = count >= min_samples
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN cells: NaN median, flagged unknown
+        median = np.where(known, np.nanmedian(bias, axis=2), np.nan)
+    finite = bias[np.isfinite(bias)]
+    # Quantiles, not extremes: one false alarm tens of ns early must not coarsen the grid
+    # (residuals beyond it get ε · p_free, as they would under eq. (1)).
+    q_lo, q_hi = np.quantile(finite, [GRID_QUANTILE, 1.0 - GRID_QUANTILE]) if len(finite) else (0.0, 0.0)
+    lo = float(q_lo) - 6 * kernel_sigma_s
+    hi = float(q_hi) + 6 * kernel_sigma_s
+    step = max(kernel_sigma_s / 5.0, (hi - lo) / (MAX_GRID - 1))
+    G = int(np.ceil((hi - lo) / step)) + 1
+    grid = lo + step * np.arange(G)
+    fallback = ToaModel(sigma_s=kernel_sigma_s)
+    log_density = np.stack([_kde_log_density(b, grid, kernel_sigma_s, eps, fallback) for b in bias])
+    free = mixture_logpdf(grid, kernel_sigma_s, fallback.p_los, fallback.nlos_bias_mean_s, fallback.nlos_shape)
+    log_density[~known.reshape(len(bias), -1)] = free.astype(np.float32)  # no density of its own: p_free alone
+    return TracedBiasMap(
+        origin_xy_m=np.asarray(origin_xy_m, dtype=np.float64), cell_m=float(cell_m), bias_s=median.reshape(M, nx, ny),
+        los=np.asarray(los, dtype=bool), grid_start_s=float(lo), grid_step_s=float(step), log_density=log_density,
+        known=known.reshape(M, nx, ny), fallback=fallback, outlier_weight=eps,
+        samples=count.reshape(M, nx, ny).astype(np.int64), bias_samples_s=bias,
+        attempts=np.asarray(attempts, dtype=np.int64).reshape(M, nx, ny), min_samples=int(min_samples),
+    )
