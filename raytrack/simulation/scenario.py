@@ -194,6 +194,25 @@ def receiver_constraints(radio: RadioConfig, toa_sigma_s: float) -> ConstraintSe
     return ConstraintSet(sol_slack_sigma=max(4.0, margin_s / toa_sigma_s))
 
 
+def scenario_tracker(name: str, cfg: ScenarioConfig, anchors_m: np.ndarray, height_m: float, plan: FloorPlan,
+                     bias_map: TracedBiasMap | None, rng: np.random.Generator):
+    """The tracker ``name`` of :data:`FILTERS` exactly as ``raytrack simulate`` runs it.
+
+    ``"pf"`` weighs with the traced map (and the floor plan's walls), ``"pf-free"`` with
+    the map-free mixture; with ``cfg.robust`` both mix in the adaptive outlier component
+    and ``pf`` takes missing TOAs as evidence.
+    """
+    kind = "pf" if name.startswith("pf") else name
+    model = make_measurement_model(
+        anchors_m, height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
+        likelihood="traced" if name == "pf" else "mixture", traced_map=bias_map,
+        robust=cfg.robust and kind == "pf", missed=cfg.robust,
+    )
+    return make_tracker(kind, model, wall_map=plan if name == "pf" else None, limits=cfg.limits,
+                        num_particles=cfg.particles, accel_psd_m2_s3=cfg.accel_psd_m2_s3, rng=rng,
+                        constraints=receiver_constraints(cfg.radio, cfg.toa_sigma_s))
+
+
 def scenario_bias_map(building: Building, plan: FloorPlan, cfg: ScenarioConfig, rng: np.random.Generator,
                       tracers: dict | None = None) -> TracedBiasMap:
     """The traced bias map ``pf`` uses: the scenario's radio and detector, the trackers' σ as kernel."""
@@ -227,17 +246,9 @@ def run_scenario(building: Building, cfg: ScenarioConfig, *,
         report("bias map", 0.5)
     runs = {}
     for i, name in enumerate(cfg.filters):
-        rng = np.random.default_rng(seeds[3 + i])
         kind = "pf" if name.startswith("pf") else name
-        model = make_measurement_model(
-            meas.anchors_m, building.tracking_height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
-            likelihood="traced" if name == "pf" else "mixture", traced_map=bias_map,
-            robust=cfg.robust and kind == "pf", missed=cfg.robust,
-        )
-        constraints = receiver_constraints(cfg.radio, cfg.toa_sigma_s)
-        tracker = make_tracker(kind, model, wall_map=plan if name == "pf" else None, limits=cfg.limits,
-                               num_particles=cfg.particles, accel_psd_m2_s3=cfg.accel_psd_m2_s3, rng=rng,
-                               constraints=constraints)
+        tracker = scenario_tracker(name, cfg, meas.anchors_m, building.tracking_height_m, plan, bias_map,
+                                   np.random.default_rng(seeds[3 + i]))
         clouds, weights, steps, elapsed = [], [], [], 0.0
         for k in range(meas.num_epochs):
             t0 = time.perf_counter()
