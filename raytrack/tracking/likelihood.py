@@ -139,6 +139,25 @@ class OutlierModel:
         r = np.asarray(residual_s, dtype=np.float64)
         return np.where((r >= self.low_s) & (r <= self.high_s), self.log_density, -np.inf)
 
+    def mix(self, log_pdf: np.ndarray, residual_s: np.ndarray, weight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+        """``log[(1 − ε) p(r) + ε U(r)]`` and ``log P(outlier | r)``, both ``(n, K)``.
+
+        Parameters
+        ----------
+        log_pdf : (n, K) float64
+            ``log p(r | x)`` of the map's density.
+        residual_s : (n, K) float64
+        weight : (K,) float64
+            ``ε`` per column.
+        """
+        eps = np.asarray(weight, dtype=np.float64)
+        log_out = np.log(eps)[None, :] + self.log_pdf(residual_s)
+        ll = np.logaddexp(np.log1p(-eps)[None, :] + log_pdf, log_out)
+        with np.errstate(invalid="ignore"):
+            resp = log_out - ll
+        resp[~np.isfinite(resp)] = -np.inf  # both parts impossible: no outlier evidence
+        return ll, resp
+
 
 @dataclass(frozen=True, slots=True)
 class MissedDetectionModel:

@@ -237,12 +237,7 @@ def epoch_log_likelihood(
         density = model.toa_density if likelihood is None else likelihood
         ll = np.asarray(density.log_pdf(xy, r, measured), dtype=np.float64)
         if model.outlier is not None:  # (1 − ε) p(r | x) + ε U(r)
-            eps = state.outlier_weight[measured]
-            log_out = np.log(eps)[None, :] + model.outlier.log_pdf(r)
-            ll = np.logaddexp(np.log1p(-eps)[None, :] + ll, log_out)
-            with np.errstate(invalid="ignore"):
-                resp = log_out - ll
-            resp[~np.isfinite(resp)] = -np.inf  # both parts impossible: no outlier evidence
+            ll, resp = model.outlier.mix(ll, r, state.outlier_weight[measured])
         out += ll.sum(axis=1)
     missed = np.zeros(0, dtype=np.int64)
     drop_resp = None

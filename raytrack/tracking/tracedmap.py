@@ -232,7 +232,8 @@ def tabulate_traced_map(
     q_lo, q_hi = np.quantile(finite, [GRID_QUANTILE, 1.0 - GRID_QUANTILE]) if len(finite) else (0.0, 0.0)
     lo = float(q_lo) - 6 * kernel_sigma_s
     hi = float(q_hi) + 6 * kernel_sigma_s
-    step = max(kernel_sigma_s / 5.0, (hi - lo) / (MAX_GRID - 1))
+    # σ/10: linear interpolation of a log-Gaussian then loses < 0.1 % of the mass (h²/8σ² at worst)
+    step = max(kernel_sigma_s / 10.0, (hi - lo) / (MAX_GRID - 1))
     G = int(np.ceil((hi - lo) / step)) + 1
     grid = lo + step * np.arange(G)
     fallback = ToaModel(sigma_s=kernel_sigma_s)
