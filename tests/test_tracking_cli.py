@@ -210,3 +210,38 @@ def test_track_on_a_bundled_map(tmp_path, rng, capsys):
           "--filter", "ekf"])
     err_text = capsys.readouterr().err
     assert "row 2" in err_text and "not in free space" in err_text, err_text
+
+
+def test_track_map_traced_likelihood_is_cached_and_output_never_an_input(tmp_path, rng, capsys):
+    io = pytest.importorskip("raytrack.io")
+    building = io.load_building("shoebox")
+    anchors = building.anchor_positions_m()
+    T, dt = 30, 0.1
+    xy = np.column_stack([2.0 + 0.1 * np.arange(T), np.full(T, 3.0)])
+    toa = ranges_m(xy, anchors, building.tracking_height_m) / C + 0.5e-9 * rng.standard_normal((T, len(anchors)))
+    rows = [[f"{k * dt:.2f}", a.id, repr(float(toa[k, m])), ""] for k in range(T) for m, a in enumerate(building.anchors)]
+    meas, out = tmp_path / "meas.csv", tmp_path / "est.csv"
+    _write_meas(meas, rows)
+    args = ["track", "--map", "shoebox", "--measurements", str(meas), "--particles", "1000", "--map-cell-m", "1.5",
+            "--map-samples", "2", "--cache-dir", str(tmp_path / "cache")]
+    assert main([*args, "--out", str(out)]) == 0
+    err = capsys.readouterr().err
+    assert "traced map built" in err and "anchor 1/" in err, err
+    assert main([*args, "--out", str(out)]) == 0
+    assert "traced map cached" in capsys.readouterr().err
+    _, data = _read_est(out)
+    assert np.median(np.linalg.norm(data[:, 1:3] - xy, axis=1)) < 0.3
+    # the output may never be an input of the same run: refused before any work, input intact
+    before = meas.read_bytes()
+    assert main([*args, "--out", str(meas)]) == 2
+    assert "same file as --measurements" in capsys.readouterr().err
+    assert meas.read_bytes() == before
+    link = tmp_path / "link.csv"
+    link.symlink_to(meas)
+    assert main([*args, "--out", str(link)]) == 2
+    assert meas.read_bytes() == before
+    assert main([*args, "--out", str(tmp_path / "missing" / "est.csv")]) == 2
+    assert "does not exist" in capsys.readouterr().err
+    # --radio-from takes a dataset's receiver; a folder without a manifest is a clear error
+    assert main([*args, "--out", str(out), "--radio-from", str(tmp_path)]) == 2
+    assert "--radio-from" in capsys.readouterr().err
