@@ -17,9 +17,9 @@ and are treated as missing. The files are read a line at a time, so a pipe
 
 from __future__ import annotations
 
-import codecs
 import csv
 import math
+import re
 import warnings
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -79,7 +79,8 @@ class MeasurementTable:
 
 def _open_rows(path: Path, required: Sequence[str], what: str) -> tuple[csv.DictReader, object]:
     try:
-        fh = open(path, newline="", encoding="utf-8-sig")
+        # surrogateescape: a byte that is not UTF-8 becomes a lone surrogate, found per line by _lines
+        fh = open(path, newline="", encoding="utf-8-sig", errors="surrogateescape")
     except OSError as exc:
         raise InputError(f"cannot read {what} file {path}: {exc.strerror or exc}") from None
     reader = csv.DictReader(_lines(fh, path), skipinitialspace=True)
@@ -100,21 +101,22 @@ def _open_rows(path: Path, required: Sequence[str], what: str) -> tuple[csv.Dict
 
 
 def _lines(fh, path: Path) -> Iterator[str]:
-    """The lines of a text file, each at most :data:`MAX_LINE_CHARS` long."""
+    """The lines of a text file, each at most :data:`MAX_LINE_CHARS` long and valid UTF-8."""
     row = 0
-    while True:
-        try:
-            line = fh.readline(MAX_LINE_CHARS + 1)
-        except UnicodeDecodeError as exc:
-            at = _first_bad_line(path)
-            where = f"row {at}" if at is not None else f"row {row + 1} or after"
-            raise InputError(f"{path}: {where}: not UTF-8 text ({exc.reason}); save the file as UTF-8") from None
-        if not line:
-            return
+    while line := fh.readline(MAX_LINE_CHARS + 1):
         row += 1
         if len(line) > MAX_LINE_CHARS and not line.endswith(("\n", "\r")):
             raise InputError(f"{path}: row {row}: the line is longer than {MAX_LINE_CHARS} characters")
+        bad = _NOT_UTF8.search(line)
+        if bad:
+            byte = ord(bad.group()) - 0xDC00
+            raise InputError(f"{path}: row {row}: not UTF-8 text (byte 0x{byte:02x} at column {bad.start() + 1}); "
+                             "save the file as UTF-8")
         yield line
+
+
+_NOT_UTF8 = re.compile("[\udc80-\udcff]")
+"""What errors="surrogateescape" makes of each byte that is not UTF-8."""
 
 
 @contextmanager
@@ -124,25 +126,6 @@ def _row_errors(path: Path, reader: csv.DictReader) -> Iterator[None]:
         yield
     except csv.Error as exc:  # a field over csv.field_size_limit(); a NUL before Python 3.11
         raise InputError(f"{path}: row {reader.reader.line_num}: not a valid CSV row ({exc})") from None
-
-
-def _first_bad_line(path: Path) -> int | None:
-    """File line of the first byte that is not UTF-8; None for a pipe (it cannot be read twice)."""
-    if not path.is_file():
-        return None
-    decoder = codecs.getincrementaldecoder("utf-8")()
-    line = 1
-    try:
-        with open(path, "rb") as fh:
-            for piece in iter(lambda: fh.readline(1 << 16), b""):
-                decoder.decode(piece)
-                line += piece.endswith(b"\n")
-            decoder.decode(b"", final=True)
-    except UnicodeDecodeError:
-        return line
-    except OSError:
-        return None
-    return None
 
 
 def _short(text: str, limit: int = 60) -> str:
