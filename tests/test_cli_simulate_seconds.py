@@ -1,0 +1,26 @@
+"""``raytrack simulate --seconds``: a duration that is no number of epochs is one line naming --seconds."""
+
+from __future__ import annotations
+
+import pytest
+
+from raytrack.cli import main
+from raytrack.errors import InputError
+from raytrack.simulation.scenario import ScenarioConfig
+
+
+@pytest.mark.parametrize("value", ["inf", "-inf", "nan", "Infinity", "0", "-3", "1e999", "ten"])
+def test_the_cli_refuses_a_duration_that_is_not_finite_and_positive(value, capsys):
+    with pytest.raises(SystemExit) as info:
+        main(["simulate", "shoebox", "--seconds", value, "--quiet", "--no-rrd"])
+    assert info.value.code == 2
+    err = capsys.readouterr().err
+    assert "argument --seconds:" in err and "Traceback" not in err
+    assert len(err.strip().splitlines()[-1]) < 200
+
+
+@pytest.mark.parametrize("seconds", [float("inf"), float("nan"), 1e308, 2e7, 0.0, -1.0])
+def test_the_config_refuses_seconds_that_give_no_epoch_count(seconds):
+    with pytest.raises(InputError, match=r"seconds must be finite, > 0 and give at most 1e8 epochs, got"):
+        ScenarioConfig(seconds=seconds, rate_hz=10.0)
+    assert ScenarioConfig(seconds=40.0).seconds == 40.0
