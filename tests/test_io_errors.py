@@ -5,15 +5,10 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import trimesh
-from hypothesis import HealthCheck, given, settings
-from hypothesis import strategies as st
 
 from raytrack.catalog import maps_dir
 from raytrack.errors import FrequencyRangeError, MapError, MaterialError
-from raytrack.geometry.building import Building
 from raytrack.io import load_building
-
-SETTINGS = settings(max_examples=60, deadline=None, suppress_health_check=[HealthCheck.function_scoped_fixture])
 
 
 def _quad_ply(path):
@@ -168,66 +163,71 @@ def test_nan_vertices_and_all_degenerate_faces(tmp_path):
         load_building(path)
 
 
-def _outcome(path):
-    """Load; return the Building or the exception; anything but MapError/MaterialError propagates."""
-    try:
-        return load_building(path)
-    except (MapError, MaterialError) as exc:
-        assert path.name in str(exc), f"error does not name the file: {exc}"
-        return exc
+def test_a_directory_is_said_to_be_one(tmp_path):
+    with pytest.raises(MapError, match=r"is a directory, not a map file; give a mesh file in it"):
+        load_building(tmp_path)
+    (tmp_path / "plan.glb").mkdir()
+    with pytest.raises(MapError, match=r"plan.glb is a directory, not a map file"):
+        load_building(tmp_path / "plan.glb")
 
 
-@SETTINGS
-@given(data=st.binary(max_size=2048), suffix=st.sampled_from([".glb", ".gltf", ".ply", ".obj", ".stl"]))
-def test_random_bytes_raise_only_map_errors(tmp_path, data, suffix):
-    path = tmp_path / f"random{suffix}"
-    path.write_bytes(data)
-    assert isinstance(_outcome(path), (Building, MapError, MaterialError))
+# A bug of raytrack's is not a corrupt file: the loaders convert only what parsers raise on bad input
+# (tests/test_fuzz_readers.py feeds them that), and let anything raised in raytrack's own code through.
+
+def test_a_bug_while_building_surfaces_is_not_called_a_bad_file(scene, monkeypatch):
+    import importlib
+
+    assemble = importlib.import_module("raytrack.io.assemble")  # the package exports a function of that name
+
+    def broken(*args, **kwargs):
+        raise TypeError("a bug in make_building")
+
+    monkeypatch.setattr(assemble, "make_building", broken)
+    with pytest.raises(TypeError, match="a bug in make_building"):
+        load_building(scene)
 
 
-@SETTINGS
-@given(header=st.sampled_from([b"ply\nformat binary_little_endian 1.0\n", b"ply\nformat ascii 1.0\n",
-                               b"glTF\x02\x00\x00\x00", b"solid x\n", b"v 0 0 0\nv 1 0 0\nv 0 1 0\nf "]),
-       tail=st.binary(max_size=512))
-def test_plausible_headers_with_garbage_raise_only_map_errors(tmp_path, header, tail):
-    suffix = {b"p": ".ply", b"g": ".glb", b"s": ".stl", b"v": ".obj"}[header[:1]]
-    path = tmp_path / f"garbage{suffix}"
-    path.write_bytes(header + tail)
-    assert isinstance(_outcome(path), (Building, MapError, MaterialError))
+def test_a_bug_in_the_gltf_resolver_is_not_called_a_bad_file(tmp_path, monkeypatch):
+    import json
+
+    import raytrack.io.meshes as meshes
+    from raytrack.io.safepath import referenced_path
+
+    tri = np.array([[0, 0, 0], [1, 0, 0], [0, 0, 1]], dtype=np.float32).tobytes()
+    (tmp_path / "tri.bin").write_bytes(tri)
+    (tmp_path / "tri.gltf").write_text(json.dumps({
+        "asset": {"version": "2.0"}, "scene": 0, "scenes": [{"nodes": [0]}], "nodes": [{"mesh": 0}],
+        "meshes": [{"primitives": [{"attributes": {"POSITION": 0}}]}],
+        "accessors": [{"bufferView": 0, "componentType": 5126, "count": 3, "type": "VEC3"}],
+        "bufferViews": [{"buffer": 0, "byteLength": len(tri)}], "buffers": [{"byteLength": len(tri), "uri": "tri.bin"}],
+    }))
+    from raytrack.io import read_raw
+
+    assert read_raw(tmp_path / "tri.gltf").faces.shape == (1, 3)
+    monkeypatch.setattr(meshes, "read_referenced", referenced_path)  # wrong signature: a TypeError in raytrack
+    with pytest.raises(TypeError, match="unexpected keyword argument 'access'"):
+        read_raw(tmp_path / "tri.gltf")
 
 
-@SETTINGS
-@given(flips=st.lists(st.tuples(st.integers(0, 10**9), st.integers(0, 255)), min_size=1, max_size=8))
-def test_bit_flipped_glb_raises_only_map_errors(tmp_path, flips):
-    data = bytearray((maps_dir() / "office.glb").read_bytes())
-    for pos, value in flips:
-        data[pos % len(data)] = value
-    path = tmp_path / "flipped.glb"
-    path.write_bytes(bytes(data))
-    assert isinstance(_outcome(path), (Building, MapError, MaterialError))
+def test_a_bug_in_check_mesh_is_not_called_a_bad_file(tmp_path, monkeypatch):
+    import raytrack.geometry.check as check
+
+    path = tmp_path / "wall.ply"
+    _quad_ply(path)
+    assert check.check_mesh(path) is not None
+    from raytrack.io.safepath import referenced_path
+
+    monkeypatch.setattr(check, "_Raw", referenced_path)  # wrong signature: a TypeError in check.py itself
+    with pytest.raises(TypeError, match="positional argument"):
+        check.check_mesh(path)
 
 
-@SETTINGS
-@given(cuts=st.lists(st.tuples(st.integers(0, len(XML)), st.integers(0, 40), st.text(max_size=12)),
-                     min_size=1, max_size=4))
-def test_random_xml_mutations_raise_only_map_errors(scene, cuts):
-    text = XML
-    for start, length, insert in cuts:
-        start %= len(text) + 1
-        text = text[:start] + insert + text[start + length:]
-    scene.write_text(text)
-    assert isinstance(_outcome(scene), (Building, MapError, MaterialError))
+def test_trimesh_failures_stay_map_errors(tmp_path):
+    from raytrack.geometry.check import check_mesh
 
-
-@SETTINGS
-@given(attr=st.sampled_from(["type", "id", "name", "value", "x", "angle"]), value=st.text(max_size=10),
-       which=st.integers(0, 50))
-def test_random_xml_attribute_values_raise_only_map_errors(scene, attr, value, which):
-    import re
-    spans = [m.span(1) for m in re.finditer(rf'{attr}="([^"]*)"', XML)]
-    if not spans:
-        return
-    a, b = spans[which % len(spans)]
-    from xml.sax.saxutils import quoteattr
-    scene.write_text(XML[:a - 1] + quoteattr(value) + XML[b + 1:])
-    assert isinstance(_outcome(scene), (Building, MapError, MaterialError))
+    path = tmp_path / "bad.glb"
+    path.write_bytes(b"glTF\x01\x00\x00\x00" + bytes(12))  # glTF 1: trimesh raises NotImplementedError
+    with pytest.raises(MapError, match=r"bad.glb: not a readable GLB file \(NotImplementedError"):
+        load_building(path)
+    with pytest.raises(MapError, match=r"bad.glb: not a readable mesh \(NotImplementedError"):
+        check_mesh(path)

@@ -129,8 +129,59 @@ def test_read_sidecar_file_errors(tmp_path):
         read_sidecar(bad)
 
 
+HUGE = "9" * 400  # an integer TOML reads exactly and float() cannot hold
+
+
+@pytest.mark.parametrize("text,where", [
+    (f"frequency_hz = {HUGE}", "frequency_hz"),
+    (f"floor_height_m = -{HUGE}", "floor_height_m"),
+    (f"tracking_height_m = {HUGE}", "tracking_height_m"),
+    (f'[materials]\n"w*" = {{ itu = "glass", thickness_m = {HUGE} }}', r'materials."w\*".thickness_m'),
+    (f'[materials]\nw = {{ relative_permittivity = {HUGE}, conductivity_s_m = 0 }}', "materials.w.relative_permittivity"),
+    (f'[materials]\nw = {{ relative_permittivity = 2, conductivity_s_m = {HUGE} }}', "materials.w.conductivity_s_m"),
+    (f'[materials]\nw = {{ relative_permittivity = 2, conductivity_s_m = 0, frequency_range_hz = [0, {HUGE}] }}',
+     "materials.w.frequency_range_hz"),
+    (f'[[anchors]]\nid = "A"\nposition_m = [0, {HUGE}, 1]', r"anchors\[0\].position_m"),
+    (f"[trajectories.t]\nwaypoints_m = [[0, 0], [{HUGE}, 1]]", r"trajectories.t.waypoints_m\[1\]"),
+    (f"[trajectories.t]\nwaypoints_m = [[0, 0], [1, 1]]\nspeed_m_s = {HUGE}", "trajectories.t.speed_m_s"),
+])
+def test_a_number_too_large_for_a_float_names_file_and_key(tmp_path, text, where):
+    path = tmp_path / "plan.toml"
+    path.write_text(text + "\n")
+    with pytest.raises(MapError, match=rf"plan.toml: {where} is too large for a float, got an integer of \d+ hex"):
+        read_sidecar(path)
+
+
+@pytest.mark.parametrize("text,match", [
+    ("x = " + "9" * 5000, r"plan.toml: invalid TOML: Exceeds the limit \(4300 digits\)"),  # tomllib's ValueError
+    ("frequency_hz = 0x" + "f" * 5000, r"plan.toml: frequency_hz is too large for a float, got an integer of 5000 hex"),
+    ("frequency_hz = [0x" + "f" * 5000 + "]", r"plan.toml: frequency_hz must be a number, got a list holding an integer"),
+    ("frequency_hz = inf", r"plan.toml: frequency_hz must be finite, got inf"),
+    ("frequency_hz = nan", r"plan.toml: frequency_hz must be finite, got nan"),
+    ('[[anchors]]\nid = 0x' + "f" * 5000 + '\nposition_m = [0, 0, 1]', r"anchors\[0\].id must be a non-empty string"),
+    ('name = ' + '"' + "n" * 10_000 + '"\nwall_model = "' + "w" * 10_000 + '"', r"wall_model must be one of .*\.\.\.'?$"),
+])
+def test_numbers_and_values_past_any_limit_are_one_line_errors(tmp_path, text, match):
+    path = tmp_path / "plan.toml"
+    path.write_text(text + "\n")
+    with pytest.raises(MapError, match=match) as info:
+        read_sidecar(path)
+    assert len(str(info.value)) < 400
+
+
+def test_read_sidecar_reads_only_a_regular_file_within_the_limit(tmp_path):
+    with pytest.raises(MapError, match=r"is a directory, not a sidecar"):
+        read_sidecar(tmp_path)
+    path = tmp_path / "plan.toml"
+    path.write_text('name = "x"\n')
+    with pytest.raises(MapError, match=r"plan.toml: 11 bytes, over the 10 bytes limit of a sidecar"):
+        read_sidecar(path, max_file_bytes=10)
+    assert read_sidecar(path, max_file_bytes=11).name == "x"
+
+
 # Random sidecar values: any TOML value under any key must give a Sidecar or a clear error.
-toml_scalar = st.one_of(st.booleans(), st.integers(-10**6, 10**6), st.floats(allow_nan=True, allow_infinity=True),
+toml_scalar = st.one_of(st.booleans(), st.integers(-10**6, 10**6), st.integers(), st.sampled_from([10**400, -(16**1000)]),
+                        st.floats(allow_nan=True, allow_infinity=True),
                         st.text(max_size=12), st.sampled_from(["concrete", "glass", "floorboard", "auto", "thin"]))
 toml_value = st.recursive(toml_scalar, lambda inner: st.one_of(
     st.lists(inner, max_size=4), st.dictionaries(st.text(max_size=8), inner, max_size=4)), max_leaves=12)

@@ -262,6 +262,7 @@ def _read(source) -> _Raw:
     if isinstance(source, trimesh.Scene):
         return _from_scene(source, "<scene>", None)
     from raytrack.catalog import resolve_map
+    from raytrack.io.meshes import TRIMESH_ERRORS, trimesh_failure
 
     path = resolve_map(source)
     suffix = path.suffix.lower()
@@ -281,8 +282,11 @@ def _read(source) -> _Raw:
             scene = trimesh.load_scene(str(path), process=False)
     except RaytrackError:
         raise
-    except Exception as exc:  # trimesh raises anything on a corrupt file
-        raise MapError(f"{path}: not a readable mesh ({type(exc).__name__}: {exc})"[:400]) from exc
+    except TRIMESH_ERRORS as exc:  # what trimesh raises on a corrupt file; a bug of raytrack's propagates
+        why = trimesh_failure(exc)
+        if why is None:
+            raise
+        raise MapError(f"{path}: not a readable mesh ({why})"[:400]) from None
     return _from_scene(scene, str(path), path)
 
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 from pathlib import Path
 
 import numpy as np
+import shapely
 
 from raytrack.catalog import resolve_map
 from raytrack.errors import FrequencyRangeError, MapError, RaytrackError
@@ -22,6 +23,7 @@ from raytrack.geometry.building import Building, make_building
 from raytrack.geometry.surfaces import degenerate_faces, duplicate_faces
 from raytrack.io.meshes import READERS, Hint, RawMesh
 from raytrack.io.mitsuba import read_mitsuba_xml
+from raytrack.io.safepath import MAX_FILE_BYTES, FileAccess
 from raytrack.io.sidecar import DEFAULT_TRACKING_HEIGHT_M, Sidecar, read_sidecar, sidecar_path
 from raytrack.materials import Material, is_itu_material, itu_material
 
@@ -34,20 +36,26 @@ MAX_COORDINATE_M = 1e6
 """Coordinates beyond this are a unit mistake (or a corrupt file), not a building."""
 
 
-def read_raw(path: str | Path) -> RawMesh:
-    """Read the raw parts of a mesh file, dispatching on its suffix."""
+def read_raw(path: str | Path, *, allow_outside_files: bool = False,
+             max_file_bytes: int = MAX_FILE_BYTES) -> RawMesh:
+    """Read the raw parts of a mesh file, dispatching on its suffix.
+
+    ``allow_outside_files`` and ``max_file_bytes`` are those of :func:`load_building`.
+    """
     p = Path(path)
+    access = FileAccess(allow_outside_files, max_file_bytes)
     suffix = p.suffix.lower()
     if suffix == ".xml":
-        return read_mitsuba_xml(p)
+        return read_mitsuba_xml(p, access=access)
     if suffix not in READERS:
         raise MapError(f"{p}: unsupported mesh format {p.suffix or '(no suffix)'!r}; "
                        f"raytrack reads {', '.join(SUPPORTED_SUFFIXES)}")
-    return READERS[suffix](p)
+    return READERS[suffix](p, access=access)
 
 
 def load_building(path_or_name: str | Path, *, sidecar: str | Path | Sidecar | None = None,
-                  frequency_hz: float | None = None, wall_model: str | None = None) -> Building:
+                  frequency_hz: float | None = None, wall_model: str | None = None,
+                  allow_outside_files: bool = False, max_file_bytes: int = MAX_FILE_BYTES) -> Building:
     """Load a building from a bundled map name or a mesh file.
 
     Parameters
@@ -61,25 +69,45 @@ def load_building(path_or_name: str | Path, *, sidecar: str | Path | Sidecar | N
         Carrier every material must cover; default the sidecar's, else 6.5 GHz.
     wall_model : {"auto", "thin", "solid"}, optional
         Overrides the sidecar's (default ``"auto"``).
+    allow_outside_files : bool
+        Let the file name files outside its own folder (a Mitsuba shape's ``filename``,
+        a glTF buffer's ``uri``; symlinks are resolved first). Off by default, so a
+        scene from elsewhere reads nothing but its own folder.
+    max_file_bytes : int
+        Size limit of every file read (default :data:`~raytrack.io.safepath.MAX_FILE_BYTES`,
+        2 GiB); only regular files are read.
 
     Raises
     ------
     MapError
-        Missing, unsupported or corrupt file; a part without a radio material.
+        Missing, unsupported or corrupt file, a directory, a file named outside the
+        map's folder, over the size limit or not a regular file; a part without a radio
+        material.
     MaterialError
         Unknown material name (file and part named).
     FrequencyRangeError
         The carrier is outside a material's range (material and part named).
     """
-    path = resolve_map(path_or_name)
+    try:
+        path = resolve_map(path_or_name)
+    except MapError:  # "not found" also for what exists but is no file: say what it is
+        given = Path(path_or_name).expanduser()
+        if given.is_dir():
+            raise MapError(f"{given} is a directory, not a map file; give a mesh file in it "
+                           f"({', '.join(SUPPORTED_SUFFIXES)}) or a bundled map name") from None
+        if given.exists():
+            raise MapError(f"{given}: not a regular file (a device, FIFO or socket); a map file must be "
+                           "a regular file") from None
+        raise
     if isinstance(sidecar, Sidecar):
         side = sidecar
     elif sidecar is not None:
-        side = read_sidecar(sidecar)
+        side = read_sidecar(sidecar, max_file_bytes=max_file_bytes)
     else:
         beside = sidecar_path(path)
-        side = read_sidecar(beside) if beside.is_file() else Sidecar()
-    return assemble(read_raw(path), side, frequency_hz=frequency_hz, wall_model=wall_model)
+        side = read_sidecar(beside, max_file_bytes=max_file_bytes) if beside.is_file() else Sidecar()
+    raw = read_raw(path, allow_outside_files=allow_outside_files, max_file_bytes=max_file_bytes)
+    return assemble(raw, side, frequency_hz=frequency_hz, wall_model=wall_model)
 
 
 def part_materials(raw: RawMesh, sidecar: Sidecar) -> list[Material]:
@@ -147,8 +175,8 @@ def assemble(raw: RawMesh, sidecar: Sidecar | None = None, *, frequency_hz: floa
     except RaytrackError as exc:
         text = str(exc)
         raise type(exc)(text if str(src) in text else f"{src}: {text}") from None
-    except Exception as exc:  # a dependency failing on odd geometry: still the file's fault
-        raise MapError(f"{src}: cannot build surfaces ({type(exc).__name__}: {exc})"[:400]) from exc
+    except shapely.errors.GEOSException as exc:  # GEOS failing on odd geometry: still the file's fault
+        raise MapError(f"{src}: cannot build surfaces ({type(exc).__name__}: {exc})"[:400]) from None
 
 
 def _no_material(source: Path, part: str, hint: Hint) -> str:

@@ -11,11 +11,19 @@ it into a :class:`~raytrack.geometry.building.Building`.
   OBJ reader merges ``g`` groups into objects, keeps only the last material of an
   object and forgets ``usemtl`` names without their ``.mtl`` file, so it is not used.
 * PLY/STL (trimesh): one part named after the file stem, no hint.
+
+Every file is read whole through :func:`raytrack.io.safepath.read_capped` (a regular
+file of at most ``access.max_file_bytes``), and the files it names (glTF buffers and
+images, PLY textures) only from its own folder (:mod:`raytrack.io.safepath`). With
+``quote=False`` (a file named by a scene, perhaps not the user's) no message quotes
+the file's text.
 """
 
 from __future__ import annotations
 
+import io
 import re
+import struct
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -24,6 +32,7 @@ import numpy as np
 import trimesh
 
 from raytrack.errors import MapError, RaytrackError
+from raytrack.io.safepath import FileAccess, read_capped, read_referenced
 from raytrack.materials import Material
 
 Hint = Material | str | None
@@ -104,10 +113,10 @@ def unique_names(names: Sequence[str]) -> list[str]:
     return out
 
 
-def read_gltf(path: Path) -> RawMesh:
+def read_gltf(path: Path, *, access: FileAccess = FileAccess(), quote: bool = True) -> RawMesh:
     """Parts of a glTF 2.0 file (``.glb`` binary or ``.gltf`` JSON with its buffers)."""
     path = Path(path)
-    scene = _trimesh_load(path, path.suffix.lower().lstrip("."), scene=True)
+    scene = _trimesh_load(path, path.suffix.lower().lstrip("."), scene=True, access=access, quote=quote)
     order = {name: i for i, name in enumerate(scene.geometry)}
     nodes = sorted(scene.graph.nodes_geometry, key=lambda n: (order.get(scene.graph[n][1], -1), str(n)))
     parts = []
@@ -117,8 +126,14 @@ def read_gltf(path: Path) -> RawMesh:
         if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
             continue  # points and lines reflect nothing
         matrix = np.asarray(transform, dtype=np.float64)
-        v = np.asarray(geom.vertices, dtype=np.float64) @ matrix[:3, :3].T + matrix[:3, 3]
+        v = np.asarray(geom.vertices, dtype=np.float64)
         f = np.asarray(geom.faces, dtype=np.int64)
+        if matrix.shape != (4, 4) or not np.all(np.isfinite(matrix)):
+            raise MapError(f"{path}: node {str(node)[:60]!r} has a transform that is not a finite 4×4 matrix")
+        if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
+            raise MapError(f"{path}: node {str(node)[:60]!r}: vertices {v.shape} and faces {f.shape} "
+                           "are not (n, 3) points and triangles")
+        v = v @ matrix[:3, :3].T + matrix[:3, 3]
         if np.linalg.det(matrix[:3, :3]) < 0:  # glTF 2.0 §3.7.4: a mirroring transform reverses the winding
             f = f[:, ::-1]
         # trimesh names an unnamed node by its index ("3", "3_1" per primitive)
@@ -127,14 +142,16 @@ def read_gltf(path: Path) -> RawMesh:
     return raw_from_parts(parts, path)
 
 
-def read_obj(path: Path) -> RawMesh:
+def read_obj(path: Path, *, access: FileAccess = FileAccess(), quote: bool = True) -> RawMesh:
     """Parts of a Wavefront OBJ file.
 
     A new part starts at each ``o`` or ``g`` statement; faces of one name under two
     ``usemtl`` materials become parts ``name:material``. Polygons are fan-triangulated.
+    ``mtllib`` is not read (the ``usemtl`` names are the hints).
     """
     path = Path(path)
-    text = _read_text(path)
+    text = _read_text(path, access.max_file_bytes)
+    show = _shown if quote else _hidden
     vertices: list[tuple[float, float, float]] = []
     groups: dict[tuple[str, str | None], list[tuple[int, int, int]]] = {}
     current, material = path.stem, None
@@ -147,16 +164,16 @@ def read_obj(path: Path) -> RawMesh:
             try:
                 xyz = tuple(float(t) for t in tokens[1:4])
             except ValueError:
-                raise MapError(f"{path}: line {lineno}: bad vertex {line.strip()[:60]!r}") from None
+                raise MapError(f"{path}: line {lineno}: bad vertex {show(line)}") from None
             if len(xyz) != 3:
-                raise MapError(f"{path}: line {lineno}: a vertex needs 3 coordinates, got {line.strip()[:60]!r}")
+                raise MapError(f"{path}: line {lineno}: a vertex needs 3 coordinates, got {len(xyz)} {show(line)}")
             vertices.append(xyz)  # type: ignore[arg-type]
         elif key in ("o", "g"):
             current = " ".join(tokens[1:]) or path.stem
         elif key == "usemtl":
             material = " ".join(tokens[1:]) or None
         elif key == "f":
-            idx = [_obj_index(t, len(vertices), path, lineno) for t in tokens[1:]]
+            idx = [_obj_index(t, len(vertices), path, lineno, show) for t in tokens[1:]]
             if len(idx) < 3:
                 raise MapError(f"{path}: line {lineno}: a face needs at least 3 vertices, got {len(idx)}")
             tris = groups.setdefault((current, material), [])
@@ -172,38 +189,98 @@ def read_obj(path: Path) -> RawMesh:
                    tuple(labels), tuple(m for _, m in groups), path)
 
 
-def read_ply(path: Path) -> RawMesh:
+def read_ply(path: Path, *, access: FileAccess = FileAccess(), quote: bool = True) -> RawMesh:
     """The triangles of a PLY file as one part named after the file stem."""
-    return _single(Path(path), "ply")
+    return _single(Path(path), "ply", access, quote)
 
 
-def read_stl(path: Path) -> RawMesh:
+def read_stl(path: Path, *, access: FileAccess = FileAccess(), quote: bool = True) -> RawMesh:
     """The triangles of an STL file (binary or ASCII) as one part named after the file stem."""
-    return _single(Path(path), "stl")
+    return _single(Path(path), "stl", access, quote)
 
 
 READERS = {".glb": read_gltf, ".gltf": read_gltf, ".obj": read_obj, ".ply": read_ply, ".stl": read_stl}
 """Mesh readers by lower-case suffix (Mitsuba ``.xml`` is read by :mod:`raytrack.io.mitsuba`)."""
 
 
-def _single(path: Path, file_type: str) -> RawMesh:
-    mesh = _trimesh_load(path, file_type, scene=False)
+def _single(path: Path, file_type: str, access: FileAccess, quote: bool) -> RawMesh:
+    mesh = _trimesh_load(path, file_type, scene=False, access=access, quote=quote)
     if not isinstance(mesh, trimesh.Trimesh) or len(mesh.faces) == 0:
         raise MapError(f"{path}: the {file_type.upper()} file has no triangles")
     return raw_from_parts([(path.stem, None, np.asarray(mesh.vertices), np.asarray(mesh.faces))], path)
 
 
-def _trimesh_load(path: Path, file_type: str, *, scene: bool):
-    if not path.is_file():
-        raise MapError(f"mesh file not found: {path}")
+TRIMESH_ERRORS = (ValueError, KeyError, IndexError, TypeError, AttributeError, OverflowError, AssertionError,
+                  UnboundLocalError, NotImplementedError, MemoryError, ModuleNotFoundError, struct.error)
+"""What trimesh's readers raise on a corrupt file, as observed by fuzzing them (tests/test_fuzz_readers.py).
+
+trimesh checks little: a truncated binary gives struct.error or ValueError, a glTF whose JSON
+has a number where a list belongs TypeError, AttributeError, KeyError or IndexError deep
+inside, a glTF version other than 2 NotImplementedError, an index past int64 OverflowError,
+an accessor claiming 2**40 elements MemoryError, text that is not UTF-8 ModuleNotFoundError
+(trimesh then guesses the encoding with the optional ``charset_normalizer``). Each is the
+file's fault only when trimesh raised it: :func:`trimesh_failure` tells.
+"""
+
+
+def trimesh_failure(exc: BaseException, *, quote: bool = True) -> str | None:
+    """Why trimesh could not read a file, for a message; None when ``exc`` is a bug, not a bad file.
+
+    ``exc`` (one of :data:`TRIMESH_ERRORS`, being handled) is a bug when raytrack's code
+    raised it: the lines of the function that caught it, or any raytrack function below
+    (a resolver, say); or when it is a missing module other than ``charset_normalizer``.
+    With ``quote=False`` the reason omits trimesh's message (it may quote the file).
+    """
+    tb = exc.__traceback__
+    if tb is None or tb.tb_next is None:
+        return None  # raised by the catching function's own lines
+    tb = tb.tb_next
+    while tb is not None:
+        if Path(tb.tb_frame.f_code.co_filename).is_relative_to(_PACKAGE):
+            return None
+        tb = tb.tb_next
+    if isinstance(exc, ModuleNotFoundError):
+        return "its text is not UTF-8" if exc.name == "charset_normalizer" else None
+    return f"{type(exc).__name__}: {' '.join(str(exc).split())}" if quote else type(exc).__name__  # one line
+
+
+_PACKAGE = Path(__file__).parent.parent  # unresolved, like the code objects' file names
+
+
+def _trimesh_load(path: Path, file_type: str, *, scene: bool, access: FileAccess, quote: bool):
+    data = read_capped(path, what="mesh file", max_bytes=access.max_file_bytes)
+    resolver = _FolderResolver(path, access)
     try:
-        if scene:
-            return trimesh.load_scene(str(path), file_type=file_type, process=False)
-        return trimesh.load_mesh(str(path), file_type=file_type, process=False)
+        # PLY/STL parts have no material hint: skip_materials, so no texture file is even opened
+        loaded = trimesh.load_scene(io.BytesIO(data), file_type=file_type, resolver=resolver, process=False,
+                                    skip_materials=not scene)
+        return loaded if scene else loaded.to_mesh()
     except RaytrackError:
-        raise
-    except Exception as exc:  # trimesh raises anything from KeyError to struct.error on a corrupt file
-        raise MapError(f"{path}: not a readable {file_type.upper()} file ({type(exc).__name__}: {exc})"[:400]) from exc
+        raise  # a referenced file refused or unreadable: the message says which
+    except TRIMESH_ERRORS as exc:
+        why = trimesh_failure(exc, quote=quote)
+        if why is None:
+            raise
+        raise MapError(f"{path}: not a readable {file_type.upper()} file ({why})"[:400]) from None
+
+
+class _FolderResolver(trimesh.resolvers.Resolver):
+    """Files a mesh names (glTF buffers and images, PLY textures), read only as :mod:`safepath` allows."""
+
+    def __init__(self, source: Path, access: FileAccess) -> None:
+        self.source, self.folder, self.access = source, source.parent, access
+
+    def get(self, key: str) -> bytes:
+        return read_referenced(self.folder, str(key).strip(), access=self.access, where=str(self.source))
+
+    def write(self, name: str, data) -> None:
+        raise MapError(f"{self.source}: raytrack does not write files while reading one")
+
+    def namespaced(self, namespace: str) -> _FolderResolver:
+        return _FolderResolver(self.folder / namespace / self.source.name, self.access)
+
+    def keys(self):
+        return iter(())
 
 
 def _material_name(geom: trimesh.Trimesh) -> str | None:
@@ -212,13 +289,8 @@ def _material_name(geom: trimesh.Trimesh) -> str | None:
     return str(name) if name else None
 
 
-def _read_text(path: Path) -> str:
-    try:
-        data = path.read_bytes()
-    except FileNotFoundError:
-        raise MapError(f"mesh file not found: {path}") from None
-    except OSError as exc:
-        raise MapError(f"{path}: cannot read: {exc}") from None
+def _read_text(path: Path, max_bytes: int) -> str:
+    data = read_capped(path, what="mesh file", max_bytes=max_bytes)
     if b"\x00" in data:
         raise MapError(f"{path}: not a text OBJ file (it contains NUL bytes)")
     try:
@@ -227,12 +299,21 @@ def _read_text(path: Path) -> str:
         return data.decode("latin-1")
 
 
-def _obj_index(token: str, n_vertices: int, path: Path, lineno: int) -> int:
+def _obj_index(token: str, n_vertices: int, path: Path, lineno: int, show) -> int:
     try:
         i = int(token.split("/", 1)[0])
     except ValueError:
-        raise MapError(f"{path}: line {lineno}: bad face vertex {token[:30]!r}") from None
+        raise MapError(f"{path}: line {lineno}: bad face vertex {show(token)}") from None
     k = i - 1 if i > 0 else n_vertices + i  # 1-based; negative counts back from the last vertex
     if i == 0 or not 0 <= k < n_vertices:
-        raise MapError(f"{path}: line {lineno}: face vertex {i} is outside the {n_vertices} vertices defined so far")
+        which = f" {i}" if show is _shown else ""
+        raise MapError(f"{path}: line {lineno}: face vertex{which} is outside the {n_vertices} vertices defined so far")
     return k
+
+
+def _shown(text: str) -> str:
+    return repr(text.strip()[:60])
+
+
+def _hidden(text: str) -> str:
+    return "(text not shown: a file named by a scene)"

@@ -14,6 +14,10 @@ file), an optional ``<transform name="to_world">`` (``matrix``, ``translate``, `
   nested inside it, else the ITU name in its id (``mat-itu_<name>`` / ``itu_<name>``).
 
 A part is named after its shape id without Sionna's ``mesh-`` prefix.
+
+A shape's file must lie in the scene's folder (symlinks resolved) unless the caller
+allows otherwise (``FileAccess(allow_outside_files=True)``), be a regular file and
+fit the size limit (:mod:`raytrack.io.safepath`); messages about it never quote its text.
 """
 
 from __future__ import annotations
@@ -27,54 +31,63 @@ import numpy as np
 
 from raytrack.errors import MapError, MaterialError
 from raytrack.io.meshes import Hint, RawMesh, raw_from_parts, read_obj, read_ply
+from raytrack.io.safepath import FileAccess, read_capped, referenced_path
 from raytrack.materials import DEFAULT_THICKNESS_M, Material, custom_material, itu_material
 
 SHAPE_TYPES = ("ply", "obj")
 
 
-def read_mitsuba_xml(path: Path) -> RawMesh:
+def read_mitsuba_xml(path: Path, *, access: FileAccess = FileAccess()) -> RawMesh:
     """Parts of a Mitsuba 3 / Sionna RT scene file.
+
+    Parameters
+    ----------
+    path : Path
+    access : FileAccess
+        Whether shape files may lie outside the scene's folder; the size limit.
 
     Raises
     ------
     MapError
-        Malformed XML, a missing or unreadable shape file, an unsupported shape type or
-        transform, a reference to an undefined bsdf.
+        Malformed XML, a shape file outside the scene's folder, missing, not a regular
+        file, too large or unreadable, an unsupported shape type or transform, a
+        reference to an undefined bsdf.
     MaterialError
         An ``itu-radio-material`` of an unknown type, or invalid radio-material values
         (the message names the bsdf and the shape using it).
     """
     path = Path(path)
-    if not path.is_file():
-        raise MapError(f"map file not found: {path}")
+    data = read_capped(path, what="scene file", max_bytes=access.max_file_bytes)
     try:
-        root = ET.parse(path).getroot()
+        root = ET.fromstring(data)
     except ET.ParseError as exc:
         raise MapError(f"{path}: malformed XML: {exc}") from None
-    except (OSError, ValueError) as exc:
+    except (ValueError, LookupError) as exc:  # an unknown or multi-byte encoding declaration
         raise MapError(f"{path}: cannot read the XML: {exc}") from None
     if root.tag != "scene":
         raise MapError(f"{path}: a Mitsuba scene file has a <scene> root, got <{root.tag}>")
     defaults = {e.get("name"): e.get("value", "") for e in root.iter("default") if e.get("name")}
     bsdfs = {e.get("id"): e for e in root.iter("bsdf") if e.get("id")}
     parts = []
+    meshes: dict[tuple[Path, str], RawMesh] = {}  # a file named by several shapes is read once
     for i, child in enumerate(root):
         if child.tag == "include":
             raise MapError(f"{path}: <include> is not supported; inline the included file")
         if child.tag != "shape":
             continue  # sensors, emitters, integrators: nothing that reflects
-        parts.append(_shape(child, i, path, defaults, bsdfs))
+        parts.append(_shape(child, i, path, defaults, bsdfs, access, meshes))
     if not parts:
         raise MapError(f"{path}: the scene has no <shape> elements")
     return raw_from_parts(parts, path)
 
 
-def _shape(elem: ET.Element, index: int, path: Path, defaults: dict, bsdfs: dict):
+def _shape(elem: ET.Element, index: int, path: Path, defaults: dict, bsdfs: dict, access: FileAccess,
+           meshes: dict[tuple[Path, str], RawMesh]):
     sid = _attr(elem, "id", defaults) or ""
     stype = _attr(elem, "type", defaults) or ""
-    label = f"shape {sid!r}" if sid else f"shape #{index}"
+    label = f"shape {_cut(sid)}" if sid else f"shape #{index}"
     if stype not in SHAPE_TYPES:
-        raise MapError(f"{path}: {label} has type {stype!r}; raytrack reads shapes of type "
+        raise MapError(f"{path}: {label} has type {_cut(stype)}; raytrack reads shapes of type "
                        f"{' and '.join(map(repr, SHAPE_TYPES))} (export the others as PLY)")
     filename = None
     flip = False
@@ -86,13 +99,17 @@ def _shape(elem: ET.Element, index: int, path: Path, defaults: dict, bsdfs: dict
     if not filename:
         raise MapError(f"{path}: {label} has no <string name=\"filename\">")
     filename = filename.replace("\\", "/")  # scenes exported on Windows
-    mesh_path = (path.parent / filename).resolve()
-    if not mesh_path.is_file():
-        raise MapError(f"{path}: {label} references {filename!r}, which does not exist ({mesh_path})")
-    try:
-        raw = read_ply(mesh_path) if stype == "ply" else read_obj(mesh_path)
-    except MapError as exc:
-        raise MapError(f"{path}: {label}: {exc}") from None
+    where = f"{path}: {label}"
+    mesh_path = referenced_path(path.parent, filename, allow_outside=access.allow_outside_files, where=where)
+    if not mesh_path.exists():
+        raise MapError(f"{where} references {_cut(filename)}, which does not exist ({mesh_path})")
+    raw = meshes.get((mesh_path, stype))
+    if raw is None:
+        reader = read_ply if stype == "ply" else read_obj
+        try:
+            raw = meshes[mesh_path, stype] = reader(mesh_path, access=access, quote=False)
+        except MapError as exc:
+            raise MapError(f"{where}: {exc}") from None
     vertices, faces = raw.vertices, raw.faces
     transform = elem.find("transform")
     if transform is not None:
@@ -109,8 +126,9 @@ def _shape_material(elem: ET.Element, path: Path, label: str, defaults: dict, bs
         if e.tag == "ref" and (_attr(e, "name", defaults) in (None, "bsdf")):
             rid = _attr(e, "id", defaults)
             if rid not in bsdfs:
-                known = ", ".join(map(repr, bsdfs)) or "none"
-                raise MapError(f"{path}: {label} refers to bsdf {rid!r}, which is not defined (bsdfs: {known})")
+                known = ", ".join(map(_cut, list(bsdfs)[:10])) or "none"
+                known += ", ..." if len(bsdfs) > 10 else ""
+                raise MapError(f"{path}: {label} refers to bsdf {_cut(rid)}, which is not defined (bsdfs: {known})")
             return _bsdf(bsdfs[rid], path, label, defaults)
         if e.tag == "bsdf":
             return _bsdf(e, path, label, defaults)
@@ -120,14 +138,14 @@ def _shape_material(elem: ET.Element, path: Path, label: str, defaults: dict, bs
 def _bsdf(elem: ET.Element, path: Path, label: str, defaults: dict) -> Hint:
     btype = _attr(elem, "type", defaults)
     bid = _attr(elem, "id", defaults) or ""
-    where = f"{path}: bsdf {bid!r} (used by {label})"
+    where = f"{path}: bsdf {_cut(bid)} (used by {label})"
     values = {_attr(e, "name", defaults): e for e in elem if e.tag in ("float", "string")}
     try:
         if btype == "itu-radio-material":
             kind = _attr(values["type"], "value", defaults) if "type" in values else _itu_from_id(bid)
             if not kind:
                 raise MaterialError(f"an itu-radio-material needs <string name=\"type\"> or an id like "
-                                    f"'mat-itu_concrete', got id {bid!r}")
+                                    f"'mat-itu_concrete', got id {_cut(bid)}")
             return itu_material(kind, _float(values, "thickness", DEFAULT_THICKNESS_M, where, defaults))
         if btype == "radio-material":
             return custom_material(
@@ -156,9 +174,9 @@ def _float(values: dict, name: str, default: float, where: str, defaults: dict) 
     try:
         v = float(raw)
     except (TypeError, ValueError):
-        raise MapError(f"{where}: <float name={name!r}> has value {raw!r}, not a number") from None
+        raise MapError(f"{where}: <float name={name!r}> has value {_cut(raw)}, not a number") from None
     if not math.isfinite(v):
-        raise MapError(f"{where}: <float name={name!r}> must be finite, got {raw!r}")
+        raise MapError(f"{where}: <float name={name!r}> must be finite, got {_cut(raw)}")
     return v
 
 
@@ -173,7 +191,8 @@ def _to_world(elem: ET.Element, path: Path, label: str, defaults: dict) -> np.nd
         if step is None:
             raise MapError(f"{path}: {label}: transform <{op.tag}> is not supported "
                            "(use matrix, translate, scale or rotate)")
-        matrix = step @ matrix
+        with np.errstate(over="ignore", invalid="ignore"):  # an inf or nan is refused just below
+            matrix = step @ matrix
     if not np.all(np.isfinite(matrix)) or abs(np.linalg.det(matrix[:3, :3])) < 1e-12:
         raise MapError(f"{path}: {label}: the to_world transform is singular or not finite")
     return matrix
@@ -187,7 +206,7 @@ def _transform_op(op: ET.Element, defaults: dict) -> np.ndarray | None:
             if len(nums) == 1:
                 return np.full(3, nums[0])
             if len(nums) != 3:
-                raise ValueError(f"value needs 1 or 3 numbers, got {value!r}")
+                raise ValueError(f"value needs 1 or 3 numbers, got {_cut(value)}")
             return np.array(nums)
         return np.array([float(_attr(op, k, defaults) or default) for k in "xyz"])
 
@@ -210,8 +229,8 @@ def _transform_op(op: ET.Element, defaults: dict) -> np.ndarray | None:
     if op.tag == "rotate":
         axis = vec(0.0)
         n = np.linalg.norm(axis)
-        if n == 0:
-            raise ValueError("rotation axis is zero")
+        if not 0 < n < math.inf:
+            raise ValueError(f"rotation axis must be finite and non-zero, got {axis.tolist()}")
         k = axis / n
         angle = math.radians(float(_attr(op, "angle", defaults) or 0.0))
         kx = np.array([[0, -k[2], k[1]], [k[2], 0, -k[0]], [-k[1], k[0], 0]])
@@ -225,3 +244,8 @@ def _attr(elem: ET.Element, key: str, defaults: dict) -> str | None:
     if value is not None and value.startswith("$") and value[1:] in defaults:
         return defaults[value[1:]]  # Mitsuba <default name="x" value="..."/> parameters
     return value
+
+
+def _cut(text: str | None) -> str:
+    """``repr`` of a scene's attribute for a message, at most 60 characters of it."""
+    return repr(text if text is None or len(text) <= 60 else text[:57] + "...")

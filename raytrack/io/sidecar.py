@@ -23,7 +23,8 @@ Schema (every key optional)::
 
 A part takes the rule whose pattern equals its name (case-insensitively), else the first
 glob that matches it in file order. Unknown keys are errors, so a typo cannot pass
-silently.
+silently; so is a number that is not finite or too large for a float (``1e999``, an
+integer of 400 digits).
 """
 
 from __future__ import annotations
@@ -45,6 +46,7 @@ except ModuleNotFoundError:  # Python 3.10
 
 from raytrack.errors import MapError, MaterialError
 from raytrack.geometry.building import Anchor, Trajectory
+from raytrack.io.safepath import MAX_FILE_BYTES, read_capped
 from raytrack.materials import Material, custom_material, is_itu_material, itu_material
 
 TOP_KEYS = ("name", "frequency_hz", "wall_model", "default_material", "floor_height_m", "tracking_height_m",
@@ -110,8 +112,14 @@ def sidecar_path(mesh_path: str | Path) -> Path:
     return Path(mesh_path).with_suffix(".toml")
 
 
-def read_sidecar(path: str | Path) -> Sidecar:
+def read_sidecar(path: str | Path, *, max_file_bytes: int = MAX_FILE_BYTES) -> Sidecar:
     """Read and validate a sidecar file.
+
+    Parameters
+    ----------
+    path : str or Path
+    max_file_bytes : int
+        Size limit (default 2 GiB); only a regular file is read.
 
     Raises
     ------
@@ -122,16 +130,13 @@ def read_sidecar(path: str | Path) -> Sidecar:
         An unknown ITU material name or invalid material parameters.
     """
     p = Path(path)
+    raw = read_capped(p, what="sidecar", max_bytes=max_file_bytes)
     try:
-        data = tomllib.loads(p.read_bytes().decode("utf-8"))
-    except FileNotFoundError:
-        raise MapError(f"sidecar not found: {p}") from None
+        data = tomllib.loads(raw.decode("utf-8"))
     except UnicodeDecodeError as exc:
         raise MapError(f"{p}: not a UTF-8 text file ({exc.reason} at byte {exc.start})") from None
-    except tomllib.TOMLDecodeError as exc:
+    except ValueError as exc:  # TOMLDecodeError, or an integer past Python's 4300-digit conversion limit
         raise MapError(f"{p}: invalid TOML: {exc}") from None
-    except OSError as exc:
-        raise MapError(f"{p}: cannot read the sidecar: {exc}") from None
     return parse_sidecar(data, source=p)
 
 
@@ -147,7 +152,7 @@ def parse_sidecar(data: Mapping, source: str | Path | None = None) -> Sidecar:
     if "wall_model" in data:
         wall = _string(data["wall_model"], src, "wall_model")
         if wall not in WALL_MODELS:
-            raise MapError(f"{src}: wall_model must be one of {', '.join(WALL_MODELS)}, got {wall!r}")
+            raise MapError(f"{src}: wall_model must be one of {', '.join(WALL_MODELS)}, got {_shown(wall)}")
     default = _material(data["default_material"], src, "default_material", "*") if "default_material" in data else None
     floor = _number(data["floor_height_m"], src, "floor_height_m") if "floor_height_m" in data else None
     track = _number(data["tracking_height_m"], src, "tracking_height_m") if "tracking_height_m" in data else None
@@ -158,7 +163,7 @@ def parse_sidecar(data: Mapping, source: str | Path | None = None) -> Sidecar:
         if not isinstance(table, Mapping):
             raise MapError(f"{src}: materials must be a table of part-name pattern = material, got {_kind(table)}")
         for pattern, spec in table.items():
-            rules.append(_material(spec, src, f"materials.{_key(pattern)}", str(pattern)))
+            rules.append(_material(spec, src, f"materials.{_key_shown(pattern)}", str(pattern)))
 
     anchors: list[Anchor] = []
     if "anchors" in data:
@@ -178,7 +183,7 @@ def parse_sidecar(data: Mapping, source: str | Path | None = None) -> Sidecar:
         if not isinstance(table, Mapping):
             raise MapError(f"{src}: trajectories must be a table of [trajectories.NAME], got {_kind(table)}")
         for tname, entry in table.items():
-            trajectories[str(tname)] = _trajectory(entry, src, f"trajectories.{_key(tname)}", str(tname),
+            trajectories[str(tname)] = _trajectory(entry, src, f"trajectories.{_key_shown(tname)}", str(tname),
                                                    DEFAULT_TRACKING_HEIGHT_M if track is None else track)
 
     default_traj = None
@@ -186,7 +191,7 @@ def parse_sidecar(data: Mapping, source: str | Path | None = None) -> Sidecar:
         default_traj = _string(data["default_trajectory"], src, "default_trajectory")
         if default_traj not in trajectories:
             known = ", ".join(map(repr, trajectories)) or "none"
-            raise MapError(f"{src}: default_trajectory {default_traj!r} is not defined (trajectories: {known})")
+            raise MapError(f"{src}: default_trajectory {_shown(default_traj)} is not defined (trajectories: {known})")
     return Sidecar(
         source=Path(source) if source is not None else None, name=name, frequency_hz=freq, wall_model=wall,
         default_material=default, floor_height_m=floor, tracking_height_m=track, default_trajectory=default_traj,
@@ -287,7 +292,7 @@ def _material(spec, src: str, where: str, pattern: str) -> MaterialRule:
         if "frequency_range_hz" in spec:
             rng = spec["frequency_range_hz"]
             if not (isinstance(rng, list) and len(rng) == 2):
-                raise MapError(f"{src}: {where}.frequency_range_hz must be [low, high] in Hz, got {rng!r}")
+                raise MapError(f"{src}: {where}.frequency_range_hz must be [low, high] in Hz, got {_shown(rng)}")
             kwargs["frequency_range_hz"] = tuple(_number(v, src, f"{where}.frequency_range_hz", minimum=0.0,
                                                          finite=False) for v in rng)
         eps = _number(spec["relative_permittivity"], src, f"{where}.relative_permittivity")
@@ -307,8 +312,9 @@ def _anchor(entry, src: str, where: str) -> Anchor:
         if key not in entry:
             raise MapError(f"{src}: {where}: missing {key}")
     aid = entry["id"]
-    if isinstance(aid, bool) or not isinstance(aid, (str, int)) or not str(aid).strip():
-        raise MapError(f"{src}: {where}.id must be a non-empty string, got {aid!r}")
+    if isinstance(aid, bool) or not isinstance(aid, (str, int)) or (isinstance(aid, int) and aid.bit_length() > 64) \
+            or not str(aid).strip():
+        raise MapError(f"{src}: {where}.id must be a non-empty string, got {_shown(aid)}")
     pos = _vector(entry["position_m"], src, f"{where}.position_m", (3,))
     return Anchor(str(aid), pos)
 
@@ -329,34 +335,37 @@ def _trajectory(entry, src: str, where: str, name: str, z_m: float) -> Trajector
     speed = _number(entry["speed_m_s"], src, f"{where}.speed_m_s", positive=True) if "speed_m_s" in entry else 1.2
     loop = entry.get("loop", False)
     if not isinstance(loop, bool):
-        raise MapError(f"{src}: {where}.loop must be true or false, got {loop!r}")
+        raise MapError(f"{src}: {where}.loop must be true or false, got {_shown(loop)}")
     return Trajectory(name, pts, speed_m_s=speed, loop=loop)
 
 
 def _vector(value, src: str, where: str, lengths: tuple[int, ...]) -> list[float]:
     if not isinstance(value, list) or len(value) not in lengths:
         want = " or ".join(str(n) for n in lengths)
-        raise MapError(f"{src}: {where} must be {want} numbers, got {value!r}")
+        raise MapError(f"{src}: {where} must be {want} numbers, got {_shown(value)}")
     return [_number(v, src, where) for v in value]
 
 
 def _number(value, src: str, where: str, *, positive: bool = False, minimum: float | None = None,
             finite: bool = True) -> float:
     if isinstance(value, bool) or not isinstance(value, (int, float)):
-        raise MapError(f"{src}: {where} must be a number, got {value!r}")
-    v = float(value)
+        raise MapError(f"{src}: {where} must be a number, got {_shown(value)}")
+    try:
+        v = float(value)
+    except OverflowError:  # an integer past ±1.8e308
+        raise MapError(f"{src}: {where} is too large for a float, got {_shown(value)}") from None
     if math.isnan(v) or (finite and math.isinf(v)):
-        raise MapError(f"{src}: {where} must be finite, got {value!r}")
+        raise MapError(f"{src}: {where} must be finite, got {_shown(value)}")
     if positive and not v > 0.0:
-        raise MapError(f"{src}: {where} must be > 0, got {value!r}")
+        raise MapError(f"{src}: {where} must be > 0, got {_shown(value)}")
     if minimum is not None and v < minimum:
-        raise MapError(f"{src}: {where} must be >= {minimum:g}, got {value!r}")
+        raise MapError(f"{src}: {where} must be >= {minimum:g}, got {_shown(value)}")
     return v
 
 
 def _string(value, src: str, where: str) -> str:
     if not isinstance(value, str):
-        raise MapError(f"{src}: {where} must be a string, got {value!r}")
+        raise MapError(f"{src}: {where} must be a string, got {_shown(value)}")
     return value
 
 
@@ -364,7 +373,10 @@ def _no_unknown(table: Mapping, allowed: tuple[str, ...], src: str, where: str) 
     unknown = [str(k) for k in table if k not in allowed]
     if unknown:
         place = f"{where}: " if where else ""
-        raise MapError(f"{src}: {place}unknown key(s) {', '.join(map(repr, unknown))}; allowed: {', '.join(allowed)}")
+        shown = ", ".join(_shown(k, 40) for k in unknown[:5])
+        if len(unknown) > 5:
+            shown += f" and {len(unknown) - 5} more"
+        raise MapError(f"{src}: {place}unknown key(s) {shown}; allowed: {', '.join(allowed)}")
 
 
 def _key(key) -> str:
@@ -372,5 +384,22 @@ def _key(key) -> str:
     return s if _BARE_KEY.fullmatch(s) else json.dumps(s)
 
 
+def _key_shown(key) -> str:
+    """:func:`_key` for a message: at most 60 characters."""
+    s = _key(key)
+    return s if len(s) <= 60 else s[:57] + "..."
+
+
 def _kind(value) -> str:
-    return f"{type(value).__name__} {value!r}"[:80]
+    return f"{type(value).__name__} {_shown(value)}"[:80]
+
+
+def _shown(value, limit: int = 80) -> str:
+    """``repr(value)`` cut to ``limit`` characters; an integer too long to print is described."""
+    if isinstance(value, int) and not isinstance(value, bool) and value.bit_length() > 200:
+        return f"an integer of {len(format(value, 'x'))} hex digits"
+    try:
+        text = repr(value)
+    except ValueError:  # a list holding an integer past the 4300-digit conversion limit
+        return f"a {type(value).__name__} holding an integer too long to print"
+    return text if len(text) <= limit else text[: limit - 3] + "..."
