@@ -3,10 +3,13 @@
 from __future__ import annotations
 
 import argparse
-import json
+import os
 import sys
+from pathlib import Path
 
 import numpy as np
+
+from raytrack.errors import InputError
 
 HELP = "trace the specular paths between a transmitter and receivers"
 DESCRIPTION = """\
@@ -15,26 +18,47 @@ receiver with the exact image-source method, plus the direct path through walls
 (attenuated by the ITU-R P.2040 slab of each wall). Coordinates are metres in the map's
 frame (see `raytrack maps show MAP` for its bounds).
 
-Without --json a table per receiver is printed. With --json one JSON object:
+Without --format/--json/--out a table per receiver is printed. Otherwise the paths are
+written to stdout, or with --out FILE to that file: atomically (a reader sees the old
+file or the whole new one), into a folder that must exist, never over an input of the
+trace (the map, its sidecar, the meshes it names); both are checked before tracing.
+--out alone takes the format from FILE's suffix (.ndjson/.jsonl, .parquet/.pq, else
+json).
 
-  {"frequency_hz": F, "tx_m": [x, y, z], "rx_m": [[x, y, z], ...],
-   "paths": [{"rx_index", "order", "interactions", "surfaces", "materials",
-              "vertices_m", "length_m", "delay_s", "gain_re", "gain_im", "power_db",
-              "aod_theta_rad", "aod_phi_rad", "aoa_theta_rad", "aoa_phi_rad",
-              "los", "num_transmissions"}, ...],
-   "receivers": [{"rx_index", "num_paths", "los", "first_delay_s",
-                  "total_power_db", "rms_delay_spread_s", ...}, ...]}
+  json     one object (--json is short for --format json):
+             {"map": NAME, "frequency_hz": F, "tx_m": [x, y, z],
+              "rx_m": [[x, y, z], ...], "max_order": K,
+              "paths": [{"rx_index", "order", "interactions", "surfaces", "materials",
+                         "vertices_m", "length_m", "delay_s", "gain_re", "gain_im",
+                         "power_db", "aod_theta_rad", "aod_phi_rad", "aoa_theta_rad",
+                         "aoa_phi_rad", "los", "num_transmissions"}, ...],
+              "receivers": [{"rx_index", "num_paths", "los", "first_delay_s",
+                             "total_power_db", "rms_delay_spread_s", "toa_s"}, ...]}
+  ndjson   line 1: {"map", "frequency_hz", "tx_m", "rx_m", "max_order", "receivers"}
+           (the json object without "paths"), then one line per path: the object
+           of "paths" above
+  parquet  (needs --out) one row per path, one column per key of "paths" above
+           (interactions/surfaces/materials are lists, vertices_m a list of [x, y, z]);
+           the ndjson line-1 object is JSON under the file's metadata key "raytrack"
 
-"interactions" lists "reflection"/"transmission" from TX to RX, "surfaces" the surface
-ids, "vertices_m" the interaction points. gain_re/gain_im are the complex amplitude of
-the path without the propagation phase exp(-j2πfτ) (Sionna RT's convention).
+"paths" are in trace order, each with its receiver's rx_index. "interactions" lists
+"reflection"/"transmission" from TX to RX, "surfaces" the surface ids, "materials" their
+material names, "vertices_m" the interaction points. gain_re/gain_im are the complex
+amplitude of the path without the propagation phase exp(-j2πfτ) (Sionna RT's
+convention); angles are zenith/azimuth in radians, the arrival angle pointing from the
+RX back along the ray. "toa_s" (noise-free first-path TOA) appears with --bandwidth-hz.
+A value that does not exist (power of a zero-gain path, delays of a receiver without
+paths) is null.
 """
 
 EPILOG = """\
 examples:
   raytrack trace shoebox --tx 2 3 1.5 --rx 7 5 1.2
   raytrack trace office --tx 2 2 2.5 --rx 10 6 1.2 --rx 15 3 1.2 --max-order 3 --json
+  raytrack trace office --tx 2 2 2.5 --rx 10 6 1.2 --out paths.parquet
 """
+
+SUFFIX_FORMATS = {".json": "json", ".ndjson": "ndjson", ".jsonl": "ndjson", ".parquet": "parquet", ".pq": "parquet"}
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -51,46 +75,186 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also report the first-path TOA a receiver of this bandwidth measures (noise-free)")
     p.add_argument("--transmission", choices=("direct", "all", "none"), default="direct",
                    help="which segments may pass through walls (default: direct path only)")
-    p.add_argument("--json", action="store_true", help="print one JSON object instead of a table")
+    fmt = p.add_mutually_exclusive_group()
+    fmt.add_argument("--format", choices=("json", "ndjson", "parquet"), default=None,
+                     help="write the paths in this layout instead of printing a table (see above)")
+    fmt.add_argument("--json", action="store_true", help="same as --format json")
+    p.add_argument("--out", default=None, metavar="FILE",
+                   help="write the output to FILE (atomically) instead of stdout; its folder must exist")
     p.add_argument("--rrd", default=None, metavar="FILE",
                    help="also write a Rerun recording: the building, TX/RX and the paths coloured by order")
     p.set_defaults(func=run)
 
 
 def run(args: argparse.Namespace) -> int:
+    fmt = output_format(args)
+    if args.out is not None:
+        check_out(args.out, args.map, args.rrd)  # before any work: a bad --out fails at once
+
     from raytrack.io import load_building
-    from raytrack.tracing import INTERACTION_NAMES, Tracer, TraceConfig
+    from raytrack.io.trace_output import receiver_columns, receiver_records
+    from raytrack.tracing import Tracer, TraceConfig
 
     building = load_building(args.map, frequency_hz=args.frequency_hz)
     cfg = TraceConfig(max_order=args.max_order, frequency_hz=args.frequency_hz, transmission=args.transmission)
     paths = Tracer(building, cfg).trace(np.array(args.tx), np.array(args.rx))
-    receivers = receiver_summary(paths, args.bandwidth_hz)
+    receivers = receiver_columns(paths, args.bandwidth_hz)
     if args.rrd:
         record_trace(args.rrd, building, paths)
-    if args.json:
-        out = {
-            "map": building.name, "frequency_hz": paths.frequency_hz, "tx_m": paths.tx_m.tolist(),
-            "rx_m": paths.rx_m.tolist(), "max_order": args.max_order,
-            "paths": [path_record(paths, i, INTERACTION_NAMES, building) for i in range(len(paths))],
-            "receivers": receivers,
-        }
-        json.dump(out, sys.stdout, indent=1, allow_nan=False, default=_json_default)
-        sys.stdout.write("\n")
+    if fmt is None:
+        print_table(building, paths, receiver_records(receivers), args.max_order)
         return 0
-    print(f"{building.name}: {len(paths)} paths, f = {paths.frequency_hz / 1e9:g} GHz, max order {args.max_order}")
+    write_output(fmt, args.out, building, paths, receivers, args.max_order)
+    if args.out is not None:
+        print(f"wrote {plural(len(paths), 'path')} for {plural(paths.num_rx, 'receiver')} to {args.out} ({fmt})")
+    return 0
+
+
+def plural(n: int, word: str) -> str:
+    """``1 path``, ``2 paths``, ``0 paths``."""
+    return f"{n} {word}" if n == 1 else f"{n} {word}s"
+
+
+def output_format(args: argparse.Namespace) -> str | None:
+    """The layout asked for (``None``: the table), from --json, --format or --out's suffix."""
+    fmt = "json" if args.json else args.format
+    if fmt is None and args.out is not None:
+        fmt = SUFFIX_FORMATS.get(Path(args.out).suffix.lower(), "json")
+    if fmt == "parquet" and args.out is None:
+        raise InputError("--format parquet writes a binary file: give it with --out FILE")
+    return fmt
+
+
+def check_out(out: str, map_arg: str, rrd: str | None) -> None:
+    """Refuse an --out that cannot be written or would overwrite an input (one line, naming --out)."""
+    target = Path(out).expanduser()
+    folder = target.parent
+    if target.is_dir():
+        raise InputError(f"--out {out} is a folder; give a file name")
+    if target.exists() and not target.is_file():
+        raise InputError(f"--out {out} exists and is not a regular file; refusing to replace it")
+    if not folder.is_dir():
+        raise InputError(f"--out {out}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(f"--out {out}: folder {folder} is not writable")
+    for f in scene_files(map_arg):
+        if _same_file(target, f):
+            raise InputError(f"--out {out} is an input of this trace ({f}); refusing to overwrite it")
+    if rrd is not None and _same_file(target, Path(rrd).expanduser()):
+        raise InputError(f"--out {out} and --rrd {rrd} are the same file")
+
+
+def scene_files(map_arg: str) -> list[Path]:
+    """The files a trace of ``map_arg`` reads: the mesh, its sidecar and the files the mesh names."""
+    import xml.etree.ElementTree as ET
+
+    from raytrack.catalog import resolve_map
+    from raytrack.errors import RaytrackError
+    from raytrack.io.sidecar import sidecar_path
+
+    try:
+        mesh = resolve_map(map_arg)
+    except RaytrackError:
+        return []  # loading reports it
+    files = [mesh, sidecar_path(mesh)]
+    suffix = mesh.suffix.lower()
+    try:
+        if suffix == ".xml":  # Mitsuba: <string name="filename" value="meshes/x.ply"/>
+            for e in ET.parse(mesh).iter("string"):
+                if e.get("name") == "filename" and e.get("value"):
+                    files.append(mesh.parent / e.get("value").replace("\\", "/"))
+        elif suffix == ".obj":
+            with open(mesh, encoding="utf-8", errors="replace") as fh:
+                files += [mesh.parent / name for line in fh if line.startswith("mtllib")
+                          for name in line.split()[1:]]
+        elif suffix == ".gltf":
+            import json
+
+            doc = json.loads(mesh.read_text(encoding="utf-8"))
+            files += [mesh.parent / item["uri"] for key in ("buffers", "images") for item in doc.get(key, [])
+                      if isinstance(item.get("uri"), str) and not item["uri"].startswith("data:")]
+    except (OSError, ValueError, ET.ParseError):
+        pass  # a broken mesh is reported when it is loaded
+    return files
+
+
+def _same_file(a: Path, b: Path) -> bool:
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+        return a.resolve() == b.resolve()
+    except OSError:
+        return False
+
+
+def write_output(fmt: str, out: str | None, building, paths, receivers: dict, max_order: int) -> None:
+    """Encode in ``fmt`` to stdout, or atomically (and fsynced) to ``out``."""
+    from raytrack.atomic import atomic_file
+    from raytrack.io.trace_output import WRITERS, header
+
+    head = header(building.name, paths, max_order)
+    materials = [m.name for m in building.materials]
+    writer = WRITERS[fmt]
+    if out is None:
+        sys.stdout.flush()
+        stream = getattr(sys.stdout, "buffer", None) or _TextSink(sys.stdout)
+        writer(stream, head, paths, receivers, materials)
+        stream.flush()
+        return
+    target = Path(out).expanduser()
+    with atomic_file(target, "wb") as fh:
+        writer(fh, head, paths, receivers, materials)
+        fh.flush()
+        os.fsync(fh.fileno())
+    _fsync_folder(target.parent)
+
+
+def _fsync_folder(folder: Path) -> None:
+    """Make the rename itself durable, where the platform can open a folder."""
+    try:
+        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass
+    finally:
+        os.close(fd)
+
+
+class _TextSink:
+    """A bytes writer over a text stream without ``.buffer`` (e.g. ``io.StringIO``)."""
+
+    def __init__(self, text):
+        self._text = text
+
+    def write(self, data: bytes) -> int:
+        return self._text.write(data.decode("utf-8"))
+
+    def flush(self) -> None:
+        self._text.flush()
+
+
+def print_table(building, paths, receivers: list[dict], max_order: int) -> None:
+    from raytrack.tracing import INTERACTION_NAMES
+
+    print(f"{building.name}: {plural(len(paths), 'path')}, f = {paths.frequency_hz / 1e9:g} GHz, "
+          f"max order {max_order}")
+    order = np.argsort(paths.rx_index, kind="stable")
+    bounds = np.searchsorted(paths.rx_index[order], np.arange(paths.num_rx + 1))
     for r, summary in enumerate(receivers):
         total = "no power" if summary["total_power_db"] is None else f"total {summary['total_power_db']:.1f} dB"
-        print(f"\nrx {r} at {np.round(paths.rx_m[r], 3).tolist()}: {summary['num_paths']} paths, "
+        print(f"\nrx {r} at {np.round(paths.rx_m[r], 3).tolist()}: {plural(summary['num_paths'], 'path')}, "
               f"{'LOS' if summary['los'] else 'NLOS'}, {total}"
               + (f", TOA {summary['toa_s'] * 1e9:.3f} ns" if summary.get("toa_s") is not None else ""))
         print(f"  {'order':>5} {'interactions':<28} {'length m':>10} {'delay ns':>10} {'power dB':>9} {'phase°':>7}")
-        sub = paths.for_rx(r)
+        sub = paths.select(order[bounds[r]:bounds[r + 1]])
         for i in range(len(sub)):
             kinds = [INTERACTION_NAMES[int(k)][0].upper() + str(int(s)) for k, s in zip(sub.interaction[i], sub.surface[i]) if k]
             g = sub.gain[i]
             print(f"  {sub.order[i]:>5} {' '.join(kinds) or 'LOS':<28} {sub.length_m[i]:>10.4f} "
                   f"{sub.delay_s[i] * 1e9:>10.4f} {20 * np.log10(abs(g) + 1e-300):>9.2f} {np.degrees(np.angle(g)):>7.1f}")
-    return 0
 
 
 def record_trace(path: str, building, paths) -> None:
@@ -103,63 +267,3 @@ def record_trace(path: str, building, paths) -> None:
         log_anchors(rec, ids, np.vstack([paths.tx_m, paths.rx_m]))
         set_epoch(rec, 0, 0.0)
         log_paths(rec, paths, "tx")
-
-
-def _json_default(o):
-    if isinstance(o, np.generic):
-        return o.item()
-    raise TypeError(type(o))
-
-
-def path_record(paths, i: int, names: dict, building) -> dict:
-    """One path as a JSON-friendly dict (the ``--json`` layout)."""
-    real = paths.interaction[i] != 0
-    g = complex(paths.gain[i])
-    return {
-        "rx_index": int(paths.rx_index[i]),
-        "order": int(paths.order[i]),
-        "interactions": [names[int(k)] for k in paths.interaction[i][real]],
-        "surfaces": [int(s) for s in paths.surface[i][real]],
-        "materials": [building.materials[int(m)].name for m in paths.material[i][real]],
-        "vertices_m": paths.vertices_m[i][real].tolist(),
-        "length_m": float(paths.length_m[i]),
-        "delay_s": float(paths.delay_s[i]),
-        "gain_re": g.real,
-        "gain_im": g.imag,
-        "power_db": float(10 * np.log10(abs(g) ** 2)) if g != 0 else None,
-        "aod_theta_rad": float(paths.aod_theta_rad[i]),
-        "aod_phi_rad": float(paths.aod_phi_rad[i]),
-        "aoa_theta_rad": float(paths.aoa_theta_rad[i]),
-        "aoa_phi_rad": float(paths.aoa_phi_rad[i]),
-        "los": bool(paths.los[i]),
-        "num_transmissions": int(paths.num_transmissions[i]),
-    }
-
-
-def receiver_summary(paths, bandwidth_hz: float | None) -> list[dict]:
-    """Per receiver: path count, LOS, first delay, total power, RMS delay spread (and TOA)."""
-    from raytrack.channel.metrics import rms_delay_spread_s, total_power
-
-    R = paths.num_rx
-    power = total_power(paths, R)
-    spread = rms_delay_spread_s(paths, R)
-    toa = None
-    if bandwidth_hz:
-        from raytrack.channel.toa import measure_toa
-
-        toa = measure_toa(paths, R, bandwidth_hz=bandwidth_hz, rng=None, snr_db=np.inf).toa_s
-    out = []
-    for r in range(R):
-        mask = paths.rx_index == r
-        rec = {
-            "rx_index": r,
-            "num_paths": int(mask.sum()),
-            "los": bool(paths.los[mask].any()),
-            "first_delay_s": float(paths.delay_s[mask].min()) if mask.any() else None,
-            "total_power_db": float(10 * np.log10(power[r])) if power[r] > 0 else None,
-            "rms_delay_spread_s": float(spread[r]) if np.isfinite(spread[r]) else None,
-        }
-        if toa is not None:
-            rec["toa_s"] = float(toa[r]) if np.isfinite(toa[r]) else None
-        out.append(rec)
-    return out
