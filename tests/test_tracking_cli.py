@@ -245,3 +245,27 @@ def test_track_map_traced_likelihood_is_cached_and_output_never_an_input(tmp_pat
     # --radio-from takes a dataset's receiver; a folder without a manifest is a clear error
     assert main([*args, "--out", str(out), "--radio-from", str(tmp_path)]) == 2
     assert "--radio-from" in capsys.readouterr().err
+
+
+def test_cli_choices_are_the_librarys(capsys):
+    from raytrack.cli import track as cli_track
+    from raytrack.tracking.models import LIKELIHOODS
+    from raytrack.tracking.motion import PRESETS
+
+    assert cli_track.LIKELIHOOD_NAMES == LIKELIHOODS
+    assert cli_track.PRESET_NAMES == tuple(PRESETS)
+    with pytest.raises(SystemExit):
+        main(["track", "--help"])
+    manual = " ".join(capsys.readouterr().out.split())
+    for name, preset in PRESETS.items():  # the help text quotes them
+        text = f"{name} {preset.limits.v_max_m_s:g} m/s, {preset.limits.a_max_m_s2:g} m/s², q {preset.accel_psd_m2_s3:g}"
+        assert text in manual, text
+
+
+def test_cli_start_up_does_not_import_the_trackers():
+    import subprocess
+    import sys
+
+    code = "import sys; from raytrack.cli import build_parser; build_parser(); print('raytrack.tracking' in sys.modules)"
+    out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
+    assert out == "False", "building the CLI parser imports raytrack.tracking (slow start-up for every command)"

@@ -13,8 +13,11 @@ from pathlib import Path
 import numpy as np
 
 from raytrack.errors import InputError, MapError
-from raytrack.tracking.models import LIKELIHOODS
-from raytrack.tracking.motion import PRESETS
+
+# The choices as plain names: importing raytrack.tracking here would cost every raytrack
+# command its start-up (scipy.stats); a test keeps them equal to the library's.
+PRESET_NAMES = ("pedestrian", "vehicle")
+LIKELIHOOD_NAMES = ("traced", "floorplan", "mixture")
 
 DESCRIPTION = """\
 Estimate the track of one target from per-epoch TOA (and optionally RSS) measurements
@@ -92,11 +95,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
              "(default: 0.05 m; 0 = exact for every particle, slower)",
     )
     m = p.add_argument_group("motion")
-    m.add_argument("--preset", choices=tuple(PRESETS), default="pedestrian",
-                   help="defaults for the three options below: "
-                        + "; ".join(f"{k} {v.limits.v_max_m_s:g} m/s, {v.limits.a_max_m_s2:g} m/s², "
-                                    f"q {v.accel_psd_m2_s3:g}" for k, v in PRESETS.items())
-                        + " (default: pedestrian)")
+    m.add_argument("--preset", choices=PRESET_NAMES, default="pedestrian",
+                   help="defaults for the three options below: pedestrian 2 m/s, 3 m/s², q 1.5; "
+                        "vehicle 40 m/s, 10 m/s², q 4 (raytrack.tracking.PRESETS; default: pedestrian)")
     m.add_argument("--v-max-m-s", type=float, metavar="V", help="largest speed, m/s")
     m.add_argument("--a-max-m-s2", type=float, metavar="A", help="largest acceleration, m/s²")
     m.add_argument("--accel-psd", type=float, metavar="Q", help="CV process-noise density, m²/s³")
@@ -115,7 +116,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     s.add_argument("--no-robust", action="store_true",
                    help="pf: no adaptive outlier component and no missed-detection evidence")
     lk = p.add_argument_group("map likelihood (pf with --map)")
-    lk.add_argument("--likelihood", choices=LIKELIHOODS, default="traced",
+    lk.add_argument("--likelihood", choices=LIKELIHOOD_NAMES, default="traced",
                     help="traced first-arrival density, floor-plan line of sight, or map-free mixture (default: traced)")
     lk.add_argument("--map-cell-m", type=float, default=0.5, metavar="M",
                     help="raster of the traced map (default: 0.5 m)")
@@ -218,6 +219,8 @@ def _check_paths(args: argparse.Namespace) -> None:
 
 
 def run(args: argparse.Namespace) -> int:
+    from raytrack.tracking.motion import PRESETS
+
     preset = PRESETS[args.preset]
     v_max = preset.limits.v_max_m_s if args.v_max_m_s is None else args.v_max_m_s
     a_max = preset.limits.a_max_m_s2 if args.a_max_m_s2 is None else args.a_max_m_s2

@@ -56,7 +56,7 @@ class MotionPreset:
 
 
 PRESETS = {
-    "pedestrian": MotionPreset(PEDESTRIAN, 0.5),
+    "pedestrian": MotionPreset(PEDESTRIAN, 1.5),
     "vehicle": MotionPreset(VEHICLE, 4.0),
 }
 """Named presets of ``raytrack track --preset`` and :func:`~raytrack.tracking.runner.make_tracker`."""
