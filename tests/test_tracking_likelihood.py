@@ -128,3 +128,22 @@ def test_dropout_rate_adapts_to_random_losses():
         terms = epoch_log_likelihood(model, xy, toa, state=state)
         state = adapt_state(model, state, terms, w)
     assert np.all(np.abs(state.dropout - 0.4) < 0.12), f"dropout estimates {np.round(state.dropout, 2)} for 0.4"
+
+
+def test_speed_of_light_binds_the_inlier_part_only_with_an_outlier_model():
+    from raytrack.tracking import ConstraintSet
+    from raytrack.tracking.particle import measurement_log_weights
+
+    model = MeasurementModel(ANCHORS, 1.0, ToaModel(sigma_s=0.5e-9))
+    robust = MeasurementModel(ANCHORS, 1.0, ToaModel(sigma_s=0.5e-9), outlier=OutlierModel())
+    states = np.array([[5.0, 5.0, 0.0, 0.0], [9.0, 9.0, 0.0, 0.0]])
+    toa = model.toa_s(np.array([[5.0, 5.0]]))[0]
+    toa[2] -= 5e-9  # anchor 2 reports 1.5 m sooner than light allows at (5, 5): a false alarm
+    cs = ConstraintSet()
+    plain = measurement_log_weights(model, cs, states, toa)
+    assert np.all(plain == -np.inf), plain  # without an outlier model: impossible everywhere it binds
+    lw = measurement_log_weights(robust, cs, states, toa)
+    assert np.isfinite(lw[0]), lw
+    eps = OutlierModel().initial_weight
+    others = epoch_log_likelihood(robust, states[:1, :2], np.where(np.arange(4) == 2, np.nan, toa)).total[0]
+    np.testing.assert_allclose(lw[0], others + np.log(eps) + OutlierModel().log_density, rtol=1e-9)

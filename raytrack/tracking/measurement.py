@@ -203,6 +203,7 @@ def epoch_log_likelihood(
     ranges: np.ndarray | None = None,
     likelihood: ToaLikelihood | None = None,
     state: AdaptiveState | None = None,
+    inlier_log_weight: np.ndarray | None = None,
 ) -> EpochTerms:
     """``log p(z | x)`` of one epoch for every hypothesis.
 
@@ -219,6 +220,11 @@ def epoch_log_likelihood(
         This epoch's TOA density instead of ``model.toa_density``.
     state : AdaptiveState, optional
         Outlier weights and dropout rates; default ``model.initial_state()``.
+    inlier_log_weight : (n, K) float64, optional
+        Constraint log-weights of the measured links (columns as ``toa_anchors``) that
+        bind a correct detection but not an outlier — the speed of light: with an
+        outlier model a TOA earlier than light allows is a false alarm, not proof that
+        the hypothesis is impossible.
 
     Returns
     -------
@@ -236,6 +242,8 @@ def epoch_log_likelihood(
         r = toa[measured] - d[:, measured] / SPEED_OF_LIGHT_M_S  # residual of eq. 16, seconds
         density = model.toa_density if likelihood is None else likelihood
         ll = np.asarray(density.log_pdf(xy, r, measured), dtype=np.float64)
+        if inlier_log_weight is not None:
+            ll = ll + inlier_log_weight
         if model.outlier is not None:  # (1 − ε) p(r | x) + ε U(r)
             ll, resp = model.outlier.mix(ll, r, state.outlier_weight[measured])
         out += ll.sum(axis=1)

@@ -179,12 +179,17 @@ def measurement_terms(
     toa = np.asarray(toa_s, dtype=np.float64)
     xy = states[:, :2]
     d = model.ranges_m(xy)
-    terms = epoch_log_likelihood(model, xy, toa, rss_dbm, d, likelihood, state)
-    lw = terms.total.copy()
     slack = cs.sol_slack_sigma * model.toa.sigma_m
-    measured = terms.toa_anchors
+    measured = np.flatnonzero(np.isfinite(toa))
+    v_sol = None
     if cs.speed_of_light.mode != "off" and len(measured):
-        lw += cs.speed_of_light.total(C.sol_violation_m(d[:, measured], toa[measured], slack), axes=(1,))  # eqs. 17–18
+        v_sol = C.sol_violation_m(d[:, measured], toa[measured], slack)  # eqs. 17–18
+    # with an outlier model the speed of light binds the inlier part of each link only
+    robust_sol = cs.speed_of_light.log_weight(v_sol) if v_sol is not None and model.outlier is not None else None
+    terms = epoch_log_likelihood(model, xy, toa, rss_dbm, d, likelihood, state, robust_sol)
+    lw = terms.total.copy()
+    if v_sol is not None and robust_sol is None:
+        lw += cs.speed_of_light.total(v_sol, axes=(1,))
     if arrivals_s is not None and cs.delay_ordering.mode != "off":
         lw += cs.delay_ordering.total(C.delay_ordering_violation_m(d, arrivals_s, slack), axes=(1, 2))  # eq. 19
     if rss_dbm is not None and model.rss is not None and cs.path_loss.mode != "off":
