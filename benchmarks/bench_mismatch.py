@@ -20,7 +20,9 @@ first-arrival map of the map, not of the world. Cases:
 Trackers, with the same information (anchors, the receiver the map assumes, the TOA σ)
 and the same settings as ``raytrack simulate``: ``pf`` (traced likelihood, adaptive
 outlier weight, missed detections, walls), ``pf-free`` (the map-free robust mixture),
-``ekf`` (innovation-gated). No post-processing for any of them: the reported tracks as
+``ekf`` (innovation-gated); and, when Stone Soup imports, ``stonesoup``: an outside peer,
+a Stone Soup bootstrap PF with a Gaussian-plus-uniform TOA likelihood (``peer_stonesoup.py``;
+same σ, process noise and particle count, no map). No post-processing for any of them: the reported tracks as
 estimated, so ``> v_max`` is unprojected. Wall crossings count the world's walls.
 """
 
@@ -28,7 +30,9 @@ from __future__ import annotations
 
 import argparse
 import json
+import sys
 from dataclasses import replace
+from pathlib import Path
 
 import numpy as np
 import shapely
@@ -41,7 +45,14 @@ from raytrack.simulation.world import BODY, METAL, WOOD, Box, perturb_materials,
 from raytrack.tracking.metrics import track_metrics
 from raytrack.tracking.results import TrackResult
 
-TRACKERS = ("pf", "pf-free", "ekf")
+sys.path.insert(0, str(Path(__file__).resolve().parent))  # peer_stonesoup beside this script
+try:
+    import stonesoup  # noqa: F401 - the outside peer, optional
+
+    from peer_stonesoup import run_stonesoup_pf
+except ImportError:  # pragma: no cover - depends on the machine
+    run_stonesoup_pf = None
+TRACKERS = ("pf", "pf-free", "ekf") + (("stonesoup",) if run_stonesoup_pf is not None else ())
 OFFICE_DOORS = [(3.0, 4.85, 4.0, 5.15), (9.5, 4.85, 10.5, 5.15), (15.5, 4.85, 16.5, 5.15), (4.0, 6.85, 5.0, 7.15)]
 SEGMENT_S = 5.0
 
@@ -95,7 +106,7 @@ def _door(building, plan, truth):
     return None
 
 
-def run_map(spec: str, seconds: float, particles: int, seed: int) -> list[dict]:
+def run_map(spec: str, seconds: float, particles: int, seed: int, only: tuple[str, ...] | None = None) -> list[dict]:
     building = load_building(spec)
     plan = floor_plan(building)
     cfg = ScenarioConfig(seconds=seconds, particles=particles, seed=seed)
@@ -124,14 +135,24 @@ def run_map(spec: str, seconds: float, particles: int, seed: int) -> list[dict]:
     rows = []
     nlos = {}
     for case, (toa, key, world_plan) in cases.items():
+        if only and case not in only:
+            continue
         _, map_plan, traced = maps[key]
         blocked = np.mean(~np.isfinite(toa))
         for i, name in enumerate(TRACKERS):
-            tracker = scenario_tracker(name, cfg, building.anchor_positions_m(), building.tracking_height_m, map_plan,
-                                       traced, np.random.default_rng([seed, 100 + i]))
-            res = TrackResult.from_steps([tracker.step(float(t), z) for t, z in zip(truth.time_s, toa)])
-            m = track_metrics(res.states, truth.state, truth.time_s, v_max_m_s=cfg.limits.v_max_m_s,
-                              wall_map=world_plan, covariances=res.covariances)
+            if name == "stonesoup":
+                box = np.reshape(map_plan.free_space.bounds, (2, 2))
+                states, covs = run_stonesoup_pf(truth.time_s, toa, building.anchor_positions_m(),
+                                                building.tracking_height_m, sigma_s=cfg.toa_sigma_s,
+                                                accel_psd=cfg.accel_psd_m2_s3, num_particles=particles, box_xy=box,
+                                                seed=seed)
+            else:
+                tracker = scenario_tracker(name, cfg, building.anchor_positions_m(), building.tracking_height_m,
+                                           map_plan, traced, np.random.default_rng([seed, 100 + i]))
+                res = TrackResult.from_steps([tracker.step(float(t), z) for t, z in zip(truth.time_s, toa)])
+                states, covs = res.states, res.covariances
+            m = track_metrics(states, truth.state, truth.time_s, v_max_m_s=cfg.limits.v_max_m_s,
+                              wall_map=world_plan, covariances=covs)
             rows.append({"map": spec, "case": case, "seed": seed, "tracker": name, "rmse_m": m.rmse_m, "p95_m": m.p95_m,
                          "over_v_max": m.frac_over_speed, "wall_crossings": m.wall_crossings,
                          "coverage_95": m.coverage_95, "missing": float(blocked)})
@@ -145,9 +166,12 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=30.0)
     ap.add_argument("--particles", type=int, default=4000)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--cases", nargs="+", help="run only these cases (default: all)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
-    rows = [r for spec in args.maps for seed in args.seeds for r in run_map(spec, args.seconds, args.particles, seed)]
+    only = tuple(args.cases) if args.cases else None
+    rows = [r for spec in args.maps for seed in args.seeds
+            for r in run_map(spec, args.seconds, args.particles, seed, only)]
     if args.json:
         print(json.dumps(rows, indent=2))
         return

@@ -10,7 +10,8 @@ the wall map (``FloorPlanLos``: "exact" = wall-shadow polygons per anchor, "rast
 a 0.05 m precomputed grid; "traced" = the traced bias map's per-cell TOA density,
 ``raytrack.simulation.biasmap``, built once before timing, needs ``--map``), the
 speed-of-light constraint, the estimate (with the mode test), and resampling with
-roughening when the ESS drops.
+roughening when the ESS drops. ``--robust`` adds what ``raytrack track`` uses: the
+adaptive outlier component and, with "traced", missed detections as evidence.
 
 Without ``--map`` the wall map is synthetic: 100 random wall segments inside a
 50 m × 40 m building outline, segment queries through Embree (embreex, as the tracer
@@ -31,7 +32,9 @@ import shapely
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.tracking import MeasurementModel, ParticleFilter, ParticleFilterConfig, ToaModel
 from raytrack.tracking.constraints import wall_map_bounds
+from raytrack.tracking.likelihood import OutlierModel
 from raytrack.tracking.los import FloorPlanLos
+from raytrack.tracking.models import make_measurement_model
 
 HEIGHT_M = 1.2
 
@@ -126,15 +129,17 @@ def anchors_for(wall_map, rng: np.random.Generator) -> np.ndarray:
 
 
 def bench(wall_map, anchors: np.ndarray, n: int, steps: int, los: str, rng: np.random.Generator,
-          traced=None) -> dict:
+          traced=None, robust: bool = False) -> dict:
     dt = 0.1
     truth = free_walk(wall_map, rng, steps + 5, dt)
     geometric = FloorPlanLos(wall_map, anchors, raster_m=0.05 if los == "raster" else None)
     hook = traced if los == "traced" else geometric
     if los == "traced":
-        model = MeasurementModel(anchors, HEIGHT_M, ToaModel(sigma_s=1e-9), toa_likelihood=traced, los_prior=traced)
+        model = make_measurement_model(anchors, HEIGHT_M, ToaModel(sigma_s=1e-9), likelihood="traced",
+                                       traced_map=traced, robust=robust, missed=robust)
     else:
-        model = MeasurementModel(anchors, HEIGHT_M, ToaModel(sigma_s=1e-9), los_prior=hook)
+        model = MeasurementModel(anchors, HEIGHT_M, ToaModel(sigma_s=1e-9), los_prior=hook,
+                                 outlier=OutlierModel() if robust else None)
     d = model.ranges_m(truth)
     if los == "traced":  # measurements from the same physics: a traced sample of the truth's cell per link
         cell, _ = traced.cell_index(truth)
@@ -184,6 +189,9 @@ def main() -> None:
     ap.add_argument("--map", help="a bundled map (its FloorPlan) instead of the synthetic walls")
     ap.add_argument("--los", nargs="+", choices=("exact", "raster", "traced"), default=["exact", "raster"])
     ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--robust", action="store_true",
+                    help="the robust likelihood of raytrack track: adaptive outlier weight (and, traced, missed "
+                         "detections as evidence)")
     ap.add_argument("--json", action="store_true", help="print JSON lines instead of a table")
     args = ap.parse_args()
     rng = np.random.default_rng(args.seed)
@@ -215,7 +223,7 @@ def main() -> None:
         print(f"{'particles':>10} {'los':>7} {'step ms':>9} {'wall map ms':>12} {'error m':>8}")
     for n in args.particles:
         for los in args.los:
-            r = bench(wall_map, anchors, n, args.steps, los, np.random.default_rng(args.seed + n), traced)
+            r = bench(wall_map, anchors, n, args.steps, los, np.random.default_rng(args.seed + n), traced, args.robust)
             if args.json:
                 print(json.dumps(r))
             else:
