@@ -138,7 +138,7 @@ def test_speed_of_light_binds_the_inlier_part_only_with_an_outlier_model():
     robust = MeasurementModel(ANCHORS, 1.0, ToaModel(sigma_s=0.5e-9), outlier=OutlierModel())
     states = np.array([[5.0, 5.0, 0.0, 0.0], [9.0, 9.0, 0.0, 0.0]])
     toa = model.toa_s(np.array([[5.0, 5.0]]))[0]
-    toa[2] -= 5e-9  # anchor 2 reports 1.5 m sooner than light allows at (5, 5): a false alarm
+    toa[2] -= 2.5e-9  # anchor 2 reports 0.75 m sooner than light (and the 4σ slack) allow at (5, 5)
     cs = ConstraintSet()
     plain = measurement_log_weights(model, cs, states, toa)
     assert np.all(plain == -np.inf), plain  # without an outlier model: impossible everywhere it binds
@@ -146,4 +146,6 @@ def test_speed_of_light_binds_the_inlier_part_only_with_an_outlier_model():
     assert np.isfinite(lw[0]), lw
     eps = OutlierModel().initial_weight
     others = epoch_log_likelihood(robust, states[:1, :2], np.where(np.arange(4) == 2, np.nan, toa)).total[0]
-    np.testing.assert_allclose(lw[0], others + np.log(eps) + OutlierModel().log_density, rtol=1e-9)
+    np.testing.assert_allclose(lw[0], others + np.log(eps) + OutlierModel().log_density_early, rtol=1e-9)
+    toa[2] -= 10e-9  # earlier than any noise lobe before the first path: no outlier explains it either
+    assert measurement_log_weights(robust, cs, states[:1], toa)[0] == -np.inf

@@ -92,18 +92,26 @@ class MixtureLikelihood:
 
 @dataclass(frozen=True, slots=True)
 class OutlierModel:
-    """A uniform outlier component mixed into every TOA density, with an adaptive weight per anchor.
+    """A piecewise-uniform outlier component mixed into every TOA density, with an adaptive weight per anchor.
 
-    ``p(r | x) = (1 − ε_m) p_map(r | x) + ε_m U(r; low_s, high_s)``: a receiver reports a
-    value that no hypothesis explains (a false alarm, a person or cabinet the map lacks, a
-    wrong wall) with probability ``ε_m``, anywhere in its search window. ``ε_m`` is
-    estimated online per anchor (:func:`~raytrack.tracking.adaptation.adapt_outlier_weights`).
+    ``p(r | x) = (1 − ε_m) p_map(r | x) + ε_m u(r)``: a receiver reports a value that no
+    hypothesis explains (a false alarm, a person or cabinet the map lacks, a wrong wall, a
+    receiver other than the map's) with probability ``ε_m``. ``u`` is uniform over
+    ``[0, high_s]`` (late: anything in the search window) with mass ``1 − early_fraction``
+    and over ``[low_s, 0)`` (early: noise lobes before the first path, rarer) with mass
+    ``early_fraction``. A hypothesis that light cannot reconcile with a TOA is then unlikely
+    in proportion to how rare early outliers are, not impossible — one early report does
+    not rule out every hypothesis. ``ε_m`` is estimated online per anchor
+    (:func:`~raytrack.tracking.adaptation.adapt_state`).
 
     Parameters
     ----------
     low_s, high_s : float
-        Support of the uniform in residual seconds (the detector's search window about
-        the direct delay).
+        Support of ``u`` in residual seconds about the direct delay. Below ``low_s``
+        only a correct detection can explain a TOA, and the speed of light then rules
+        a hypothesis out.
+    early_fraction : float
+        Share of the outliers that come early (before the direct delay).
     initial_weight : float
         ``ε`` before any data.
     min_weight, max_weight : float
@@ -113,16 +121,19 @@ class OutlierModel:
         epochs).
     """
 
-    low_s: float = -30e-9
+    low_s: float = -10e-9
     high_s: float = 150e-9
+    early_fraction: float = 0.01
     initial_weight: float = 0.05
     min_weight: float = 0.005
     max_weight: float = 0.6
     forgetting: float = 0.05
 
     def __post_init__(self) -> None:
-        if not (np.isfinite(self.low_s) and np.isfinite(self.high_s) and self.high_s > self.low_s):
-            raise InputError(f"outlier window must be finite with high_s > low_s, got [{self.low_s}, {self.high_s}]")
+        if not (np.isfinite(self.low_s) and np.isfinite(self.high_s) and self.low_s < 0.0 < self.high_s):
+            raise InputError(f"outlier window must be finite with low_s < 0 < high_s, got [{self.low_s}, {self.high_s}]")
+        if not 0.0 < self.early_fraction < 1.0:
+            raise InputError(f"early_fraction must be in (0, 1), got {self.early_fraction}")
         if not 0.0 < self.min_weight <= self.initial_weight <= self.max_weight < 1.0:
             raise InputError("outlier weights need 0 < min_weight <= initial_weight <= max_weight < 1, got "
                              f"{self.min_weight}, {self.initial_weight}, {self.max_weight}")
@@ -131,13 +142,20 @@ class OutlierModel:
 
     @property
     def log_density(self) -> float:
-        """``log U`` inside the window (1/s)."""
-        return float(-np.log(self.high_s - self.low_s))
+        """``log u`` of a late outlier, ``r ∈ [0, high_s]`` (1/s)."""
+        return float(np.log1p(-self.early_fraction) - np.log(self.high_s))
+
+    @property
+    def log_density_early(self) -> float:
+        """``log u`` of an early outlier, ``r ∈ [low_s, 0)`` (1/s)."""
+        return float(np.log(self.early_fraction) - np.log(-self.low_s))
 
     def log_pdf(self, residual_s: np.ndarray) -> np.ndarray:
-        """``log U(r)``: the constant inside the window, −inf outside."""
+        """``log u(r)``: piecewise constant on ``[low_s, 0)`` and ``[0, high_s]``, −inf outside."""
         r = np.asarray(residual_s, dtype=np.float64)
-        return np.where((r >= self.low_s) & (r <= self.high_s), self.log_density, -np.inf)
+        out = np.where(r >= 0.0, self.log_density, self.log_density_early)
+        out[(r < self.low_s) | (r > self.high_s) | np.isnan(r)] = -np.inf
+        return out
 
     def mix(self, log_pdf: np.ndarray, residual_s: np.ndarray, weight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``log[(1 − ε) p(r) + ε U(r)]`` and ``log P(outlier | r)``, both ``(n, K)``.
