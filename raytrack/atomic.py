@@ -2,7 +2,9 @@
 
 Data goes to a temporary file in the destination's folder (same file system), which
 ``os.replace`` then moves onto the destination; on any failure the temporary file is
-removed and the destination is untouched.
+removed and the destination is untouched. ``durable=True`` (for files that are the
+product of a run: estimates, datasets, recordings, caches) also survives a power loss:
+the data is fsynced before the rename and the folder after it.
 """
 
 from __future__ import annotations
@@ -18,7 +20,7 @@ from raytrack.errors import InputError
 
 
 @contextmanager
-def atomic_file(path: str | os.PathLike, mode: str = "wb", **open_kwargs) -> Iterator[IO]:
+def atomic_file(path: str | os.PathLike, mode: str = "wb", *, durable: bool = False, **open_kwargs) -> Iterator[IO]:
     """Open a temporary file that becomes ``path`` when the block ends without error.
 
     Parameters
@@ -27,6 +29,8 @@ def atomic_file(path: str | os.PathLike, mode: str = "wb", **open_kwargs) -> Ite
         Destination; missing parent folders are created.
     mode : str
         ``"wb"`` or ``"w"`` (text; pass ``encoding``/``newline`` in ``open_kwargs``).
+    durable : bool
+        fsync the file before the rename and its folder after it.
 
     Raises
     ------
@@ -42,6 +46,9 @@ def atomic_file(path: str | os.PathLike, mode: str = "wb", **open_kwargs) -> Ite
     try:
         with os.fdopen(fd, mode, **open_kwargs) as fh:
             yield fh
+            if durable:
+                fh.flush()
+                os.fsync(fh.fileno())
         umask = os.umask(0)
         os.umask(umask)
         os.chmod(tmp, 0o666 & ~umask)  # mkstemp creates 0600; give the file the usual mode
@@ -49,17 +56,33 @@ def atomic_file(path: str | os.PathLike, mode: str = "wb", **open_kwargs) -> Ite
     except BaseException:
         Path(tmp).unlink(missing_ok=True)
         raise
+    if durable:
+        fsync_folder(target.parent)
 
 
-def write_bytes(path: str | os.PathLike, data: bytes) -> Path:
-    """Write ``data`` to ``path`` atomically; returns the path."""
-    with atomic_file(path, "wb") as fh:
+def fsync_folder(folder: str | os.PathLike) -> None:
+    """Make a rename in ``folder`` durable, where the platform can open a folder."""
+    try:
+        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
+    except OSError:
+        return
+    try:
+        os.fsync(fd)
+    except OSError:
+        pass  # some file systems refuse fsync on a folder; the data itself is synced
+    finally:
+        os.close(fd)
+
+
+def write_bytes(path: str | os.PathLike, data: bytes, *, durable: bool = False) -> Path:
+    """Write ``data`` to ``path`` atomically (fsynced with ``durable``); returns the path."""
+    with atomic_file(path, "wb", durable=durable) as fh:
         fh.write(data)
     return Path(path)
 
 
-def write_text(path: str | os.PathLike, text: str) -> Path:
-    """Write UTF-8 ``text`` (``\\n`` line ends) to ``path`` atomically; returns the path."""
-    with atomic_file(path, "w", encoding="utf-8", newline="\n") as fh:
+def write_text(path: str | os.PathLike, text: str, *, durable: bool = False) -> Path:
+    """Write UTF-8 ``text`` (``\\n`` line ends) to ``path`` atomically (fsynced with ``durable``); returns the path."""
+    with atomic_file(path, "w", durable=durable, encoding="utf-8", newline="\n") as fh:
         fh.write(text)
     return Path(path)

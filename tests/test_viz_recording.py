@@ -12,7 +12,7 @@ from rerun.chunk import RrdReader
 
 from raytrack.cli import main
 from raytrack.cli import view as view_cli
-from raytrack.errors import InputError
+from raytrack.errors import InputError, RaytrackWarning
 from raytrack.viz import (
     blueprint_views,
     component_rows,
@@ -53,18 +53,31 @@ def test_recording_is_moved_into_place_and_reads_back(tmp_path):
     assert all("log_time" not in e["timelines"] and "log_tick" not in e["timelines"] for e in s.values()), s
 
 
-def test_exception_inside_the_block_still_leaves_a_complete_file(tmp_path):
+@pytest.mark.parametrize("interrupt", [RuntimeError("simulated failure at epoch 3"), KeyboardInterrupt()])
+def test_a_run_that_stops_early_keeps_the_previous_file_and_a_readable_partial(tmp_path, interrupt):
     path = tmp_path / "failed.rrd"
-    with pytest.raises(RuntimeError, match="simulated failure at epoch 3"):
-        _write(path, epochs=10, fail_at=3)
-    assert path.is_file(), "a failed run must still leave its recording in place"
-    assert not partial_path(path).exists(), "temporary file left behind after a failure"
+    _write(path, epochs=6)  # a complete earlier recording
+    before = summarize_rrd(path)
+
+    def stop(k):
+        raise interrupt
+
+    with pytest.raises(type(interrupt)), pytest.warns(RaytrackWarning, match="previous recording there is unchanged"):
+        with open_recording(path, recording_id="test-recording") as rec:
+            for k in range(10):
+                if k == 3:
+                    stop(k)
+                set_epoch(rec, k, 0.5 * k)
+                log_truth(rec, [k, 2.0 * k, 1.0])
+    assert summarize_rrd(path) == before, "an interrupted run replaced a complete recording"
+    partial = partial_path(path)
+    assert partial.is_file(), "the interrupted run's partial recording is gone"
     with warnings.catch_warnings():
         warnings.simplefilter("error")  # a file without its footer warns on open: it must have one
-        s = summarize_rrd(path)
+        s = summarize_rrd(partial)
     assert s["world/truth"]["rows"] == 3, f"epochs 0..2 were logged before the failure, got {s['world/truth']}"
     assert s["world/truth"]["ranges"]["step"] == [0, 2]
-    assert blueprint_views(path), "the blueprint of a failed run is missing"
+    assert blueprint_views(partial), "the blueprint of a failed run is missing"
 
 
 def test_existing_file_is_replaced_and_folders_created(tmp_path):

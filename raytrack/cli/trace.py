@@ -202,25 +202,8 @@ def write_output(fmt: str, out: str | None, building, paths, receivers: dict, ma
         stream.flush()
         return
     target = Path(out).expanduser()
-    with atomic_file(target, "wb") as fh:
+    with atomic_file(target, "wb", durable=True) as fh:
         writer(fh, head, paths, receivers, materials)
-        fh.flush()
-        os.fsync(fh.fileno())
-    _fsync_folder(target.parent)
-
-
-def _fsync_folder(folder: Path) -> None:
-    """Make the rename itself durable, where the platform can open a folder."""
-    try:
-        fd = os.open(folder, os.O_RDONLY | getattr(os, "O_DIRECTORY", 0))
-    except OSError:
-        return
-    try:
-        os.fsync(fd)
-    except OSError:
-        pass
-    finally:
-        os.close(fd)
 
 
 class _TextSink:

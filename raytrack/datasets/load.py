@@ -152,7 +152,7 @@ def export_episode_csv(root: str | Path, episode: int, out_dir: str | Path) -> d
 
 
 def _write_csv(path: Path, header: tuple, rows) -> None:
-    with atomic_file(path, "w", newline="", encoding="utf-8") as fh:
+    with atomic_file(path, "w", durable=True, newline="", encoding="utf-8") as fh:
         w = csv.writer(fh, lineterminator="\n")
         w.writerow(header)
         w.writerows(rows)

@@ -135,7 +135,7 @@ def read_manifest(root: str | Path) -> dict:
 
 def write_text_atomic(path: Path, text: str) -> None:
     """Write ``text`` to ``path`` through a temporary file in the same folder and a rename."""
-    write_text(path, text)
+    write_text(path, text, durable=True)
 
 
 def manifest_text(manifest: dict) -> str:

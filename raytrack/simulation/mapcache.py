@@ -105,15 +105,14 @@ def _read(path: Path, key: str) -> TracedBiasMap:
 
 
 def _write(path: Path, key: str, tm: TracedBiasMap) -> None:
-    with atomic_file(path, "wb") as fh:
+    # durable: the cache is the product of seconds of tracing, keep it across a power loss
+    with atomic_file(path, "wb", durable=True) as fh:
         np.savez_compressed(
             fh, format=np.int64(CACHE_FORMAT), key=np.str_(key), origin_xy_m=tm.origin_xy_m, cell_m=np.float64(tm.cell_m),
             bias_samples_s=tm.bias_samples_s.astype(np.float64), los=tm.los, attempts=tm.attempts,
             kernel_sigma_s=np.float64(tm.fallback.sigma_s), outlier_weight=np.float64(tm.outlier_weight),
             min_samples=np.int64(tm.min_samples),
         )
-        fh.flush()
-        os.fsync(fh.fileno())  # the cache is a product of seconds of tracing: keep it across a power loss
 
 
 def load_or_build(

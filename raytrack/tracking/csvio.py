@@ -270,7 +270,7 @@ def write_estimates(path: str | Path, result: TrackResult) -> Path:
     P = result.covariances
     table = np.column_stack([result.times_s, result.states, P[:, 0, 0], P[:, 0, 1], P[:, 1, 1]])
     try:
-        with atomic_file(path, "w", newline="", encoding="utf-8") as fh:
+        with atomic_file(path, "w", durable=True, newline="", encoding="utf-8") as fh:
             w = csv.writer(fh, lineterminator="\n")
             w.writerow(ESTIMATE_COLUMNS)
             for r in table:

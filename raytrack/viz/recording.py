@@ -3,11 +3,12 @@
 :func:`open_recording` is the one way raytrack writes a ``.rrd``: it creates an explicit
 :class:`rerun.RecordingStream` (never the global one), streams it to a temporary file
 beside the target, sends the default blueprint and the scene frames, and moves the file
-into place when the block ends. **The .rrd is complete even if the run fails half
-way**: on an exception inside the block the stream is still flushed and closed (so the
-file has its footer and reads back), moved into place, and the exception re-raised. Only
-a process killed outright (SIGKILL, power loss) leaves ``NAME.rrd.partial`` behind, and
-that file has no footer.
+into place (fsynced, with its folder) when the block ends. **Only a completed run
+replaces the target**: on an exception or an interrupt (Ctrl-C) inside the block the
+stream is still flushed and closed — ``NAME.rrd.partial`` has its footer and reads back —
+but it stays beside the target, which keeps whatever complete recording it held; a
+warning names both. A process killed outright (SIGKILL, power loss) leaves the
+``.partial`` without a footer.
 
 For reproducible files the stream logs neither wall-clock ``log_time`` nor ``log_tick``
 and sends no recording properties (start time); pass ``recording_id`` to fix the id too.
@@ -18,6 +19,7 @@ Byte-identical files are still impossible (Rerun stamps row ids); compare files 
 from __future__ import annotations
 
 import os
+import warnings
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -25,7 +27,8 @@ from pathlib import Path
 import rerun as rr
 import rerun.blueprint as rrb
 
-from raytrack.errors import InputError
+from raytrack.atomic import fsync_folder
+from raytrack.errors import InputError, RaytrackWarning
 
 PARTIAL_SUFFIX = ".partial"
 """Suffix of the file a recording is written to until it is complete."""
@@ -115,15 +118,25 @@ def open_recording(
     except Exception as exc:
         temp.unlink(missing_ok=True)
         raise InputError(f"{target}: cannot start the recording ({exc})") from None
+    completed = False
     try:
         rec.send_recording_name(target.stem)
         log_frames(rec)
         yield rec
+        completed = True
     finally:
         # Flush before closing, so the footer is written and the file reads back even
-        # after an exception in the block; then move it into place atomically.
+        # after an exception in the block; only a completed run moves it into place.
         try:
             rec.flush()
         finally:
             rec.disconnect()
-        os.replace(temp, target)
+        if completed:
+            with open(temp, "rb+") as fh:
+                os.fsync(fh.fileno())
+            os.replace(temp, target)
+            fsync_folder(target.parent)
+        else:
+            kept = "the previous recording there is unchanged" if target.exists() else "nothing was written there"
+            warnings.warn(f"the run stopped before it finished: its partial recording is {temp} "
+                          f"({kept} at {target})", RaytrackWarning, stacklevel=3)
