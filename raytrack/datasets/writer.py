@@ -28,6 +28,8 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
+from raytrack.atomic import fsync_folder
+
 from raytrack.errors import InputError
 
 TEMP_DIR = ".tmp"
@@ -59,10 +61,14 @@ def write_episode(root: Path, episode: int, tables: dict[str, pa.Table], order: 
         for table in order:
             tmp = work / f"{table}.parquet"
             pq.write_table(tables[table], tmp, **WRITE_OPTIONS)
+            with open(tmp, "rb+") as fh:  # the dataset is the product: durable before it is visible
+                os.fsync(fh.fileno())
             staged.append((tmp, partition_path(root, table, episode, width)))
         for tmp, final in staged:
             final.parent.mkdir(exist_ok=True)
             os.replace(tmp, final)
+        for folder in {final.parent for _, final in staged}:
+            fsync_folder(folder)
     except OSError as exc:
         raise InputError(f"cannot write episode {episode} into {root}: {exc.strerror or exc}") from None
     finally:
