@@ -29,7 +29,6 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from raytrack.atomic import fsync_folder
-
 from raytrack.errors import InputError
 
 TEMP_DIR = ".tmp"
