@@ -6,6 +6,8 @@ import argparse
 import sys
 import time
 
+from raytrack.cli.arguments import positive_finite
+
 HELP = "measure pure ML, EKF, PF, PF + learned likelihood and a PINN on the bundled maps"
 DESCRIPTION = """\
 Measure the scorecard of pure machine learning against physics-informed tracking:
@@ -46,7 +48,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every random draw (default 0)")
     p.add_argument("--out", default=None, metavar="DIR", help="write scorecard.md, scorecard.json and PNGs here")
     p.add_argument("--quick", action="store_true", help="a small run (about 30 s): short walks, few training points")
-    p.add_argument("--seconds", type=float, default=None, metavar="T",
+    p.add_argument("--seconds", type=positive_finite("seconds"), default=None, metavar="T",
                    help="length of each walk (default 30; quick 10)")
     p.add_argument("--train-points", type=int, default=None, metavar="N",
                    help="traced training points per map (default 1500; quick 300)")

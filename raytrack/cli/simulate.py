@@ -3,9 +3,10 @@
 from __future__ import annotations
 
 import argparse
-import math
 import sys
 import time
+
+from raytrack.cli.arguments import positive_finite
 
 HELP = "simulate a walk through a map, track it, print metrics, record to Rerun"
 DESCRIPTION = """\
@@ -52,9 +53,10 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("map", metavar="MAP", help="bundled map name (see `raytrack maps list`) or mesh file")
     p.add_argument("--trajectory", default=None, metavar="KIND",
                    help="circle | waypoints | random-walk | NAME of a map trajectory (default: the map's)")
-    p.add_argument("--seconds", type=_seconds, default=None, metavar="T",
+    p.add_argument("--seconds", type=positive_finite("seconds"), default=None, metavar="T",
                    help="duration (default: one walk of the map's trajectory, at most 60 s; 30 s otherwise)")
-    p.add_argument("--rate-hz", type=float, default=10.0, metavar="R", help="epochs per second (default 10)")
+    p.add_argument("--rate-hz", type=positive_finite("hertz"), default=10.0, metavar="R",
+                   help="epochs per second (default 10)")
     p.add_argument("--filters", default="pf,pf-free,ekf", metavar="LIST",
                    help="comma-separated trackers: pf, pf-free, ekf, ukf, kf (default pf,pf-free,ekf)")
     p.add_argument("--max-order", type=int, default=2, metavar="K", help="reflections traced (default 2)")
@@ -68,15 +70,6 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=run)
 
 
-def _seconds(text: str) -> float:
-    """``--seconds``: a finite duration > 0 (``inf`` and ``nan`` parse as floats but are no duration)."""
-    try:
-        value = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"{text!r} is not a number of seconds") from None
-    if not 0 < value < math.inf:
-        raise argparse.ArgumentTypeError(f"must be a finite duration > 0, got {text!r}")
-    return value
 
 
 def run(args: argparse.Namespace) -> int:

@@ -78,8 +78,9 @@ class ScorecardConfig:
     def __post_init__(self) -> None:
         if not self.maps:
             raise InputError("the scorecard needs at least one map")
-        if self.seconds <= 0 or self.train_points < 20 or self.particles < 10:
-            raise InputError("seconds must be > 0, train_points >= 20 and particles >= 10")
+        if not 0 < self.seconds < float("inf") or self.train_points < 20 or self.particles < 10:
+            raise InputError(f"seconds must be finite and > 0 (got {self.seconds}), train_points >= 20 (got "
+                             f"{self.train_points}) and particles >= 10 (got {self.particles})")
 
     @classmethod
     def quick(cls, **overrides) -> ScorecardConfig:

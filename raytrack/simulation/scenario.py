@@ -103,8 +103,8 @@ class ScenarioConfig:
         unknown = [f for f in self.filters if f not in FILTERS]
         if unknown:
             raise InputError(f"unknown filter(s) {unknown}; choose from {', '.join(FILTERS)}")
-        if not self.rate_hz > 0:
-            raise InputError(f"rate_hz must be > 0, got {self.rate_hz}")
+        if not 0 < self.rate_hz < float("inf"):
+            raise InputError(f"rate_hz must be a finite number > 0, got {self.rate_hz}")
         if self.seconds is not None and not (0 < self.seconds < float("inf") and self.seconds * self.rate_hz <= 1e8):
             raise InputError(f"seconds must be finite, > 0 and give at most 1e8 epochs, got {self.seconds}")
 
