@@ -54,6 +54,10 @@ def resolve_map(name_or_path: str | Path) -> Path:
     key = str(name_or_path).strip().lower()
     if key in bundled:
         return bundled[key]
+    if p.is_dir():
+        raise MapError(f"{p} is a folder, not a map file (give the mesh inside it, e.g. {p / 'scene.xml'})")
+    if p.exists():
+        raise MapError(f"{p} is not a regular file (a FIFO, device or socket is no map)")
     if p.suffix or "/" in str(name_or_path):
         raise MapError(f"map file not found: {p}")
     raise MapError(f"unknown map {str(name_or_path)!r}: not a file, and the bundled maps are {', '.join(bundled) or 'none'}")

@@ -222,3 +222,19 @@ def test_a_ply_texture_is_not_opened(tmp_path, monkeypatch):
                      b"element face 1\nproperty list uchar int vertex_indices\nend_header\n"
                      b"0 0 0 0 0\n1 0 0 1 0\n0 0 1 0 1\n3 0 1 2\n")
     assert read_raw(path).faces.shape == (1, 3) and opened == []
+
+
+def test_resolve_map_names_a_folder_or_special_file(tmp_path):
+    import os
+
+    from raytrack.catalog import resolve_map
+    from raytrack.errors import MapError
+
+    with pytest.raises(MapError, match="is a folder, not a map file"):
+        resolve_map(tmp_path)
+    fifo = tmp_path / "pipe.obj"
+    os.mkfifo(fifo)
+    with pytest.raises(MapError, match="not a regular file"):
+        resolve_map(fifo)
+    with pytest.raises(MapError, match="map file not found"):
+        resolve_map(tmp_path / "missing.obj")
