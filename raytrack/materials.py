@@ -65,8 +65,9 @@ class Material:
             raise MaterialError(f"material {self.name!r}: relative permittivity a={self.a} must be >= 1")
         if self.c < 0.0:
             raise MaterialError(f"material {self.name!r}: conductivity c={self.c} must be >= 0")
-        if self.thickness_m < 0.0:
-            raise MaterialError(f"material {self.name!r}: thickness {self.thickness_m} m must be >= 0")
+        if not self.thickness_m >= 1e-4:  # a 0 m slab reflects nothing: every path through it would be −6000 dB
+            raise MaterialError(f"material {self.name!r}: slab thickness {self.thickness_m} m must be at least "
+                                "0.1 mm (a wall of zero thickness reflects and blocks nothing)")
         lo, hi = self.frequency_range_hz
         if not (0.0 <= lo < hi):
             raise MaterialError(f"material {self.name!r}: invalid frequency range {self.frequency_range_hz} Hz")

@@ -88,9 +88,15 @@ def test_custom_material_and_table():
 @given(st.floats(allow_nan=True, allow_infinity=True), st.floats(allow_nan=True, allow_infinity=True),
        st.floats(min_value=-1.0, max_value=1.0))
 def test_invalid_custom_parameters_are_material_errors(eps, sigma, thickness):
-    valid = all(map(math.isfinite, (eps, sigma))) and eps >= 1 and sigma >= 0 and thickness >= 0
+    valid = all(map(math.isfinite, (eps, sigma))) and eps >= 1 and sigma >= 0 and thickness >= 1e-4
     if valid:
         custom_material("x", eps, sigma, thickness)
     else:
         with pytest.raises(MaterialError):
             custom_material("x", eps, sigma, thickness)
+
+
+@pytest.mark.parametrize("thickness", [0.0, 1e-6, -0.1])
+def test_degenerate_thickness_is_refused(thickness):
+    with pytest.raises(MaterialError, match="thickness"):
+        custom_material("wall", relative_permittivity=4.0, conductivity_s_m=0.01, thickness_m=thickness)

@@ -269,3 +269,24 @@ def test_cli_start_up_does_not_import_the_trackers():
     code = "import sys; from raytrack.cli import build_parser; build_parser(); print('raytrack.tracking' in sys.modules)"
     out = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, check=True).stdout.strip()
     assert out == "False", "building the CLI parser imports raytrack.tracking (slow start-up for every command)"
+
+
+def test_degenerate_inputs_are_refused_or_warned(files, capsys, tmp_path):
+    anchors, meas, out, rows, *_ = files
+    for n in ("1", "99", "10000000", "many"):
+        with pytest.raises(SystemExit):
+            _run(anchors, meas, out, "--particles", n)
+        assert "argument --particles:" in capsys.readouterr().err
+    # one anchor only: tracked, with a warning that the position is not observable
+    one = tmp_path / "one.csv"
+    _write_meas(one, [r for r in rows if r[1] == rows[0][1]])
+    assert _run(anchors, one, out, "--filter", "ekf") == 0
+    assert "not observable" in capsys.readouterr().err
+    # a TOA of 1 s is 300 000 km: warned with its time and anchor
+    far = tmp_path / "far.csv"
+    bad = [list(r) for r in rows]
+    bad[5][2] = "1.0"
+    _write_meas(far, bad)
+    assert _run(anchors, far, out, "--filter", "ekf") == 0
+    err = capsys.readouterr().err
+    assert "299,792 km" in err and f"anchor {bad[5][1]!r}" in err, err

@@ -20,3 +20,22 @@ def positive_finite(what: str) -> Callable[[str], float]:
         return value
 
     return parse
+
+
+MIN_PARTICLES = 100
+"""Fewer particles give no usable spread (one particle reports a covariance of zero)."""
+MAX_PARTICLES = 2_000_000
+"""About 350 bytes of working memory per particle and step: 2 M is ≈ 0.7 GB."""
+
+
+def particle_count(text: str) -> int:
+    """An argparse type: an integer number of particles in ``[MIN_PARTICLES, MAX_PARTICLES]``."""
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a whole number of particles") from None
+    if not MIN_PARTICLES <= value <= MAX_PARTICLES:
+        raise argparse.ArgumentTypeError(
+            f"must be between {MIN_PARTICLES} and {MAX_PARTICLES:,} particles (about 350 bytes each per step), "
+            f"got {value:,}")
+    return value

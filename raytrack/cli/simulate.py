@@ -6,7 +6,7 @@ import argparse
 import sys
 import time
 
-from raytrack.cli.arguments import positive_finite
+from raytrack.cli.arguments import particle_count, positive_finite
 
 HELP = "simulate a walk through a map, track it, print metrics, record to Rerun"
 DESCRIPTION = """\
@@ -60,7 +60,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--filters", default="pf,pf-free,ekf", metavar="LIST",
                    help="comma-separated trackers: pf, pf-free, ekf, ukf, kf (default pf,pf-free,ekf)")
     p.add_argument("--max-order", type=int, default=2, metavar="K", help="reflections traced (default 2)")
-    p.add_argument("--particles", type=int, default=4000, metavar="N", help="particles per filter (default 4000)")
+    p.add_argument("--particles", type=particle_count, default=4000, metavar="N", help="particles per filter (default 4000)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every random draw (default 0)")
     p.add_argument("--rrd", default=None, metavar="FILE",
                    help="write the Rerun recording here (default: MAPNAME.rrd in the current folder)")

@@ -12,6 +12,7 @@ from pathlib import Path
 
 import numpy as np
 
+from raytrack.cli.arguments import particle_count
 from raytrack.errors import InputError, MapError
 
 # The choices as plain names: importing raytrack.tracking here would cost every raytrack
@@ -83,7 +84,7 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     )
     f = p.add_argument_group("filter")
     f.add_argument("--filter", choices=("pf", "ekf", "ukf", "kf"), default="pf", help="tracker (default: pf)")
-    f.add_argument("--particles", type=int, default=5000, metavar="N", help="particles of the pf (default: 5000)")
+    f.add_argument("--particles", type=particle_count, default=5000, metavar="N", help="particles of the pf (default: 5000)")
     f.add_argument("--seed", type=int, default=0, metavar="N", help="random seed of the pf (default: 0)")
     f.add_argument(
         "--wall-policy", choices=("reject", "reflect"), default="reject",
@@ -232,8 +233,6 @@ def run(args: argparse.Namespace) -> int:
         _positive(name, value)
     if not (math.isfinite(args.los_raster_m) and args.los_raster_m >= 0):
         raise InputError(f"--los-raster-m must be >= 0, got {args.los_raster_m}")
-    if args.particles < 1:
-        raise InputError(f"--particles must be >= 1, got {args.particles}")
     if args.map_samples < 1:
         raise InputError(f"--map-samples must be >= 1, got {args.map_samples}")
     if not 0.0 <= args.p_los <= 1.0:
@@ -295,6 +294,32 @@ def _traced_map(args: argparse.Namespace, building, wall_map, anchors: np.ndarra
     return tm
 
 
+MAX_PLAUSIBLE_RANGE_M = 10_000.0
+"""An indoor one-way TOA beyond this range (33 µs) is a unit or clock error, not a flight time."""
+
+
+def _warn_implausible(meas, ids, anchors: np.ndarray, where: str) -> None:
+    """Warn about what the filter cannot fix: too few anchors to observe a position, ranges no building has."""
+    from raytrack.constants import SPEED_OF_LIGHT_M_S
+
+    toa = np.asarray(meas.toa_s, dtype=np.float64)
+    seen = np.isfinite(toa).any(axis=0)
+    if seen.sum() < 3:
+        warnings.warn(
+            f"{where}: only {int(seen.sum())} anchor(s) ({', '.join(str(i) for i, s in zip(ids, seen) if s) or 'none'}) "
+            "report a TOA: a position in the plane is not observable from fewer than 3 ranges (a circle, or two "
+            "mirror-image points); the track rests on the motion model and the map",
+            UserWarning, stacklevel=2)
+    far = np.argwhere(SPEED_OF_LIGHT_M_S * np.nan_to_num(toa, nan=0.0) > MAX_PLAUSIBLE_RANGE_M)
+    if len(far):
+        k, m = (int(v) for v in far[0])
+        warnings.warn(
+            f"{where}: {len(far)} TOA value(s) imply a range over {MAX_PLAUSIBLE_RANGE_M / 1000:g} km, first at "
+            f"t = {meas.times_s[k]:g} s, anchor {ids[m]!r}: {toa[k, m]:g} s is {SPEED_OF_LIGHT_M_S * toa[k, m] / 1000:,.0f} km "
+            "(is the column in seconds?); the robust likelihood treats them as outliers",
+            UserWarning, stacklevel=2)
+
+
 def _track(args: argparse.Namespace, v_max: float, a_max: float, q: float, radio):  # noqa: ANN202
     from raytrack.simulation.scenario import receiver_constraints
     from raytrack.tracking.csvio import read_anchors, read_measurements, write_estimates
@@ -326,6 +351,7 @@ def _track(args: argparse.Namespace, v_max: float, a_max: float, q: float, radio
                 UserWarning, stacklevel=1,
             )
     meas = read_measurements(args.measurements, ids)
+    _warn_implausible(meas, ids, anchors, str(args.measurements))
 
     toa_model = ToaModel(sigma_s=args.toa_sigma_s, p_los=args.p_los, nlos_bias_mean_s=args.nlos_bias_s)
     rss_model = None
