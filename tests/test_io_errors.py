@@ -231,3 +231,27 @@ def test_trimesh_failures_stay_map_errors(tmp_path):
         load_building(path)
     with pytest.raises(MapError, match=r"bad.glb: not a readable mesh \(NotImplementedError"):
         check_mesh(path)
+
+
+def test_a_mesh_in_millimetres_is_named_with_its_likely_unit(tmp_path):
+    import trimesh
+
+    from raytrack.errors import RaytrackWarning
+    from raytrack.io import load_building
+
+    box = trimesh.creation.box(extents=(20_000.0, 12_000.0, 3_000.0))  # a 20 × 12 m room, in mm
+    (tmp_path / "mm").mkdir()
+    (tmp_path / "m").mkdir()
+    path = tmp_path / "mm" / "room.stl"
+    box.export(path)
+    for folder in ("mm", "m"):
+        (tmp_path / folder / "room.toml").write_text('default_material = "concrete"\n')
+    with pytest.warns(RaytrackWarning, match=r"if it is in millimetres, it is 20 m across"):
+        load_building(path)
+    metres = tmp_path / "m" / "room.stl"
+    trimesh.creation.box(extents=(20.0, 12.0, 3.0)).export(metres)
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", RaytrackWarning)
+        load_building(metres)

@@ -12,13 +12,14 @@ validity range and builds the surfaces. A part's material comes from, in order:
 
 from __future__ import annotations
 
+import warnings
 from pathlib import Path
 
 import numpy as np
 import shapely
 
 from raytrack.catalog import resolve_map
-from raytrack.errors import FrequencyRangeError, MapError, RaytrackError
+from raytrack.errors import FrequencyRangeError, MapError, RaytrackError, RaytrackWarning
 from raytrack.geometry.building import Building, make_building
 from raytrack.geometry.surfaces import degenerate_faces, duplicate_faces
 from raytrack.io.meshes import READERS, Hint, RawMesh
@@ -33,6 +34,8 @@ DEFAULT_FREQUENCY_HZ = 6.5e9
 SUPPORTED_SUFFIXES = (*READERS, ".xml")
 
 MAX_COORDINATE_M = 1e6
+PLAUSIBLE_SPAN_M = (0.5, 5_000.0)
+"""Horizontal spans of a building or a city block in metres; outside it a mesh is likely in other units."""
 """Coordinates beyond this are a unit mistake (or a corrupt file), not a building."""
 
 
@@ -153,6 +156,7 @@ def assemble(raw: RawMesh, sidecar: Sidecar | None = None, *, frequency_hz: floa
     if extent > MAX_COORDINATE_M:
         raise MapError(f"{src}: coordinates reach {extent:.3g} m (beyond ±{MAX_COORDINATE_M:g} m); "
                        "raytrack expects metres")
+    _check_scale(src, vertices[faces].reshape(-1, 3))
     # Zero-area and repeated triangles reflect nothing (twice): drop them, as check_mesh reports.
     _, ids = np.unique(np.round(vertices, 9), axis=0, return_inverse=True)
     keep = ~degenerate_faces(vertices, faces) & ~duplicate_faces(ids.reshape(-1)[faces])
@@ -177,6 +181,20 @@ def assemble(raw: RawMesh, sidecar: Sidecar | None = None, *, frequency_hz: floa
         raise type(exc)(text if str(src) in text else f"{src}: {text}") from None
     except shapely.errors.GEOSException as exc:  # GEOS failing on odd geometry: still the file's fault
         raise MapError(f"{src}: cannot build surfaces ({type(exc).__name__}: {exc})"[:400]) from None
+
+
+def _check_scale(src: Path, points_m: np.ndarray) -> None:
+    """Warn, with the likely unit, when a mesh's size is no building's in metres (a CAD export in mm, cm or km)."""
+    span = float(np.ptp(points_m[:, :2], axis=0).max())
+    lo, hi = PLAUSIBLE_SPAN_M
+    if lo <= span <= hi:
+        return
+    guesses = [(unit, span * factor) for unit, factor in (("millimetres", 1e-3), ("centimetres", 1e-2),
+                                                           ("kilometres", 1e3)) if lo <= span * factor <= hi]
+    unit = f"; if it is in {guesses[0][0]}, it is {guesses[0][1]:.3g} m across" if guesses else ""
+    warnings.warn(f"{src}: the mesh spans {span:.4g} m horizontally, which is no building in metres{unit} — "
+                  "raytrack reads coordinates as metres: rescale the mesh (e.g. trimesh's apply_scale)",
+                  RaytrackWarning, stacklevel=3)
 
 
 def _no_material(source: Path, part: str, hint: Hint) -> str:
