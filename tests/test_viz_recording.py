@@ -193,3 +193,28 @@ def test_recording_stream_is_explicit(tmp_path):
     # Nothing may go through (or create) Rerun's global recording.
     _write(tmp_path / "g.rrd", epochs=1)
     assert rr.get_global_data_recording() is None
+
+
+def test_a_recording_whose_writer_was_killed_is_reported_incomplete(tmp_path, capsys):
+    import subprocess
+    import sys
+
+    from raytrack.viz.inspect import recording_complete
+
+    cut = tmp_path / "killed.rrd"
+    script = (
+        "import os, sys, rerun as rr\n"
+        "rec = rr.RecordingStream('t', recording_id='x'); rec.save(sys.argv[1])\n"
+        "for k in range(400):\n"
+        "    rec.set_time('step', sequence=k); rec.log('world/p', rr.Points3D([[k, 0, 0]]))\n"
+        "rec.flush()\n"
+        "os._exit(0)  # as a SIGKILL would: no disconnect, no footer\n"
+    )
+    subprocess.run([sys.executable, "-c", script, str(cut)], check=True)
+    whole = tmp_path / "whole.rrd"
+    _write(whole, epochs=3)
+    assert recording_complete(whole) and not recording_complete(cut)
+    assert main(["view", str(cut), "--stats", "--json"]) == 0
+    out = capsys.readouterr()
+    assert json.loads(out.out)["complete"] is False
+    assert "is incomplete" in out.err

@@ -79,15 +79,19 @@ def format_summary(path: Path, summary: dict[str, dict]) -> str:
 
 def run(args: argparse.Namespace) -> int:
     from raytrack.errors import InputError
-    from raytrack.viz.inspect import summarize_rrd
+    from raytrack.viz.inspect import recording_complete, summarize_rrd
 
     path = Path(args.file)
     if not path.is_file():
         raise InputError(f"{path}: no such recording file")
+    complete = recording_complete(path)
+    if not complete:
+        print(f"raytrack view: warning: {path} is incomplete: it has no footer (its writer was killed before it "
+              "finished); what follows is only the part written before", file=sys.stderr)
     if args.stats:
         summary = summarize_rrd(path)
         if args.json:
-            json.dump({"file": str(path), "entities": summary}, sys.stdout, indent=1)
+            json.dump({"file": str(path), "complete": complete, "entities": summary}, sys.stdout, indent=1)
             sys.stdout.write("\n")
         else:
             print(format_summary(path, summary))
@@ -96,6 +100,7 @@ def run(args: argparse.Namespace) -> int:
     if viewer and can_display():
         return subprocess.call([viewer, str(path)])
     summary = summarize_rrd(path)  # at least say whether the file is sound
-    print(f"{path}: a valid recording of {len(summary)} entities.")
+    what = "a valid recording" if complete else "an INCOMPLETE recording (no footer)"
+    print(f"{path}: {what} of {len(summary)} entities.")
     print(HEADLESS_HINT.format(path=path))
     return 0

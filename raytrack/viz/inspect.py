@@ -18,6 +18,25 @@ import pyarrow.compute as pc
 from raytrack.errors import InputError
 
 
+RRD_FOOTER_MAGIC = b"RRF2FOOT"
+"""The end of a ``.rrd`` whose writer finished: the footer's magic, then a 4-byte version."""
+
+
+def recording_complete(path: str | os.PathLike[str]) -> bool:
+    """Whether the file ends with an RRD footer: False for a writer killed before it closed the file.
+
+    Such a file still reads up to its last whole chunk, but it holds only part of the
+    run (``rerun rrd verify`` reports "Missing RRD footer").
+    """
+    p = Path(path)
+    size = p.stat().st_size
+    if size < len(RRD_FOOTER_MAGIC) + 4:
+        return False
+    with open(p, "rb") as fh:
+        fh.seek(size - len(RRD_FOOTER_MAGIC) - 4)
+        return fh.read(len(RRD_FOOTER_MAGIC)) == RRD_FOOTER_MAGIC
+
+
 def _reader(path: str | os.PathLike[str]):
     from rerun.chunk import RrdReader
 
