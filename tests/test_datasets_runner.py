@@ -184,16 +184,22 @@ def test_bad_input_gives_one_line_errors(reference, tmp_path, capsys):
     assert not (tmp_path / "a").exists() and not (tmp_path / "c").exists(), "a failed plan made no folder"
 
 
-@pytest.mark.skipif(os.name != "posix" or os.geteuid() == 0, reason="permissions do not bind root")
-def test_read_only_folder(tmp_path):
-    ro = tmp_path / "ro"
-    ro.mkdir()
-    ro.chmod(0o500)
-    try:
-        with pytest.raises(InputError, match="cannot write"):
-            run_dataset(replace(CFG, episodes=1), ro, workers=1)
-    finally:
-        ro.chmod(0o700)
+def test_unwritable_folder(tmp_path):
+    # a folder below a regular file can be written by nobody, root included
+    blocker = tmp_path / "a-file"
+    blocker.write_text("not a folder\n")
+    with pytest.raises(InputError, match="cannot write the dataset folder"):
+        run_dataset(replace(CFG, episodes=1), blocker / "ds", workers=1)
+    assert blocker.read_text() == "not a folder\n"
+    if os.name == "posix" and os.geteuid() != 0:  # permissions bind everyone else too
+        ro = tmp_path / "ro"
+        ro.mkdir()
+        ro.chmod(0o500)
+        try:
+            with pytest.raises(InputError, match="cannot write"):
+                run_dataset(replace(CFG, episodes=1), ro, workers=1)
+        finally:
+            ro.chmod(0o700)
 
 
 def test_overwrite_replaces_a_dataset_of_another_config(tmp_path):
@@ -223,3 +229,38 @@ def test_progress_bar_shows_rate_and_eta(tmp_path, monkeypatch):
     text = term.getvalue()
     assert "3/3" in text and "rows/s" in text, text[-300:]
     assert re.search(r"\d(episode/s|s/episode)", text) and re.search(r"<\d\d:\d\d", text), text[-300:]
+
+
+def test_second_run_on_a_folder_is_refused_and_a_killed_holder_leaves_no_lock(tmp_path):
+    from raytrack.datasets.writer import dataset_lock
+
+    small = replace(CFG, maps=("shoebox",), episodes=2, with_cir=False)
+    out = tmp_path / "ds"
+    with dataset_lock(out):  # a live run holds the folder
+        with pytest.raises(InputError, match="being written by another raytrack dataset run"):
+            run_dataset(small, out, workers=1)
+    # a holder killed with SIGKILL: the kernel drops its flock, the next run goes ahead
+    holder = subprocess.Popen([sys.executable, "-c",
+                               "import sys, time; from raytrack.datasets.writer import dataset_lock\n"
+                               "with dataset_lock(sys.argv[1]):\n    print('held', flush=True); time.sleep(60)\n",
+                               str(out)], stdout=subprocess.PIPE, text=True)
+    assert holder.stdout.readline().strip() == "held"
+    with pytest.raises(InputError, match="being written by another"):
+        run_dataset(small, out, workers=1)
+    holder.send_signal(signal.SIGKILL)
+    holder.wait(timeout=10)
+    summary = run_dataset(small, out, workers=1)
+    assert summary.written == 2
+
+
+def test_resume_redoes_an_episode_whose_file_was_truncated(tmp_path):
+    small = replace(CFG, maps=("shoebox",), episodes=3, with_cir=False)
+    out = tmp_path / "ds"
+    run_dataset(small, out, workers=1)
+    victim = episode_files(out, "measurements")[1]
+    whole = victim.read_bytes()
+    victim.write_bytes(whole[: len(whole) // 2])  # a crash or a full disk cut it
+    summary = run_dataset(small, out, workers=1, resume=True)
+    assert (summary.already_done, summary.written) == (2, 1), summary
+    assert pq.read_table(victim).num_rows > 0
+    assert victim.read_bytes() == whole, "the redone episode differs from the first run's (determinism)"

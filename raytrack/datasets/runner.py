@@ -41,7 +41,18 @@ from raytrack.datasets.manifest import (
 )
 from raytrack.datasets.schema import tables_for
 from raytrack.datasets.tables import episode_tables
-from raytrack.datasets.writer import TEMP_DIR, clear_temp, complete_episodes, is_complete, remove_dataset, write_episode
+from raytrack.datasets.writer import (
+    LOCK_FILE,
+    TEMP_DIR,
+    broken_episodes,
+    clear_temp,
+    complete_episodes,
+    dataset_lock,
+    episode_files,
+    is_complete,
+    remove_dataset,
+    write_episode,
+)
 from raytrack.errors import InputError, RaytrackError
 
 
@@ -149,6 +160,12 @@ def plan_dataset(cfg: DatasetConfig, out_dir: str | Path, *, resume: bool = Fals
     write_text_atomic(root / MANIFEST, manifest_text(manifest))
     write_text_atomic(root / "README.md", dataset_card(manifest))
     done = complete_episodes(root, tables, cfg.episodes)
+    for e in broken_episodes(root, tables, done):  # truncated by a crash or a full disk: redo
+        for t in tables:
+            path = episode_files(root, t).get(e)
+            if path is not None:
+                path.unlink(missing_ok=True)
+        done.discard(e)
     todo = tuple(i for i in range(cfg.episodes) if i not in done)
     return Plan(root=root, config=cfg, manifest=manifest, tables=tables, todo=todo)
 
@@ -162,7 +179,7 @@ def _existing_manifest(root: Path) -> dict | None:
     if (root / MANIFEST).exists():
         return read_manifest(root)
     try:
-        others = sorted(p.name for p in root.iterdir() if p.name != TEMP_DIR)
+        others = sorted(p.name for p in root.iterdir() if p.name not in (TEMP_DIR, LOCK_FILE))
     except OSError as exc:
         raise InputError(f"cannot read the dataset folder {root}: {exc.strerror or exc}") from None
     if others:
@@ -255,6 +272,12 @@ def run_dataset(cfg: DatasetConfig, out_dir: str | Path, *, workers: int | None 
         raise InputError(f"--retries must be >= 0, got {retries}")
     if sum(x is not None for x in (workers, scheduler, client)) > 1:
         raise InputError("give at most one of --workers, --scheduler (or a client)")
+    with dataset_lock(Path(out_dir).expanduser()):
+        return _run_locked(cfg, out_dir, workers, scheduler, client, resume, overwrite, retries, progress, say)
+
+
+def _run_locked(cfg, out_dir, workers, scheduler, client, resume, overwrite, retries, progress, say) -> RunSummary:
+    """:func:`run_dataset` while holding the folder's lock."""
     plan = plan_dataset(cfg, out_dir, resume=resume, overwrite=overwrite)
     n_done = plan.config.episodes - len(plan.todo)
     if n_done:

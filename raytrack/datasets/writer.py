@@ -23,6 +23,8 @@ import os
 import re
 import shutil
 import uuid
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
 import pyarrow as pa
@@ -129,3 +131,73 @@ def remove_dataset(root: Path, tables: tuple[str, ...]) -> None:
     for name in ("dataset.json", "README.md"):
         (root / name).unlink(missing_ok=True)
     clear_temp(root)
+
+
+LOCK_FILE = ".lock"
+"""Held (``flock``) by the one run that writes a dataset folder; the kernel drops it when that process dies."""
+
+
+@contextmanager
+def dataset_lock(root: Path) -> Iterator[None]:
+    """Hold ``root/.lock`` for a run: a second run on the same folder is refused, not interleaved.
+
+    An advisory ``fcntl.flock`` on an open file: it survives no process, so a run killed
+    with SIGKILL leaves no stale lock behind, only the (harmless) file.
+
+    Raises
+    ------
+    InputError
+        Another live run holds the folder.
+    """
+    import fcntl
+
+    root = Path(root)
+    if root.exists() and not root.is_dir():
+        raise InputError(f"--out {root} exists and is not a folder")
+    created = not root.exists()
+    try:
+        root.mkdir(parents=True, exist_ok=True)
+        fh = open(root / LOCK_FILE, "a+")  # noqa: SIM115 - held for the whole block
+    except OSError as exc:
+        raise InputError(f"cannot write the dataset folder {root}: {exc.strerror or exc}") from None
+    try:
+        try:
+            fcntl.flock(fh.fileno(), fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            holder = fh.read().strip() or "another process"
+            raise InputError(f"{root} is being written by another raytrack dataset run ({holder}); wait for it "
+                             "to finish or choose another --out") from None
+        fh.seek(0)
+        fh.truncate()
+        fh.write(f"pid {os.getpid()}\n")
+        fh.flush()
+        yield
+    finally:
+        fh.close()  # releases the lock
+        if created and not any(p.name != LOCK_FILE for p in root.iterdir()):
+            # a run that failed before writing anything leaves no folder behind
+            (root / LOCK_FILE).unlink(missing_ok=True)
+            try:
+                root.rmdir()
+            except OSError:
+                pass
+
+
+def broken_episodes(root: Path, tables: tuple[str, ...], episodes: set[int]) -> set[int]:
+    """Episodes among ``episodes`` with a table file that is missing or not a whole Parquet file (footer, row groups)."""
+    files = {t: episode_files(root, t) for t in tables}
+    broken = set()
+    for e in sorted(episodes):
+        for t in tables:
+            path = files[t].get(e)
+            try:
+                if path is None:
+                    raise OSError("missing")
+                meta = pq.read_metadata(path)
+                if meta.num_rows < 0 or meta.num_row_groups < 1:
+                    raise ValueError("no row groups")
+            except (OSError, ValueError, pa.ArrowException):
+                broken.add(e)
+                break
+    return broken
