@@ -290,3 +290,18 @@ def test_degenerate_inputs_are_refused_or_warned(files, capsys, tmp_path):
     assert _run(anchors, far, out, "--filter", "ekf") == 0
     err = capsys.readouterr().err
     assert "299,792 km" in err and f"anchor {bad[5][1]!r}" in err, err
+
+
+def test_interrupted_track_leaves_a_complete_earlier_output_intact(files, monkeypatch, capsys):
+    anchors, meas, out, *_ = files
+    assert _run(anchors, meas, out, "--filter", "ekf") == 0
+    before = out.read_bytes()
+    import raytrack.tracking.runner as runner
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(runner, "run_filter", interrupted)
+    assert _run(anchors, meas, out, "--filter", "ekf") == 130  # Ctrl-C, as the shell reports it
+    assert out.read_bytes() == before, "an interrupted run touched the complete EST.csv"
+    assert [p.name for p in out.parent.iterdir() if p.name.startswith(f".{out.name}")] == []
