@@ -264,3 +264,12 @@ def test_resume_redoes_an_episode_whose_file_was_truncated(tmp_path):
     assert (summary.already_done, summary.written) == (2, 1), summary
     assert pq.read_table(victim).num_rows > 0
     assert victim.read_bytes() == whole, "the redone episode differs from the first run's (determinism)"
+
+
+def test_a_refused_folder_is_left_as_it_was(tmp_path):
+    other = tmp_path / "notes"
+    other.mkdir()
+    (other / "todo.txt").write_text("mine\n")
+    with pytest.raises(InputError, match="not empty"):
+        run_dataset(replace(CFG, episodes=1), other, workers=1)
+    assert sorted(p.name for p in other.iterdir()) == ["todo.txt"]

@@ -175,13 +175,14 @@ def dataset_lock(root: Path) -> Iterator[None]:
         yield
     finally:
         fh.close()  # releases the lock
-        if created and not any(p.name != LOCK_FILE for p in root.iterdir()):
-            # a run that failed before writing anything leaves no folder behind
+        if not (root / "dataset.json").exists():
+            # planning failed: leave a folder that is no dataset as it was (and none we made)
             (root / LOCK_FILE).unlink(missing_ok=True)
-            try:
-                root.rmdir()
-            except OSError:
-                pass
+            if created:
+                try:
+                    root.rmdir()
+                except OSError:
+                    pass  # the run wrote something there: keep it
 
 
 def broken_episodes(root: Path, tables: tuple[str, ...], episodes: set[int]) -> set[int]:
