@@ -171,3 +171,25 @@ def test_bad_positions_and_times():
         log_truth(None, [np.nan, 0, 0])
     with pytest.raises(InputError, match="time_s"):
         set_epoch(None, 3, np.inf)
+
+
+def test_scenario_recording_clears_a_cir_when_the_link_loses_its_paths(tmp_path):
+    """office, 4 s: anchor A6's link loses every path mid-walk; its chart must go, not stay stale."""
+    from raytrack.io import load_building
+    from raytrack.simulation.scenario import ScenarioConfig, run_scenario
+    from raytrack.viz.scenario import record_scenario
+
+    result = run_scenario(load_building("office"), ScenarioConfig(seconds=4.0, filters=("ekf",)))
+    meas = result.measurements
+    m = list(meas.anchor_ids).index("A6")
+    has_paths = np.bincount(meas.paths[m].rx_index, minlength=meas.num_epochs) > 0
+    assert has_paths[0] and not has_paths.all(), "the walk no longer makes A6 lose its paths: pick another link"
+    path = tmp_path / "office.rrd"
+    with open_recording(path) as rec:
+        record_scenario(rec, result)
+    bars = component_rows(path, "plots/cir/A6", "BarChart:values")
+    clears = component_rows(path, "plots/cir/A6", "Clear:is_recursive")
+    assert (len(bars), len(clears)) == (int(has_paths.sum()), int((~has_paths).sum())), (len(bars), len(clears))
+    s = summarize_rrd(path)
+    assert s["plots/error/ekf"]["temporal_rows"] == meas.num_epochs  # one column, every epoch
+    assert s["plots/error/ekf"]["timelines"] == ["step", "time"]

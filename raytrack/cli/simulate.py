@@ -66,6 +66,9 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="write the Rerun recording here (default: MAPNAME.rrd in the current folder)")
     p.add_argument("--no-rrd", action="store_true", help="do not write a recording")
     p.add_argument("--report", default=None, metavar="DIR", help="write PNG plots and the table (md, json) here")
+    p.add_argument("--all-particles", action="store_true",
+                   help="record every particle of each cloud (default: a strided 500 per epoch, coloured by weight; "
+                        "full clouds make most of a file)")
     p.add_argument("--quiet", action="store_true", help="no progress bar; print only the table")
     p.set_defaults(func=run)
 
@@ -109,14 +112,15 @@ def run(args: argparse.Namespace) -> int:
     if args.rrd:
         from raytrack.viz import open_recording
         from raytrack.viz.blueprint import default_blueprint
-        from raytrack.viz.scenario import record_scenario
+        from raytrack.viz.scenario import MAX_PARTICLES, record_scenario
 
         def rec_progress(fraction: float) -> None:
             advance(int(round(85 + 15 * fraction)), "recording")
 
         with open_recording(args.rrd, recording_id=f"raytrack-{building.name}-{args.seed}",
                             blueprint=default_blueprint(list(result.measurements.anchor_ids))) as rec:
-            record_scenario(rec, result, progress=rec_progress)
+            record_scenario(rec, result, progress=rec_progress,
+                            max_particles=None if args.all_particles else MAX_PARTICLES)
     if bar is not None:
         advance(100, "done")
         bar.close()

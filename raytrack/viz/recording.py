@@ -21,6 +21,7 @@ from __future__ import annotations
 import os
 import warnings
 from collections.abc import Iterator
+from datetime import timedelta
 from contextlib import contextmanager
 from pathlib import Path
 
@@ -110,7 +111,11 @@ def open_recording(
             pass
     except OSError as exc:
         raise InputError(f"{target}: cannot write the recording ({exc.strerror or exc})") from None
-    rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False)
+    # A file is written once and read later: batch rows into large chunks (Rerun's default
+    # tick of 200 ms makes one small chunk per entity and epoch, which the viewer must merge).
+    batcher = rr.ChunkBatcherConfig(flush_tick=timedelta(seconds=30), flush_num_bytes=8 << 20)
+    rec = rr.RecordingStream(application_id, recording_id=recording_id, send_properties=False,
+                             batcher_config=batcher)
     rec.set_log_time_enabled(False)  # wall-clock timelines make every run's data differ
     rec.set_log_tick_enabled(False)
     try:

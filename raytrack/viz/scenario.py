@@ -1,8 +1,11 @@
 """Record a whole simulation run (``raytrack simulate --rrd``) through the viz functions.
 
 The static scene (building, floor plan, anchors) is logged once; each epoch gets the
-truth, every tracker's estimate, trail and ellipse, the particle clouds, the traced paths
-of each anchor to the target, its power-delay profile, and the error/ESS/NEES scalars.
+truth, every tracker's estimate, trail and ellipse, a particle cloud (a strided subset of
+at most ``max_particles``, coloured by weight: the full clouds are most of a file), the
+traced paths of each anchor to the target and its power-delay profile (cleared when the
+link has no path, so no stale chart stays on screen). The error/ESS/NEES series go as
+one column each at the end (``send_columns``), not one message per epoch.
 """
 
 from __future__ import annotations
@@ -11,12 +14,16 @@ import numpy as np
 import rerun as rr
 
 from raytrack.viz.channel import log_cir
+from raytrack.viz.recording import entity_path
 from raytrack.viz.scene import log_anchors, log_building, log_floor_plan, log_paths
-from raytrack.viz.tracking import log_estimate, log_particles, log_scalars, log_truth, set_epoch
+from raytrack.viz.tracking import log_estimate, log_particles, log_truth, send_series, set_epoch
+
+MAX_PARTICLES = 500
+"""Particles drawn per cloud and epoch by default (a strided subset; None: all)."""
 
 
 def record_scenario(recording: rr.RecordingStream, result, *, paths_every: int = 1, trail_length: int = 50,
-                    progress=None) -> None:
+                    max_particles: int | None = MAX_PARTICLES, progress=None) -> None:
     """Log a :class:`~raytrack.simulation.scenario.ScenarioResult`.
 
     Parameters
@@ -27,6 +34,9 @@ def record_scenario(recording: rr.RecordingStream, result, *, paths_every: int =
         Log traced paths and CIRs every this many epochs (they dominate the file size).
     trail_length : int
         Epochs of estimate trail shown.
+    max_particles : int or None
+        Particles logged per cloud and epoch (every ``N // max_particles``-th, with its
+        weight); None logs the whole cloud.
     progress : callable, optional
         ``progress(fraction)`` per epoch.
     """
@@ -38,10 +48,14 @@ def record_scenario(recording: rr.RecordingStream, result, *, paths_every: int =
     # Per-anchor path rows of each epoch, found once (paths are sorted by receiver).
     splits = [np.searchsorted(p.rx_index, np.arange(meas.num_epochs + 1)) for p in meas.paths]
     T = meas.num_epochs
+    series: dict[str, np.ndarray] = {}
+
+    def scalar(key: str, k: int, value: float) -> None:
+        series.setdefault(key, np.full(T, np.nan))[k] = value
+
     for k in range(T):
         set_epoch(recording, k, float(meas.time_s[k]))
         log_truth(recording, truth.position_m[k])
-        scalars = {}
         for name, run in result.runs.items():
             r = run.result
             pos = np.array([r.states[k, 0], r.states[k, 1], h])
@@ -49,22 +63,28 @@ def record_scenario(recording: rr.RecordingStream, result, *, paths_every: int =
             trail = np.column_stack([r.states[lo:k + 1, :2], np.full(k + 1 - lo, h)])
             log_estimate(recording, name, pos, r.covariances[k, :2, :2], trail)
             if run.particles_xy is not None:
-                log_particles(recording, name, run.particles_xy[k], run.particle_log_weights[k], h)
-            err = float(np.linalg.norm(r.states[k, :2] - truth.position_m[k, :2]))
-            scalars[f"error/{name}"] = err
-            if np.isfinite(r.ess[k]):
-                scalars[f"ess/{name}"] = float(r.ess[k])
+                xy, lw = run.particles_xy[k], run.particle_log_weights[k]
+                if max_particles is not None and len(xy) > max_particles:
+                    stride = -(-len(xy) // max_particles)  # ceil: at most max_particles
+                    xy, lw = xy[::stride], lw[::stride]
+                log_particles(recording, name, xy, lw, h)
             e = r.states[k, :2] - truth.position_m[k, :2]
+            scalar(f"error/{name}", k, float(np.hypot(*e)))
+            scalar(f"ess/{name}", k, float(r.ess[k]))
             try:
-                scalars[f"nees/{name}"] = float(e @ np.linalg.solve(r.covariances[k, :2, :2], e))
+                scalar(f"nees/{name}", k, float(e @ np.linalg.solve(r.covariances[k, :2, :2], e)))
             except np.linalg.LinAlgError:
                 pass
-        log_scalars(recording, scalars)
         if k % paths_every == 0:
             for m, anchor in enumerate(meas.anchor_ids):
                 sub = meas.paths[m].select(np.arange(splits[m][k], splits[m][k + 1]))
                 log_paths(recording, sub, anchor)
                 if len(sub):
                     log_cir(recording, anchor, sub.delay_s, 10 * np.log10(np.maximum(sub.power, 1e-30)))
+                else:  # a link that lost its paths shows no chart, not the last one it had
+                    recording.log(entity_path("plots", "cir", anchor), rr.Clear(recursive=False))
         if progress is not None:
             progress((k + 1) / T)
+    steps = np.arange(T)
+    for key, values in series.items():
+        send_series(recording, f"plots/{key}", meas.time_s, values, steps=steps)

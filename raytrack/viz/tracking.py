@@ -219,8 +219,9 @@ def log_scalars(recording: rr.RecordingStream, name_to_value: Mapping[str, float
             recording.log(f"plots/{name}", rr.Scalars(v))
 
 
-def send_series(recording: rr.RecordingStream, entity: str, times_s: np.ndarray, values: np.ndarray) -> None:
-    """Send a whole time series in one message on the ``time`` timeline.
+def send_series(recording: rr.RecordingStream, entity: str, times_s: np.ndarray, values: np.ndarray,
+                steps: np.ndarray | None = None) -> None:
+    """Send a whole time series in one message on the ``time`` (and, given ``steps``, ``step``) timeline.
 
     Parameters
     ----------
@@ -228,10 +229,17 @@ def send_series(recording: rr.RecordingStream, entity: str, times_s: np.ndarray,
         Entity path, e.g. ``plots/error/pf``.
     times_s : (n,) float64
     values : (n,) float64
+        Non-finite values are dropped with their times (the plot bridges the gap).
+    steps : (n,) int, optional
+        The ``step`` sequence of each value.
     """
     t = np.asarray(times_s, dtype=np.float64).reshape(-1)
     v = np.asarray(values, dtype=np.float64).reshape(-1)
-    if len(t) != len(v) or not np.all(np.isfinite(t)):
-        raise InputError(f"{entity}: times_s must be finite and as long as values, got {len(t)} and {len(v)}")
-    recording.send_columns(entity, indexes=[rr.TimeColumn("time", duration=t)],
-                           columns=rr.Scalars.columns(scalars=v))
+    if len(t) != len(v) or not np.all(np.isfinite(t)) or (steps is not None and len(steps) != len(t)):
+        raise InputError(f"{entity}: times_s must be finite and as long as values (and steps), got {len(t)} and "
+                         f"{len(v)}")
+    keep = np.isfinite(v)
+    indexes = [rr.TimeColumn("time", duration=t[keep])]
+    if steps is not None:
+        indexes.insert(0, rr.TimeColumn("step", sequence=np.asarray(steps, dtype=np.int64).reshape(-1)[keep]))
+    recording.send_columns(entity, indexes=indexes, columns=rr.Scalars.columns(scalars=v[keep]))
