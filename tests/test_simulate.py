@@ -122,3 +122,26 @@ def test_cli_records_by_default_and_not_with_no_rrd(tmp_path, monkeypatch):
     assert main(args) == 0
     assert [p.name for p in tmp_path.iterdir()] == ["shoebox.rrd"]
     assert summarize_rrd(tmp_path / "shoebox.rrd")["world/truth"]["rows"] == 5
+
+
+def test_progress_outside_a_terminal_is_periodic_lines():
+    import io
+
+    from raytrack.progress import LineProgress, progress
+
+    buf = io.StringIO()  # not a terminal
+    bar = progress(10, "dataset", "episode", initial=2, file=buf)
+    assert isinstance(bar, LineProgress)
+    bar._interval = 0.0  # report every update
+    bar.set_postfix_str("office")
+    bar.update(3)
+    bar.close()
+    lines = buf.getvalue().splitlines()
+    assert lines[0].startswith("dataset: 5/10 episodes, ") and "ETA" in lines[0] and lines[0].endswith("(office)")
+    assert len(lines) == 2, lines  # close() reports where an unfinished run stopped
+    pct = LineProgress(100, "simulate office", "%", file=buf, interval_s=1e9)
+    buf.truncate(0), buf.seek(0)
+    pct.update(40)
+    assert buf.getvalue() == ""  # within the interval: quiet
+    pct.update(60)
+    assert buf.getvalue().startswith("simulate office: 100 %, ")  # the end is always reported

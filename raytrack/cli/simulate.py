@@ -94,11 +94,9 @@ def run(args: argparse.Namespace) -> int:
                          particles=args.particles, seed=args.seed, radio=replace(RadioConfig(), max_order=args.max_order))
     bar = None
     if not args.quiet:
-        from tqdm import tqdm
+        from raytrack.progress import progress as make_progress
 
-        # disable=None: a bar on a terminal, silence when stderr is a file or a pipe
-        bar = tqdm(total=100, desc=f"simulate {building.name}", unit="%", file=sys.stderr, disable=None,
-                   mininterval=0.5, bar_format="{desc}: {percentage:3.0f}%|{bar}| {elapsed}<{remaining} {postfix}")
+        bar = make_progress(100, f"simulate {building.name}", "%")
 
     def advance(percent: int, stage: str) -> None:
         if bar is not None and percent != bar.n:

@@ -357,11 +357,9 @@ def _distributed():
 
 
 def _bar(plan: Plan, n_done: int):
-    from tqdm import tqdm
+    from raytrack.progress import progress
 
-    # disable=None: a bar on a terminal, silence when stderr is a file or a pipe
-    return tqdm(total=plan.config.episodes, initial=n_done, desc="dataset", unit="episode", file=sys.stderr,
-                disable=None, mininterval=0.5, dynamic_ncols=True)
+    return progress(plan.config.episodes, "dataset", "episode", initial=n_done)
 
 
 def _run_serial(plan: Plan, record) -> None:
