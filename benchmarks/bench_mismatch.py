@@ -39,7 +39,7 @@ import shapely
 
 from raytrack.geometry.floorplan import floor_plan
 from raytrack.io import load_building
-from raytrack.simulation.measurements import RadioConfig, simulate_measurements
+from raytrack.simulation.measurements import simulate_measurements
 from raytrack.simulation.scenario import ScenarioConfig, make_truth, scenario_bias_map, scenario_tracker
 from raytrack.simulation.world import BODY, METAL, WOOD, Box, perturb_materials, with_boxes
 from raytrack.tracking.metrics import track_metrics

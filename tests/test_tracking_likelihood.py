@@ -5,7 +5,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from raytrack.constants import SPEED_OF_LIGHT_M_S as C
 from raytrack.errors import InputError
 from raytrack.tracking import ParticleFilter, ParticleFilterConfig
 from raytrack.tracking.adaptation import adapt_state

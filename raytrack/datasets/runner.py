@@ -17,7 +17,6 @@ import contextlib
 import itertools
 import logging
 import os
-import sys
 import threading
 import time
 import uuid
