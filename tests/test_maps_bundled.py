@@ -271,3 +271,28 @@ def test_cli_maps_errors_are_one_line(capsys):
     assert main(["maps", "show", "atlantis"]) == 2
     err = capsys.readouterr().err.strip().splitlines()
     assert len(err) == 1 and "unknown map 'atlantis'" in err[0]
+
+
+def test_maps_show_prints_and_exports_the_surface_table(capsys):
+    import json
+
+    from raytrack.cli import main
+    from raytrack.io import load_building
+    from raytrack.tracing import trace
+
+    assert main(["maps", "show", "shoebox", "--json"]) == 0
+    table = json.loads(capsys.readouterr().out)["surface_table"]
+    assert [r["id"] for r in table] == list(range(6))
+    np.testing.assert_allclose(sorted(r["area_m2"] for r in table), [24, 24, 30, 30, 80, 80])
+    np.testing.assert_allclose([np.linalg.norm(r["normal"]) for r in table], 1.0, atol=1e-9)
+    # a first-order path's surface id names the row whose plane holds its reflection point
+    b = load_building("shoebox")
+    paths = trace(b, [2.0, 3.0, 1.5], np.array([[7.0, 5.0, 1.2]]), max_order=1)
+    for k in np.flatnonzero(paths.order == 1):
+        row = table[int(paths.surface[k, 0])]
+        p = paths.vertices_m[k, 0]
+        normal = np.asarray(row["normal"])
+        on_plane = [abs(normal @ (p - v)) < 1e-6 for v in b.mesh.vertices[b.mesh.faces[b.face_surface == row["id"]][:, 0]]]
+        assert all(on_plane), (row, p)
+    assert main(["maps", "show", "shoebox"]) == 0
+    assert "surfaces (id, part, material, area, normal):" in capsys.readouterr().out

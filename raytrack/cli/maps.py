@@ -99,6 +99,10 @@ def run_list(args: argparse.Namespace) -> int:
     return 0
 
 
+SHOW_SURFACES = 200
+"""Surface rows ``maps show`` prints (``--json`` has every one)."""
+
+
 def run_show(args: argparse.Namespace) -> int:
     from raytrack.io import load_building
 
@@ -120,6 +124,13 @@ def run_show(args: argparse.Namespace) -> int:
     ]
     for name, count in s["surfaces_per_material"].items():
         lines.append(f"    {name:16s} {count:4d}")
+    rows = s["surface_table"]
+    more = "" if len(rows) <= SHOW_SURFACES else f", first {SHOW_SURFACES} of {len(rows)} (--json has all)"
+    lines.append(f"  surfaces (id, part, material, area, normal){more}:")
+    for r in rows[:SHOW_SURFACES]:
+        n = r["normal"]
+        lines.append(f"    {r['id']:5d}  {r['part'][:24]:24s} {r['material'][:16]:16s} {r['area_m2']:9.3f} m²  "
+                     f"({n[0]:+.3f}, {n[1]:+.3f}, {n[2]:+.3f})")
     lines.append(f"  parts ({len(s['parts'])}): " + ", ".join(s["parts"]))
     lines.append(f"  anchors ({len(s['anchors'])}):")
     for aid, pos in s["anchors"].items():

@@ -13,7 +13,7 @@ from pathlib import Path
 
 HELP = "open a .rrd recording in the Rerun viewer (or summarise it with --stats)"
 DESCRIPTION = """\
-Open FILE.rrd (written by `raytrack simulate --save` or `raytrack track --save`) in the
+Open FILE.rrd (written by `raytrack simulate --rrd` or `raytrack track --rrd`) in the
 Rerun viewer that ships with rerun-sdk. Where no viewer can run (no display), print how
 to inspect the file headlessly instead.
 

@@ -225,8 +225,18 @@ class Building:
         """The material of surface ``surface``."""
         return self.materials[int(self.surfaces.material_index[surface])]
 
+    def surface_table(self) -> list[dict[str, object]]:
+        """One row per surface (the ids of ``Paths.surface`` and ``trace --json``): part, material, area, normal."""
+        s = self.surfaces
+        return [
+            {"id": i, "part": self.part_names[int(s.part_index[i])],
+             "material": self.materials[int(s.material_index[i])].name,
+             "area_m2": round(float(s.polygons[i].area), 6), "normal": [round(float(v), 6) for v in s.normal[i]]}
+            for i in range(len(s))
+        ]
+
     def summary(self) -> dict[str, object]:
-        """Counts and bounds, JSON-friendly (``raytrack maps show``)."""
+        """Counts and bounds, JSON-friendly (``raytrack maps show``), with the surface table."""
         s = self.surfaces
         per_material: dict[str, int] = {}
         for m in s.material_index:
@@ -250,6 +260,7 @@ class Building:
             "floor_height_m": self.floor_height_m,
             "tracking_height_m": self.tracking_height_m,
             "frequency_hz": self.frequency_hz,
+            "surface_table": self.surface_table(),
         }
 
 
