@@ -123,3 +123,25 @@ def test_step_rejects_time_going_back(rng):
         ekf.step(1.0, toa[1])
     with pytest.raises(InputError):
         ekf.step(2.0, toa[1][:3])
+
+
+def test_kalman_steps_report_nis_and_log_likelihood(rng):
+    """On a consistent linear-Gaussian problem the NIS of the KF's position fixes averages its 2 dof."""
+    from raytrack.tracking import KalmanConfig, KalmanFilter
+    from raytrack.tracking.measurement import MeasurementModel
+    from raytrack.tracking.noise import ToaModel
+
+    anchors = np.array([[0.0, 0.0, 1.0], [20.0, 0.0, 1.0], [20.0, 20.0, 1.0], [0.0, 20.0, 1.0]])
+    model = MeasurementModel(anchors, 1.0, ToaModel(sigma_s=1e-9, p_los=1.0))
+    kf = KalmanFilter(model, KalmanConfig(accel_psd_m2_s3=0.05, limits=None, gate_sigma=np.inf))
+    xy = np.array([8.0, 9.0])
+    nis, ll = [], []
+    for k in range(400):
+        xy = xy + 0.05
+        toa = model.toa_s(xy[None])[0] + 1e-9 * rng.standard_normal(4)
+        r = kf.step(0.1 * (k + 1), toa)
+        if k >= 20:
+            nis.append(r.nis)
+            ll.append(r.log_likelihood)
+    assert np.all(np.isfinite(nis)) and np.all(np.isfinite(ll))
+    assert 1.5 < np.mean(nis) < 2.8, f"mean NIS {np.mean(nis):.2f} for 2 degrees of freedom"

@@ -212,7 +212,8 @@ class _GaussianTracker:
         assert self.x is not None
         self.x, self.P = kf_predict(self.x, self.P, F, Q)
 
-    def _update(self, toa: np.ndarray, rss: np.ndarray | None) -> tuple[int, int]:
+    def _update(self, toa: np.ndarray, rss: np.ndarray | None) -> tuple[int, int, GaussianUpdate | None]:
+        """``(measurements used, measurements gated, the update or None)``."""
         raise NotImplementedError
 
     def step(self, time_s: float, toa_s: np.ndarray, rss_dbm: np.ndarray | None = None) -> StepResult:
@@ -226,15 +227,21 @@ class _GaussianTracker:
         initialised = False
         if self.x is None:
             initialised = True
-            used, gated = (int(np.isfinite(toa).sum()), 0) if self._initialise(toa) else self._update(toa, rss)
+            used, gated, upd = (int(np.isfinite(toa).sum()), 0, None) if self._initialise(toa) else self._update(toa, rss)
         else:
             if self.time_s is not None:
                 self._predict(time_s - self.time_s)
-            used, gated = self._update(toa, rss)
+            used, gated, upd = self._update(toa, rss)
         self.time_s = float(time_s)
         assert self.x is not None
+        nis = log_lik = float("nan")
+        if upd is not None:  # log N(y; 0, S) of the innovation, in the filter's units (m, dB)
+            nis = upd.nis
+            _, logdet = np.linalg.slogdet(2.0 * np.pi * upd.S)
+            log_lik = -0.5 * (nis + float(logdet))
         return StepResult(
-            self.time_s, self.x.copy(), self.P.copy(), num_used=used, initialised=initialised, num_gated=gated
+            self.time_s, self.x.copy(), self.P.copy(), num_used=used, initialised=initialised, num_gated=gated,
+            log_likelihood=log_lik, nis=nis,
         )
 
     # -- the stacked measurement of the EKF/UKF: ranges (m) then RSS (dB) ---------------------
@@ -266,19 +273,19 @@ class KalmanFilter(_GaussianTracker):
 
     H = np.hstack([np.eye(2), np.zeros((2, 2))])
 
-    def _update(self, toa: np.ndarray, rss: np.ndarray | None) -> tuple[int, int]:
+    def _update(self, toa: np.ndarray, rss: np.ndarray | None) -> tuple[int, int, GaussianUpdate | None]:
         assert self.x is not None
         fix = position_fix(toa, self.model, initial_xy=self.x[:2])
         if fix is None:
-            return 0, 0
+            return 0, 0, None
         y = fix.xy_m - self.H @ self.x
         S = self.H @ self.P @ self.H.T + fix.covariance_m2
         threshold = chi2.isf(2.0 * norm.sf(self.config.gate_sigma), 2) if np.isfinite(self.config.gate_sigma) else np.inf
         if float(y @ np.linalg.solve(S, y)) > threshold:
-            return 0, fix.num_anchors
+            return 0, fix.num_anchors, None
         upd = kf_update(self.x, self.P, fix.xy_m, self.H, fix.covariance_m2)
         self.x, self.P = upd.x, upd.P
-        return fix.num_anchors, 0
+        return fix.num_anchors, 0, upd
 
 
 class ExtendedKalmanFilter(_GaussianTracker):
@@ -292,21 +299,21 @@ class ExtendedKalmanFilter(_GaussianTracker):
         J = np.vstack(rows)
         return np.hstack([J, np.zeros((len(J), 2))])
 
-    def _update(self, toa: np.ndarray, rss: np.ndarray | None) -> tuple[int, int]:
+    def _update(self, toa: np.ndarray, rss: np.ndarray | None) -> tuple[int, int, GaussianUpdate | None]:
         assert self.x is not None
         z, var, use_t, use_r = self._stack(toa, rss)
         if len(z) == 0:
-            return 0, 0
+            return 0, 0, None
         h = self._h(self.x[None], use_t, use_r)[0]
         H = self._jacobian(use_t, use_r)
         R = np.diag(var)
         S = H @ self.P @ H.T + R
         keep = self._gate(z - h, S)
         if not keep.any():
-            return 0, len(z)
+            return 0, len(z), None
         upd = ekf_update(self.x, self.P, z[keep], h[keep], H[keep], R[np.ix_(keep, keep)])
         self.x, self.P = upd.x, upd.P
-        return int(keep.sum()), int((~keep).sum())
+        return int(keep.sum()), int((~keep).sum()), upd
 
 
 class UnscentedKalmanFilter(_GaussianTracker):
@@ -318,11 +325,11 @@ class UnscentedKalmanFilter(_GaussianTracker):
         assert self.x is not None
         self.x, self.P = ukf_predict(self.x, self.P, lambda X: X @ F.T, Q, self.config.unscented)
 
-    def _update(self, toa: np.ndarray, rss: np.ndarray | None) -> tuple[int, int]:
+    def _update(self, toa: np.ndarray, rss: np.ndarray | None) -> tuple[int, int, GaussianUpdate | None]:
         assert self.x is not None
         z, var, use_t, use_r = self._stack(toa, rss)
         if len(z) == 0:
-            return 0, 0
+            return 0, 0, None
         params = self.config.unscented
         wm, wc, lam = params.weights(STATE_DIM)
         Z = self._h(sigma_points(self.x, self.P, lam), use_t, use_r)
@@ -330,9 +337,9 @@ class UnscentedKalmanFilter(_GaussianTracker):
         S = (wc[:, None] * (Z - z_hat)).T @ (Z - z_hat) + np.diag(var)
         keep = self._gate(z - z_hat, S)
         if not keep.any():
-            return 0, len(z)
+            return 0, len(z), None
         sel = np.flatnonzero(keep)
         R = np.diag(var[sel])
         upd = ukf_update(self.x, self.P, z[sel], lambda X: self._h(X, use_t, use_r)[:, sel], R, params)
         self.x, self.P = upd.x, upd.P
-        return int(keep.sum()), int((~keep).sum())
+        return int(keep.sum()), int((~keep).sum()), upd

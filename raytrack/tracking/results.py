@@ -43,9 +43,15 @@ class StepResult:
     num_gated : int
         Measurements rejected by the innovation gate.
     log_likelihood : float
-        ``log p(z_k | z_1:k−1)``, the epoch's predictive log-likelihood (the particle
-        filter's log weight normaliser); NaN where a tracker does not compute it. Summed
-        over a track it compares models on the same data.
+        ``log p(z_k | z_1:k−1)``, the epoch's predictive log-likelihood: the particle
+        filter's log weight normaliser (a density over TOA in seconds), a Kalman filter's
+        ``log N(y; 0, S)`` of its innovation (over its own units: ranges in m, RSS in
+        dB). NaN where nothing was used. Summed over a track it compares models of one
+        kind on the same data.
+    nis : float
+        Kalman filters: the normalised innovation squared ``yᵀ S⁻¹ y`` of the
+        measurements used (χ² with their count as degrees of freedom when the filter is
+        consistent); NaN otherwise.
     """
 
     time_s: float
@@ -58,6 +64,7 @@ class StepResult:
     initialised: bool = False
     num_gated: int = 0
     log_likelihood: float = float("nan")
+    nis: float = float("nan")
 
     @property
     def flags(self) -> int:
