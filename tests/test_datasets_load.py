@@ -111,3 +111,41 @@ def test_pandas_and_duckdb_read_it(root):
     duckdb = pytest.importorskip("duckdb")
     n = duckdb.sql(f"SELECT count(*) FROM '{root}/truth/*.parquet' WHERE episode = 1").fetchall()[0][0]
     assert n == CFG.num_epochs
+
+
+def test_missing_values_are_arrow_nulls_that_duckdb_counts(tmp_path):
+    duckdb = pytest.importorskip("duckdb")
+    import pyarrow.parquet as pq
+
+    from raytrack.datasets import DatasetConfig, run_dataset
+
+    root = tmp_path / "ds"
+    run_dataset(DatasetConfig(maps=("office",), episodes=1, seconds=3.0, seed=3), root, workers=1)
+    (path,) = (root / "measurements").glob("*.parquet")
+    table = pq.read_table(path)
+    undetected = int((~table.column("detected").to_numpy(zero_copy_only=False)).sum())
+    assert undetected > 0, "the walk detects every link: this test needs a map with blocked links"
+    assert table.column("toa_s").null_count == undetected
+    con = duckdb.connect()
+    nulls = con.execute(f"select count(*) from '{path}' where toa_s is null").fetchone()[0]
+    mean = con.execute(f"select avg(toa_s) from '{path}'").fetchone()[0]
+    assert nulls == undetected and mean == mean, (nulls, mean)  # avg skips nulls: a number, not NaN
+
+
+def test_a_schema_1_dataset_still_loads(tmp_path):
+    import json
+
+    from raytrack.datasets import DatasetConfig, load, run_dataset
+    from raytrack.errors import InputError
+
+    root = tmp_path / "old"
+    run_dataset(DatasetConfig(maps=("shoebox",), episodes=1, seconds=2.0), root, workers=1)
+    manifest = json.loads((root / "dataset.json").read_text())
+    for version, readable in ((1, True), (99, False)):
+        manifest["schema_version"] = version
+        (root / "dataset.json").write_text(json.dumps(manifest))
+        if readable:
+            assert load(root).episode(0)["measurements"].num_rows > 0
+        else:
+            with pytest.raises(InputError, match="schema version 99"):
+                load(root)

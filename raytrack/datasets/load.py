@@ -19,7 +19,7 @@ import pyarrow.parquet as pq
 
 from raytrack.atomic import atomic_file
 from raytrack.datasets.manifest import read_manifest
-from raytrack.datasets.schema import SCHEMA_VERSION, schema
+from raytrack.datasets.schema import READABLE_SCHEMA_VERSIONS, schema
 from raytrack.datasets.writer import episode_files
 from raytrack.errors import InputError
 
@@ -90,9 +90,9 @@ def load(root: str | Path, *, allow_partial: bool = False) -> Dataset:
     """
     root = Path(root)
     manifest = read_manifest(root)
-    if manifest.get("schema_version") != SCHEMA_VERSION:
+    if manifest.get("schema_version") not in READABLE_SCHEMA_VERSIONS:
         raise InputError(f"{root}: dataset schema version {manifest.get('schema_version')} "
-                         f"(this raytrack reads {SCHEMA_VERSION})")
+                         f"(this raytrack reads {', '.join(map(str, READABLE_SCHEMA_VERSIONS))})")
     tables = tuple(manifest["tables"])
     n = int(manifest["config"]["episodes"])
     present = None

@@ -15,8 +15,10 @@ from dataclasses import dataclass
 
 import pyarrow as pa
 
-SCHEMA_VERSION = 1
-"""Bumped whenever a column is added, removed, renamed or changes meaning."""
+SCHEMA_VERSION = 2
+"""Bumped whenever a column is added, removed, renamed or changes meaning (2: missing values are Arrow nulls, 1 wrote NaN)."""
+READABLE_SCHEMA_VERSIONS = (1, 2)
+"""What :func:`~raytrack.datasets.load` reads: the layout of version 1 too."""
 
 TABLES = ("anchors", "truth", "measurements", "paths", "cir", "episodes")
 """Every table, in the order an episode's files are moved into place: ``episodes``
@@ -100,16 +102,16 @@ COLUMNS: dict[str, tuple[Column, ...]] = {
     "measurements": (
         _EPISODE, _EPOCH, _TIME, _ANCHOR_INDEX, _ANCHOR_ID,
         Column("toa_s", pa.float64(), "s",
-               "measured one-way time of arrival: first path detected on the noisy band-limited CIR (NaN: none)"),
-        Column("rss_dbm", pa.float64(), "dBm", "received signal strength over the band, with shadowing (NaN: no path)"),
+               "measured one-way time of arrival: first path detected on the noisy band-limited CIR (null: none)"),
+        Column("rss_dbm", pa.float64(), "dBm", "received signal strength over the band, with shadowing (null: no path)"),
         Column("detected", pa.bool_(), NO_UNIT, "a first path was detected (toa_s is finite)"),
         Column("los", pa.bool_(), NO_UNIT, "label: an unobstructed direct path exists"),
         Column("distance_m", pa.float64(), "m", "true anchor-target distance"),
         Column("first_path_excess_delay_s", pa.float64(), "s",
                "true earliest path delay minus distance/c (0 in LOS; through-wall or reflection delay otherwise)"),
-        Column("nlos_bias_s", pa.float64(), "s", "measurement error toa_s - distance_m / c (NaN if not detected)"),
+        Column("nlos_bias_s", pa.float64(), "s", "measurement error toa_s - distance_m / c (null if not detected)"),
         Column("walls_crossed", pa.int32(), NO_UNIT, "walls on the direct segment (-1: no direct path traced)"),
-        Column("snr_db", pa.float64(), "dB", "SNR of the detected first-path lobe (NaN if not detected)"),
+        Column("snr_db", pa.float64(), "dB", "SNR of the detected first-path lobe (null if not detected)"),
         Column("num_paths", pa.int32(), NO_UNIT, "traced paths of this link (rows in the paths table)"),
     ),
     "paths": (
@@ -140,7 +142,7 @@ COLUMNS: dict[str, tuple[Column, ...]] = {
     ),
     "cir": (
         _EPISODE, _EPOCH, _ANCHOR_INDEX, _ANCHOR_ID,
-        Column("start_s", pa.float64(), "s", "time of the first stored sample (NaN when the link has no path)"),
+        Column("start_s", pa.float64(), "s", "time of the first stored sample (null when the link has no path)"),
         Column("sample_rate_hz", pa.float64(), "Hz", "complex sample rate; sample k is at start_s + k / sample_rate_hz"),
         Column("h_re", _list(pa.float32()), "1",
                "real part of the noise-free band-limited CIR samples, sum_i a_i exp(-j 2 pi f_c tau_i) p(t - tau_i)"),

@@ -70,8 +70,11 @@ def episode_tables(cfg: DatasetConfig, ep: Episode, map_sha256: str, building) -
 
 def _table(name: str, columns: dict) -> pa.Table:
     sch = schema(name)
+    # from_pandas: a NaN in a float column is a missing value, written as an Arrow null (DuckDB's
+    # avg() and polars' mean() skip nulls; a NaN would poison them)
     arrays = [columns[c.name].cast(c.type) if isinstance(columns[c.name], pa.Array)
-              else pa.array(columns[c.name], type=c.type) for c in COLUMNS[name]]
+              else pa.array(columns[c.name], type=c.type, from_pandas=pa.types.is_floating(c.type))
+              for c in COLUMNS[name]]
     return pa.Table.from_arrays(arrays, schema=sch)
 
 
