@@ -67,7 +67,7 @@ def dataset_card(manifest: dict) -> str:
         "",
         "* SI units throughout (the unit of each column is below and in each Parquet field's metadata, keys "
         "`unit` and `description`); `-` marks identifiers, labels, counts and flags; `1` a dimensionless amplitude.",
-        "* Missing values (no detection, no path) are Arrow nulls (SQL NULL: `avg()` skips them); list "
+        "* Missing values (no detection, no path) are Arrow nulls (SQL NULL: `avg()` skips them); padding "
         "inside list columns (unused vertex slots) stays NaN. Schema version 1 datasets wrote NaN for both.",
         "* Positions are in the map's world frame, z up. Angles: zenith θ from +z, azimuth φ from +x towards +y.",
         "* TOA is the one-way flight time from anchor to target. A detector may fire up to one pulse period "
