@@ -134,14 +134,20 @@ def test_missing_or_corrupt_file_is_an_input_error(tmp_path, content):
         summarize_rrd(path)
 
 
-def test_truncated_file_is_an_input_error(tmp_path):
+def test_truncated_file_is_an_error_or_reported_incomplete(tmp_path, capsys):
+    from raytrack.viz.inspect import recording_complete
+
     path = tmp_path / "whole.rrd"
     _write(path, epochs=5)
     cut = tmp_path / "cut.rrd"
     data = path.read_bytes()
     cut.write_bytes(data[: len(data) // 2])
-    with pytest.raises(InputError, match="cut.rrd"):
-        summarize_rrd(cut)
+    assert recording_complete(path) and not recording_complete(cut)
+    # Rerun 0.41 refuses to read a file cut mid-chunk, later releases read what is whole:
+    # either way `view` names the file and says what is wrong
+    code = main(["view", str(cut), "--stats"])
+    err = capsys.readouterr().err
+    assert "cut.rrd" in err and (code == 2 or "is incomplete" in err), (code, err)
 
 
 def test_view_stats_cli(tmp_path, capsys):
