@@ -63,8 +63,8 @@ def resolve_map(name_or_path: str | Path) -> Path:
     raise MapError(f"unknown map {str(name_or_path)!r}: not a file, and the bundled maps are {', '.join(bundled) or 'none'}")
 
 
-# Files a mesh pulls in: Mitsuba <string name="filename" value=...>, OBJ mtllib, glTF buffer/image uris.
-_XML_FILE = re.compile(r'name\s*=\s*"filename"\s+value\s*=\s*"([^"]+)"')
+# Files a mesh pulls in: Mitsuba <string name="filename" value=...> (parsed: any attribute order),
+# OBJ mtllib, glTF buffer/image uris.
 _OBJ_MTL = re.compile(r"^\s*mtllib\s+(.+?)\s*$", re.MULTILINE)
 _GLTF_URI = re.compile(r'"uri"\s*:\s*"([^"]+)"')
 
@@ -74,9 +74,17 @@ def map_files(mesh: Path) -> list[Path]:
     mesh = Path(mesh)
     found = {mesh, mesh.with_suffix(".toml")}
     suffix = mesh.suffix.lower()
-    if suffix in (".xml", ".obj", ".gltf"):
+    if suffix == ".xml":
+        import xml.etree.ElementTree as ET
+
+        try:
+            refs = [e.get("value", "") for e in ET.parse(mesh).iter("string") if e.get("name") == "filename"]
+        except (OSError, ET.ParseError):
+            refs = []  # a broken scene is reported when it is loaded
+        found |= {mesh.parent / ref.replace("\\", "/") for ref in refs if ref}
+    elif suffix in (".obj", ".gltf"):
         text = mesh.read_text(encoding="utf-8", errors="replace")
-        pattern = {".xml": _XML_FILE, ".obj": _OBJ_MTL, ".gltf": _GLTF_URI}[suffix]
+        pattern = _OBJ_MTL if suffix == ".obj" else _GLTF_URI
         found |= {mesh.parent / ref for ref in pattern.findall(text) if not ref.startswith("data:")}
     return sorted(p for p in found if p.is_file())
 

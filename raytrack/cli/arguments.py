@@ -4,7 +4,11 @@ from __future__ import annotations
 
 import argparse
 import math
-from collections.abc import Callable
+import os
+from collections.abc import Callable, Sequence
+from pathlib import Path
+
+from raytrack.errors import InputError, RaytrackError
 
 
 def positive_finite(what: str) -> Callable[[str], float]:
@@ -39,3 +43,56 @@ def particle_count(text: str) -> int:
             f"must be between {MIN_PARTICLES} and {MAX_PARTICLES:,} particles (about 350 bytes each per step), "
             f"got {value:,}")
     return value
+
+
+def same_file(a: Path, b: Path) -> bool:
+    """Whether two paths name one file (through links too); paths that do not exist compare resolved."""
+    try:
+        if a.exists() and b.exists():
+            return os.path.samefile(a, b)
+        return a.resolve() == b.resolve()
+    except OSError:
+        return False
+
+
+def check_output(out: str | os.PathLike, inputs: Sequence[tuple[str, str | os.PathLike | None]]) -> Path:
+    """Refuse, before any work, an ``--out`` that cannot be written or is one of ``inputs`` (one line, naming --out).
+
+    Parameters
+    ----------
+    out : path
+    inputs : sequence of (label, path or None)
+        What the run reads or writes besides ``out`` (``("--measurements", path)``, the
+        files of the map, ``("--rrd", path)``); None entries are skipped.
+
+    Returns
+    -------
+    Path
+        ``out`` with ``~`` expanded.
+    """
+    target = Path(out).expanduser()
+    folder = target.parent
+    if target.is_dir():
+        raise InputError(f"--out {out} is a folder; give a file name")
+    if target.exists() and not target.is_file():
+        raise InputError(f"--out {out} exists and is not a regular file; refusing to replace it")
+    if not folder.is_dir():
+        raise InputError(f"--out {out}: folder {folder} does not exist")
+    if not os.access(folder, os.W_OK | os.X_OK):
+        raise InputError(f"--out {out}: folder {folder} is not writable")
+    for label, path in inputs:
+        if path is not None and same_file(target, Path(path).expanduser()):
+            raise InputError(f"--out {out} is the same file as {label} {path}; refusing to overwrite it")
+    return target
+
+
+def map_inputs(map_arg: str | None) -> list[tuple[str, Path]]:
+    """``("an input of the map", file)`` for the mesh, sidecar and files a map reads (none for an unknown map)."""
+    if not map_arg:
+        return []
+    from raytrack.catalog import map_files, resolve_map
+
+    try:
+        return [("an input of the map", f) for f in map_files(resolve_map(map_arg))]
+    except RaytrackError:
+        return []  # loading the map reports it

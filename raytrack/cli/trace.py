@@ -3,12 +3,12 @@
 from __future__ import annotations
 
 import argparse
-import os
 import sys
 from pathlib import Path
 
 import numpy as np
 
+from raytrack.cli.arguments import check_output, map_inputs
 from raytrack.errors import InputError
 
 HELP = "trace the specular paths between a transmitter and receivers"
@@ -89,7 +89,8 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     fmt = output_format(args)
     if args.out is not None:
-        check_out(args.out, args.map, args.rrd)  # before any work: a bad --out fails at once
+        # before any work: a bad --out fails at once
+        check_output(args.out, [*map_inputs(args.map), ("--rrd", args.rrd)])
 
     from raytrack.io import load_building
     from raytrack.io.trace_output import receiver_columns, receiver_records
@@ -123,68 +124,6 @@ def output_format(args: argparse.Namespace) -> str | None:
     if fmt == "parquet" and args.out is None:
         raise InputError("--format parquet writes a binary file: give it with --out FILE")
     return fmt
-
-
-def check_out(out: str, map_arg: str, rrd: str | None) -> None:
-    """Refuse an --out that cannot be written or would overwrite an input (one line, naming --out)."""
-    target = Path(out).expanduser()
-    folder = target.parent
-    if target.is_dir():
-        raise InputError(f"--out {out} is a folder; give a file name")
-    if target.exists() and not target.is_file():
-        raise InputError(f"--out {out} exists and is not a regular file; refusing to replace it")
-    if not folder.is_dir():
-        raise InputError(f"--out {out}: folder {folder} does not exist")
-    if not os.access(folder, os.W_OK | os.X_OK):
-        raise InputError(f"--out {out}: folder {folder} is not writable")
-    for f in scene_files(map_arg):
-        if _same_file(target, f):
-            raise InputError(f"--out {out} is an input of this trace ({f}); refusing to overwrite it")
-    if rrd is not None and _same_file(target, Path(rrd).expanduser()):
-        raise InputError(f"--out {out} and --rrd {rrd} are the same file")
-
-
-def scene_files(map_arg: str) -> list[Path]:
-    """The files a trace of ``map_arg`` reads: the mesh, its sidecar and the files the mesh names."""
-    import xml.etree.ElementTree as ET
-
-    from raytrack.catalog import resolve_map
-    from raytrack.errors import RaytrackError
-    from raytrack.io.sidecar import sidecar_path
-
-    try:
-        mesh = resolve_map(map_arg)
-    except RaytrackError:
-        return []  # loading reports it
-    files = [mesh, sidecar_path(mesh)]
-    suffix = mesh.suffix.lower()
-    try:
-        if suffix == ".xml":  # Mitsuba: <string name="filename" value="meshes/x.ply"/>
-            for e in ET.parse(mesh).iter("string"):
-                if e.get("name") == "filename" and e.get("value"):
-                    files.append(mesh.parent / e.get("value").replace("\\", "/"))
-        elif suffix == ".obj":
-            with open(mesh, encoding="utf-8", errors="replace") as fh:
-                files += [mesh.parent / name for line in fh if line.startswith("mtllib")
-                          for name in line.split()[1:]]
-        elif suffix == ".gltf":
-            import json
-
-            doc = json.loads(mesh.read_text(encoding="utf-8"))
-            files += [mesh.parent / item["uri"] for key in ("buffers", "images") for item in doc.get(key, [])
-                      if isinstance(item.get("uri"), str) and not item["uri"].startswith("data:")]
-    except (OSError, ValueError, ET.ParseError):
-        pass  # a broken mesh is reported when it is loaded
-    return files
-
-
-def _same_file(a: Path, b: Path) -> bool:
-    try:
-        if a.exists() and b.exists():
-            return os.path.samefile(a, b)
-        return a.resolve() == b.resolve()
-    except OSError:
-        return False
 
 
 def write_output(fmt: str, out: str | None, building, paths, receivers: dict, max_order: int) -> None:

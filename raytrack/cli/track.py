@@ -5,14 +5,13 @@ from __future__ import annotations
 import argparse
 import logging
 import math
-import os
 import sys
 import warnings
 from pathlib import Path
 
 import numpy as np
 
-from raytrack.cli.arguments import particle_count
+from raytrack.cli.arguments import check_output, map_inputs, particle_count
 from raytrack.errors import InputError, MapError
 
 # The choices as plain names: importing raytrack.tracking here would cost every raytrack
@@ -196,29 +195,6 @@ def _radio(args: argparse.Namespace):  # noqa: ANN202 - RadioConfig comes from s
     return replace(radio, **given)
 
 
-def _check_paths(args: argparse.Namespace) -> None:
-    """Before any work: the output is none of the inputs and its folder exists."""
-    out = args.out
-    inputs = {"--measurements": args.measurements, "--anchors": args.anchors, "--rrd": args.rrd}
-    if args.map and Path(args.map).expanduser().is_file():
-        inputs["--map"] = Path(args.map).expanduser()
-    for flag, path in inputs.items():
-        if path is None:
-            continue
-        same = Path(path).resolve() == out.resolve()
-        try:
-            same = same or (out.exists() and Path(path).exists() and os.path.samefile(path, out))
-        except OSError:
-            pass
-        if same:
-            raise InputError(f"--out {out} is the same file as {flag} {path}: choose another output")
-    folder = out.resolve().parent
-    if not folder.is_dir():
-        raise InputError(f"--out {out}: folder {folder} does not exist")
-    if out.is_dir():
-        raise InputError(f"--out {out} is a folder; give a file name")
-
-
 def run(args: argparse.Namespace) -> int:
     from raytrack.tracking.motion import PRESETS
 
@@ -241,7 +217,8 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--height-m must be finite, got {args.height_m}")
     if args.snr_db is not None and not math.isfinite(args.snr_db):
         raise InputError(f"--snr-db must be finite, got {args.snr_db}")
-    _check_paths(args)
+    check_output(args.out, [("--measurements", args.measurements), ("--anchors", args.anchors),
+                            ("--rrd", args.rrd), *map_inputs(args.map)])
     radio = _radio(args)
 
     caught: list[warnings.WarningMessage] = []
