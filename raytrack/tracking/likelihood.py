@@ -90,6 +90,14 @@ class MixtureLikelihood:
         return mixture_logpdf(r, self.toa.sigma_s, p, b, self.toa.nlos_shape)
 
 
+def _check_adaptive(what: str, low: float, initial: float, high: float, forgetting: float) -> None:
+    """The bounds of an online-estimated probability: ``0 < low <= initial <= high < 1``, step in [0, 1]."""
+    if not 0.0 < low <= initial <= high < 1.0:
+        raise InputError(f"{what} need 0 < minimum <= initial <= maximum < 1, got {low}, {initial}, {high}")
+    if not 0.0 <= forgetting <= 1.0:
+        raise InputError(f"{what}: forgetting must be in [0, 1], got {forgetting}")
+
+
 @dataclass(frozen=True, slots=True)
 class OutlierModel:
     """A piecewise-uniform outlier component mixed into every TOA density, with an adaptive weight per anchor.
@@ -134,11 +142,7 @@ class OutlierModel:
             raise InputError(f"outlier window must be finite with low_s < 0 < high_s, got [{self.low_s}, {self.high_s}]")
         if not 0.0 < self.early_fraction < 1.0:
             raise InputError(f"early_fraction must be in (0, 1), got {self.early_fraction}")
-        if not 0.0 < self.min_weight <= self.initial_weight <= self.max_weight < 1.0:
-            raise InputError("outlier weights need 0 < min_weight <= initial_weight <= max_weight < 1, got "
-                             f"{self.min_weight}, {self.initial_weight}, {self.max_weight}")
-        if not 0.0 <= self.forgetting <= 1.0:
-            raise InputError(f"outlier forgetting must be in [0, 1], got {self.forgetting}")
+        _check_adaptive("outlier weights", self.min_weight, self.initial_weight, self.max_weight, self.forgetting)
 
     @property
     def log_density(self) -> float:
@@ -185,7 +189,7 @@ class MissedDetectionModel:
     ``[min_detection, max_detection]`` so a map that is wrong about a link costs a bounded
     amount; ``q_m`` is the anchor's dropout rate (lost packets, a person in the way, an
     anchor that did not answer), estimated online
-    (:func:`~raytrack.tracking.adaptation.adapt_dropout`). A missing TOA where the map
+    (:func:`~raytrack.tracking.adaptation.adapt_state`). A missing TOA where the map
     predicts a strong LOS arrival lowers that hypothesis; behind three walls it says
     nothing.
 
@@ -208,11 +212,7 @@ class MissedDetectionModel:
         if not 0.0 < self.min_detection <= self.max_detection < 1.0:
             raise InputError(f"need 0 < min_detection <= max_detection < 1, got {self.min_detection}, "
                              f"{self.max_detection}")
-        if not 0.0 < self.min_dropout <= self.initial_dropout <= self.max_dropout < 1.0:
-            raise InputError("dropout rates need 0 < min_dropout <= initial_dropout <= max_dropout < 1, got "
-                             f"{self.min_dropout}, {self.initial_dropout}, {self.max_dropout}")
-        if not 0.0 <= self.forgetting <= 1.0:
-            raise InputError(f"dropout forgetting must be in [0, 1], got {self.forgetting}")
+        _check_adaptive("dropout rates", self.min_dropout, self.initial_dropout, self.max_dropout, self.forgetting)
 
     def report_probability(self, p_detect: np.ndarray, dropout: np.ndarray) -> np.ndarray:
         """``(n, K)``: ``(1 − q) · clip(P_d)`` for ``(n, K)`` detection probabilities and ``(K,)`` dropouts."""

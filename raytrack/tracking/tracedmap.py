@@ -101,12 +101,6 @@ class TracedBiasMap:
         inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
         return np.clip(ix, 0, nx - 1) * ny + np.clip(iy, 0, ny - 1), inside
 
-    def lookup(self, xy: np.ndarray, anchor: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """Nearest-cell ``(median bias_s, los, known)`` of one anchor for ``(n, 2)`` points."""
-        flat, inside = self.cell_index(xy)
-        known = inside & self.known[anchor].ravel().take(flat)
-        return self.bias_s[anchor].ravel().take(flat), self.los[anchor].ravel().take(flat), known
-
     # -- LosPrior and DetectionPrior --------------------------------------------------
     def los_and_bias(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(mean_bias_s (n, M), p_los (n, M))``: the cell's LOS state and median NLOS bias (0.5 off the raster)."""
