@@ -19,6 +19,7 @@ from raytrack.datasets.tables import CIR_ROLLOFF
 from raytrack.datasets.writer import episode_files
 from raytrack.geometry.floorplan import floor_plan
 from raytrack.io import load_building
+from raytrack.tracing import REFLECTION, TRANSMISSION
 
 MAPS = ("office", "lcorridor", "shoebox")
 CFG = DatasetConfig(maps=MAPS, episodes=6, seconds=4.0, rate_hz=10.0, min_anchors=3, with_cir=True, seed=11)
@@ -178,7 +179,7 @@ def test_paths_are_consistent_with_the_measurements(ds):
         np.testing.assert_allclose(excess_m, first - dist / C, rtol=0, atol=1e-15)
         np.testing.assert_array_equal(los_m, np.bincount(link[los], minlength=m.num_rows) > 0)
         kinds = p.column("interactions").to_pylist()
-        counts = np.array([[k.count(1), k.count(2), len(k)] for k in kinds]).reshape(-1, 3)
+        counts = np.array([[k.count(REFLECTION), k.count(TRANSMISSION), len(k)] for k in kinds]).reshape(-1, 3)
         np.testing.assert_array_equal(counts[:, 0], order, err_msg="order = number of reflections")
         np.testing.assert_array_equal(counts[:, 1], ntx, err_msg="num_transmissions = number of transmissions")
         for col in ("surfaces", "materials", "vertices_x_m", "vertices_y_m", "vertices_z_m"):

@@ -12,6 +12,7 @@ import pytest
 from raytrack.constants import SPEED_OF_LIGHT_M_S, VACUUM_PERMITTIVITY_F_M
 from raytrack.em.antenna import get_pattern
 from raytrack.em.fresnel import half_space_coefficients, slab_coefficients
+from raytrack.em.interactions import InteractionType
 from raytrack.em.jones import REFLECTION, TRANSMISSION, path_directions, path_gain, path_transfer
 from raytrack.errors import InputError
 from raytrack.materials import itu_material
@@ -25,6 +26,7 @@ PEC = 1.0 - 1e20j  # |r| = 1 to ~1e-10 / cos θ
 ISO_V = get_pattern("iso", "V")
 ISO_H = get_pattern("iso", "H")
 DIPOLE_V = get_pattern("dipole", "V")
+R, T = REFLECTION, TRANSMISSION
 
 
 @pytest.fixture
@@ -173,7 +175,7 @@ def _reverse(path):
     return (pts[::-1], codes[::-1], normals[::-1], etas[::-1], thk[::-1])
 
 
-@pytest.mark.parametrize("codes", [[1], [1, 1], [1, 2, 1], [2, 1, 1, 2]])
+@pytest.mark.parametrize("codes", [[R], [R, R], [R, T, R], [T, R, R, T]])
 def test_reciprocity(rng, codes):
     materials = [CONCRETE, GLASS, METAL, CONCRETE][: len(codes)]
     paths = [_random_multibounce(rng, codes, materials) for _ in range(5)]
@@ -186,7 +188,7 @@ def test_reciprocity(rng, codes):
 
 def test_perfect_conductor_paths_are_lossless(rng):
     # With |r| = 1 every operator is an isometry of transverse fields: T·4πL/λ is unitary.
-    paths = [_random_multibounce(rng, [1] * k, [PEC] * k) for k in (1, 2, 3, 4) for _ in range(3)]
+    paths = [_random_multibounce(rng, [R] * k, [PEC] * k) for k in (1, 2, 3, 4) for _ in range(3)]
     pts, codes, normal, eta, thk = _batch(paths)
     transfer, length = path_transfer(pts, codes, normal, eta, thk, F_HZ)
     u = transfer * (4 * np.pi * length / LAMBDA_M)[:, None, None]
@@ -195,7 +197,7 @@ def test_perfect_conductor_paths_are_lossless(rng):
 
 
 def test_batch_with_mixed_depths_matches_single_paths(rng):
-    paths = [_random_multibounce(rng, c, [CONCRETE] * len(c)) for c in ([], [1], [2, 1], [1, 1, 2])]
+    paths = [_random_multibounce(rng, c, [CONCRETE] * len(c)) for c in ([], [R], [T, R], [R, R, T])]
     batch_rx, _ = _transfer(paths)
     for pad in ("rx", "nan"):
         pts, codes, normal, eta, thk = _batch(paths, width=5, pad=pad)
@@ -220,11 +222,14 @@ def test_invalid_paths_raise_input_error():
     good = (np.stack([tx, hit, rx]), [TRANSMISSION], [[1.0, 0.0, 0.0]], [CONCRETE], [0.1])
     pts, codes, normal, eta, thk = _batch([good], width=2)
     gap = codes.copy()
-    gap[0] = [0, 2]
+    gap[0] = [0, TRANSMISSION]
     with pytest.raises(InputError, match="padding"):
         path_transfer(pts, gap, normal, eta, thk, F_HZ)
     with pytest.raises(InputError, match="codes"):
         path_transfer(pts, np.full_like(codes, 3), normal, eta, thk, F_HZ)
+    for kind in (InteractionType.DIFFUSE, InteractionType.DIFFRACTION):  # Sionna's, not traced here
+        with pytest.raises(InputError, match=f"{kind.name}, not traced"):
+            path_transfer(pts, np.full_like(codes, kind), normal, eta, thk, F_HZ)
     coincident = pts.copy()
     coincident[0, 1] = tx
     with pytest.raises(InputError, match="zero length"):
@@ -244,7 +249,6 @@ def test_invalid_paths_raise_input_error():
 
 
 SIONNA_DATA = Path(__file__).resolve().parent / "data" / "sionna"
-_SIONNA_CODES = {"specular": REFLECTION, "refraction": TRANSMISSION}
 
 
 def _sionna_reference_batch(scene):
@@ -272,7 +276,7 @@ def _sionna_reference_batch(scene):
         pts[i, 1 : k + 1] = np.reshape(p["vertices_m"], (-1, 3))
         pts[i, k + 1 :] = head["rx_positions_m"][p["rx"]]
         for j, (kind, obj, prim) in enumerate(zip(p["interactions"], p["objects"], p["primitives"])):
-            codes[i, j] = _SIONNA_CODES[kind]
+            codes[i, j] = InteractionType[kind.upper()]  # Sionna's name → the same code
             normal[i, j] = normals[obj][prim]
             eta[i, j], thk[i, j] = materials[head["shape_material"][obj]]
     a_ref = np.array([p["a_re"] + 1j * p["a_im"] for p in paths])

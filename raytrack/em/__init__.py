@@ -4,7 +4,8 @@
   Brewster angle, through-wall excess delay;
 * :mod:`raytrack.em.antenna` — antenna patterns (C_θ, C_φ) and spherical frames;
 * :mod:`raytrack.em.jones` — the polarimetric transfer matrix of a polyline path and its
-  complex gain, in NVIDIA Sionna RT's conventions.
+  complex gain, in NVIDIA Sionna RT's conventions;
+* :mod:`raytrack.em.interactions` — ``InteractionType``, the interaction codes (Sionna RT's).
 """
 
 from __future__ import annotations
@@ -25,10 +26,12 @@ from raytrack.em.fresnel import (
     slab_coefficients,
     slab_excess_delay_s,
 )
+from raytrack.em.interactions import InteractionType
 from raytrack.em.jones import path_directions, path_gain, path_transfer
 
 __all__ = [
     "AntennaPattern",
+    "InteractionType",
     "brewster_angle_rad",
     "direction_to_angles",
     "get_pattern",

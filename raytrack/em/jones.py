@@ -40,11 +40,10 @@ import numpy as np
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.em.antenna import AntennaPattern
 from raytrack.em.fresnel import half_space_coefficients, single_pass_transmission, slab_coefficients
+from raytrack.em.interactions import NONE, REFLECTION, TRACED, TRANSMISSION, bad_code_message
 from raytrack.errors import InputError
 
-NONE = 0
-REFLECTION = 1
-TRANSMISSION = 2
+__all__ = ["NONE", "REFLECTION", "TRANSMISSION", "path_directions", "path_gain", "path_transfer"]
 
 _PARALLEL_TOL = 1e-9  # |k̂ × n̂| below this is normal incidence
 
@@ -54,10 +53,10 @@ def _num_interactions(interaction: np.ndarray) -> np.ndarray:
     codes = np.asarray(interaction)
     if codes.ndim != 2:
         raise InputError(f"interaction must have shape (N, W), got {codes.shape}")
-    bad = (codes < NONE) | (codes > TRANSMISSION)  # the codes are 0, 1, 2
+    bad = ~np.isin(codes, (NONE, *TRACED))  # Sionna RT's codes 0, 1, 4
     if np.any(bad):
         i, j = np.argwhere(bad)[0]
-        raise InputError(f"interaction[{i}, {j}] = {codes[i, j]}: codes are 0 (none), 1 (reflection), 2 (transmission)")
+        raise InputError(bad_code_message(i, j, codes[i, j]))
     real = codes != NONE
     gap = real[:, 1:] & ~real[:, :-1]
     if np.any(gap):

@@ -32,11 +32,16 @@ import numpy as np
 from raytrack.constants import SPEED_OF_LIGHT_M_S as C
 from raytrack.em.antenna import SLANT_ANGLE_RAD, AntennaPattern
 from raytrack.em.fresnel import _as_eta
+from raytrack.em.interactions import InteractionType, bad_code_message
 from raytrack.em.jones import _PARALLEL_TOL
 from raytrack.em.scalar import clip_cos, direction_angles, element_pattern, implicit_basis, interaction_coefficients
 from raytrack.errors import InputError, MaterialError
 
 ELEMENT_CODES = {"iso": 0, "dipole": 1, "hw_dipole": 2}
+
+# Interaction codes as plain ints (numba freezes globals at compile time).
+_SPECULAR = int(InteractionType.SPECULAR)
+_REFRACTION = int(InteractionType.REFRACTION)
 
 # Error codes of pass 1 (path and slot in ``err[1:]``).
 OK, BAD_CODE, GAP, NOT_FINITE, ZERO_LEG, BAD_NORMAL, BAD_ETA, BAD_THICKNESS, LOW_EPS = range(9)
@@ -54,7 +59,7 @@ def _lengths_and_excess(tx, rx_m, rx_index, kind, surface, verts, surf_normal, s
         k = 0
         for j in range(w):
             c = kind[i, j]
-            if c < 0 or c > 2:
+            if c != 0 and c != _SPECULAR and c != _REFRACTION:
                 err[0], err[1], err[2] = BAD_CODE, i, j
                 return
             if c != 0:
@@ -103,7 +108,7 @@ def _lengths_and_excess(tx, rx_m, rx_index, kind, surface, verts, surf_normal, s
             if not (math.isfinite(n_len) and n_len > 0.0):
                 err[0], err[1], err[2] = BAD_NORMAL, i, m - 1
                 return
-            if kind[i, m - 1] == 2:
+            if kind[i, m - 1] == _REFRACTION:
                 if eta.real < 1.0:
                     err[0], err[1], err[2] = LOW_EPS, i, m - 1
                     return
@@ -200,7 +205,7 @@ def _columns(perm, tx, rx_m, rx_index, order, kind, surface, verts, virtual, kco
             ml = math.sqrt((mx * mx + mz * mz) + my * my)
             mx, my, mz = mx / ml, my / ml, mz / ml
             s = surface[src, j]
-            reflect = kind[src, j] == 1
+            reflect = kind[src, j] == _SPECULAR
             rnx, rny, rnz = surf_normal[s, 0], surf_normal[s, 1], surf_normal[s, 2]
             nx, ny, nz = surf_unit[s, 0], surf_unit[s, 1], surf_unit[s, 2]
             cos_c = clip_cos((kx * nx + ky * ny) + kz * nz)
@@ -304,7 +309,7 @@ def _raise(err: np.ndarray, kind: np.ndarray, surface: np.ndarray, surface_mater
     """The error of raytrack.em's reference functions for the kernel's first failed check."""
     code, i, j = (int(v) for v in err)
     if code == BAD_CODE:
-        raise InputError(f"interaction[{i}, {j}] = {kind[i, j]}: codes are 0 (none), 1 (reflection), 2 (transmission)")
+        raise InputError(bad_code_message(i, j, kind[i, j]))
     if code == GAP:
         raise InputError(f"path {i}: padding (0) must come after all real interactions, got {kind[i].tolist()}")
     if code == NOT_FINITE:
@@ -352,7 +357,8 @@ def field_columns(
     order : (N,) int
         Number of reflections of each path.
     interaction : (N, W) int
-        Codes 1 (reflection), 2 (transmission), 0 (padding after the real ones).
+        Sionna RT's codes (:class:`~raytrack.em.interactions.InteractionType`): 1
+        (SPECULAR, reflection), 4 (REFRACTION, transmission), 0 (padding after the real ones).
     surface : (N, W) int
         Surface of each real interaction (padding ignored).
     vertices_m : (N, W, 3) float64

@@ -17,11 +17,10 @@ from dataclasses import dataclass
 
 import numpy as np
 
-# Interaction type codes in ``Paths.interaction``.
-NONE = 0
-REFLECTION = 1
-TRANSMISSION = 2
-INTERACTION_NAMES = {NONE: "none", REFLECTION: "reflection", TRANSMISSION: "transmission"}
+# The codes of ``Paths.interaction`` (Sionna RT's InteractionType), re-exported here.
+from raytrack.em.interactions import INTERACTION_NAMES, NONE, REFLECTION, TRANSMISSION, InteractionType
+
+__all__ = ["INTERACTION_NAMES", "NONE", "REFLECTION", "TRANSMISSION", "InteractionType", "Paths"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -41,8 +40,9 @@ class Paths:
     order : (N,) int64
         Number of specular reflections (0 for a direct path, through walls or not).
     interaction : (N, W) int8
-        Per-interaction type along the path from TX to RX: ``REFLECTION``,
-        ``TRANSMISSION`` or ``NONE`` (padding).
+        Per-interaction type along the path from TX to RX, as Sionna RT codes it
+        (:class:`~raytrack.em.interactions.InteractionType`): ``SPECULAR`` (1, a
+        reflection), ``REFRACTION`` (4, a transmission) or ``NONE`` (0, padding).
     surface : (N, W) int64
         Surface index of each interaction (``-1`` padding).
     material : (N, W) int64
