@@ -1,12 +1,15 @@
 """raytrack.channel: from traced paths to channel responses and receiver measurements.
 
-Stages: :mod:`~raytrack.channel.cir` (taps, band-limited CIR, CFR),
+Stages: :mod:`~raytrack.channel.cir` (taps, band-limited CIR, CFR; absolute delays and
+frequencies), :mod:`~raytrack.channel.baseband` (the same in Sionna RT's conventions:
+``(a, tau)``, baseband frequencies, ``normalize_delays``),
 :mod:`~raytrack.channel.metrics` (delay spread, K-factor, power),
 :mod:`~raytrack.channel.toa` (TOA as a noisy band-limited receiver measures it),
 :mod:`~raytrack.channel.rss` (received signal strength), :mod:`~raytrack.channel.pathloss`
 (closed-form Friis / log-distance models) and :mod:`~raytrack.channel.radiomap`.
 """
 
+from raytrack.channel.baseband import baseband_cfr, baseband_cir, baseband_subcarrier_frequencies
 from raytrack.channel.cir import (
     BandLimitedCIR,
     band_limited_cir,
@@ -40,7 +43,8 @@ from raytrack.channel.toa import ToaLabels, ToaMeasurement, causality_margin_s, 
 
 __all__ = [
     "BandLimitedCIR", "LogDistanceFit", "PowerDelayProfile", "RadioMap", "ToaLabels", "ToaMeasurement",
-    "band_limited_cir", "causality_margin_s", "cfr", "distance_from_rss_m", "first_delay_s", "fit_log_distance",
+    "band_limited_cir", "baseband_cfr", "baseband_cir", "baseband_subcarrier_frequencies", "causality_margin_s",
+    "cfr", "distance_from_rss_m", "first_delay_s", "fit_log_distance",
     "free_space_path_loss_db", "k_factor_db", "log_distance_path_loss_db", "log_distance_rss_dbm",
     "mean_excess_delay_s", "measure_toa", "pdp", "pulse_energy_s", "pulse_period_s", "pulse_shape", "radio_map",
     "received_power", "rms_delay_spread_s", "rss_dbm", "save_png", "subcarrier_frequencies", "taps",

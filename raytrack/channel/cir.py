@@ -136,7 +136,13 @@ def pulse_energy_s(bandwidth_hz: float, pulse: Pulse = "sinc", rolloff: float = 
 
 
 def taps(paths: Paths, rx: int | None = None) -> tuple[np.ndarray, np.ndarray]:
-    """Discrete CIR taps of all paths (or of receiver ``rx``).
+    """Discrete CIR taps of all paths (or of receiver ``rx``), **delay first**.
+
+    The order is the reverse of Sionna RT's ``Paths.cir()``, which returns ``(a, tau)``:
+    :func:`~raytrack.channel.baseband.baseband_cir` returns them in that order, with
+    Sionna's ``normalize_delays``; ``baseband_cir(paths, normalize_delays=False)`` is
+    ``taps(paths)`` reversed. (Sionna's ``Paths.taps`` is something else: the
+    sinc-filtered discrete-time channel.)
 
     Returns
     -------
@@ -273,10 +279,12 @@ def band_limited_cir(
 
 
 def subcarrier_frequencies(carrier_hz: float, bandwidth_hz: float, num_subcarriers: int) -> np.ndarray:
-    """``(K,)`` absolute subcarrier frequencies ``f_c + (k − ⌊K/2⌋) · B/K``, k = 0..K−1.
+    """``(K,)`` **absolute** subcarrier frequencies ``f_c + (k − ⌊K/2⌋) · B/K``, k = 0..K−1.
 
     Spacing ``B / K``; the carrier itself is subcarrier ``⌊K/2⌋`` (as an FFT-shifted
-    OFDM grid).
+    OFDM grid). Sionna's ``subcarrier_frequencies(num_subcarriers, subcarrier_spacing)``
+    returns the same grid *without* ``f_c`` (baseband):
+    :func:`~raytrack.channel.baseband.baseband_subcarrier_frequencies`.
     """
     fc = _positive(carrier_hz, "carrier_hz")
     b = _positive(bandwidth_hz, "bandwidth_hz")
@@ -297,6 +305,8 @@ def cfr(paths: Paths, frequencies_hz: np.ndarray, num_rx: int | None = None) -> 
         :func:`subcarrier_frequencies`). ``H(f_c + δ)`` is the equivalent-baseband
         response at offset δ; ``H(f_c)`` is the sum of :func:`taps`. The path gains are
         used as given: their own frequency dependence across the band is not modelled.
+        Sionna's ``Paths.cfr`` takes baseband offsets δ and by default shifts the delays
+        (``normalize_delays``): :func:`~raytrack.channel.baseband.baseband_cfr`.
     num_rx : int, optional
         Default ``paths.num_rx``.
 
@@ -305,13 +315,19 @@ def cfr(paths: Paths, frequencies_hz: np.ndarray, num_rx: int | None = None) -> 
     (R, K) complex128
     """
     r = checked_num_rx(paths, num_rx)
+    return frequency_response(paths.rx_index, paths.gain, paths.delay_s, frequencies_hz, r)  # eq. (3)
+
+
+def frequency_response(rx_index: np.ndarray, amplitude: np.ndarray, delay_s: np.ndarray,
+                       frequencies_hz: np.ndarray, num_rx: int) -> np.ndarray:
+    """``(R, K)`` ``H_r(f) = Σ_{i: rx_index_i = r} amplitude_i · exp(-j 2π f delay_i)``."""
     f = np.asarray(frequencies_hz, dtype=np.float64).reshape(-1)
     if not np.all(np.isfinite(f)):
         raise InputError("frequencies_hz contains NaN/inf")
-    out = np.zeros((r, len(f)), dtype=np.complex128)
+    out = np.zeros((num_rx, len(f)), dtype=np.complex128)
     step = max(1, _MAX_BLOCK // max(len(f), 1))
-    for start in range(0, len(paths), step):
+    for start in range(0, len(delay_s), step):  # chunks of paths bound the (n, K) block
         sl = slice(start, start + step)
-        contrib = paths.gain[sl, None] * np.exp(-2j * np.pi * paths.delay_s[sl, None] * f[None, :])  # eq. (3)
-        np.add.at(out, paths.rx_index[sl], contrib)
+        contrib = amplitude[sl, None] * np.exp(-2j * np.pi * delay_s[sl, None] * f[None, :])
+        np.add.at(out, rx_index[sl], contrib)
     return out
