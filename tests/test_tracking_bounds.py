@@ -57,7 +57,7 @@ def test_tichavsky_recursion_equals_kf_information_for_linear_model(rng):
     x = np.zeros(4)
     for _ in range(20):
         x, P = kf_predict(x, P, F, Q)
-        P = kf_update(x, P, np.zeros(2), H, R).P
+        P = kf_update(x, P, np.zeros(2), R=R, H=H).P
         J = tichavsky_step(J, F, Q, Jz)
         np.testing.assert_allclose(np.linalg.inv(J), P, rtol=1e-9)
 

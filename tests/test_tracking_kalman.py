@@ -29,7 +29,7 @@ ANCHORS = np.array([[0.0, 0.0, 2.5], [12.0, 0.0, 2.5], [12.0, 9.0, 2.5], [0.0, 9
 def test_kf_equals_closed_form_scalar_case():
     # x ~ N(m, p), z = x + v, v ~ N(0, r): posterior mean m + p/(p+r)(z−m), variance p r/(p+r)
     m, p, r, z = 1.5, 4.0, 1.0, 3.0
-    upd = kf_update(np.array([m]), np.array([[p]]), np.array([z]), np.eye(1), np.array([[r]]))
+    upd = kf_update(np.array([m]), np.array([[p]]), np.array([z]), R=np.array([[r]]), H=np.eye(1))
     np.testing.assert_allclose(upd.x, [m + p / (p + r) * (z - m)], rtol=1e-14)
     np.testing.assert_allclose(upd.P, [[p * r / (p + r)]], rtol=1e-14)
     np.testing.assert_allclose(upd.S, [[p + r]])
@@ -45,7 +45,7 @@ def test_kf_update_matches_information_form(rng):
     H = rng.normal(size=(3, 4))
     R = np.diag([0.5, 1.0, 2.0])
     x, z = rng.normal(size=4), rng.normal(size=3)
-    upd = kf_update(x, P, z, H, R)
+    upd = kf_update(x, P, z, R=R, H=H)
     info = np.linalg.inv(P) + H.T @ np.linalg.inv(R) @ H
     np.testing.assert_allclose(upd.P, np.linalg.inv(info), rtol=1e-10)
     np.testing.assert_allclose(upd.x, x + upd.P @ H.T @ np.linalg.inv(R) @ (z - H @ x), rtol=1e-10)
@@ -78,7 +78,7 @@ def test_ukf_on_linear_model_equals_kf(rng):
         np.testing.assert_allclose(xu, xk, atol=1e-12)
         np.testing.assert_allclose(Pu, Pk, atol=1e-12)
         z = rng.normal(size=2)
-        a, b = kf_update(xk, Pk, z, H, R), ukf_update(xk, Pk, z, lambda X: X @ H.T, R, params)
+        a, b = kf_update(xk, Pk, z, R=R, H=H), ukf_update(xk, Pk, z, lambda X: X @ H.T, R, params)
         np.testing.assert_allclose(b.x, a.x, atol=1e-10)
         np.testing.assert_allclose(b.P, a.P, atol=1e-10)
     e = ekf_update(xk, Pk, z, H @ xk, H, R)

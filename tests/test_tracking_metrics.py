@@ -49,7 +49,7 @@ def test_nees_of_consistent_linear_filter_within_chi2_bounds(rng):
             x_true = F @ x_true + rng.multivariate_normal(np.zeros(4), Q)
             z = H @ x_true + rng.multivariate_normal(np.zeros(2), R)
             x, P = kf_predict(x, P, F, Q)
-            upd = kf_update(x, P, z, H, R)
+            upd = kf_update(x, P, z, R=R, H=H)
             x, P = upd.x, upd.P
             values[r, k] = nees((x - x_true)[None], P[None])[0]
             pos_err[r, k], pos_cov[r, k] = (x - x_true)[:2], P[:2, :2]

@@ -62,7 +62,7 @@ def test_pf_mean_converges_to_kf_on_linear_gaussian_model(rng):
         truth = F @ truth + rng.multivariate_normal(np.zeros(4), Q)
         zs.append(truth[:2] + sp * rng.standard_normal(2))
         x, P = kf_predict(x, P, F, Q)
-        upd = kf_update(x, P, zs[-1], H, R)
+        upd = kf_update(x, P, zs[-1], R=R, H=H)
         x, P = upd.x, upd.P
         kf.append((x, P))
     means = np.empty((reps, steps, 4))

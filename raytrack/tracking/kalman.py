@@ -70,8 +70,27 @@ def _gain_update(x: np.ndarray, P: np.ndarray, y: np.ndarray, H: np.ndarray, R: 
     return GaussianUpdate(x_new, P_new, y, S, float(y @ cho_solve(c, y)))
 
 
-def kf_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, H: np.ndarray, R: np.ndarray) -> GaussianUpdate:
-    """Linear Kalman update with innovation ``y = z − H x`` (eqs. 31–33, Joseph form)."""
+def kf_update(x: np.ndarray, P: np.ndarray, z: np.ndarray, R: np.ndarray, H: np.ndarray) -> GaussianUpdate:
+    """Linear Kalman update with innovation ``y = z − H x`` (eqs. 31–33, Joseph form).
+
+    Arguments in FilterPy's order, ``filterpy.kalman.update(x, P, z, R, H)``: the
+    measurement covariance before the measurement matrix (keywords read best:
+    ``kf_update(x, P, z, R=R, H=H)``).
+
+    Parameters
+    ----------
+    x : (n,) float64
+    P : (n, n) float64
+    z : (m,) float64
+    R : (m, m) float64
+        Measurement noise covariance.
+    H : (m, n) float64
+        Measurement matrix.
+    """
+    n, m = np.shape(x)[0], np.shape(z)[0]
+    if np.shape(R) != (m, m) or np.shape(H) != (m, n):
+        raise InputError(f"kf_update(x, P, z, R, H) wants R {(m, m)} and H {(m, n)}, got R {np.shape(R)} and "
+                         f"H {np.shape(H)} (the order is FilterPy's: R before H)")
     return _gain_update(x, P, z - H @ x, H, R)
 
 
@@ -283,7 +302,7 @@ class KalmanFilter(_GaussianTracker):
         threshold = chi2.isf(2.0 * norm.sf(self.config.gate_sigma), 2) if np.isfinite(self.config.gate_sigma) else np.inf
         if float(y @ np.linalg.solve(S, y)) > threshold:
             return 0, fix.num_anchors, None
-        upd = kf_update(self.x, self.P, fix.xy_m, self.H, fix.covariance_m2)
+        upd = kf_update(self.x, self.P, fix.xy_m, R=fix.covariance_m2, H=self.H)
         self.x, self.P = upd.x, upd.P
         return fix.num_anchors, 0, upd
 
