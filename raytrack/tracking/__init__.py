@@ -14,7 +14,9 @@ Stages, each in its own module:
 * :mod:`~raytrack.tracking.constraints` — speed of light, multipath ordering, path loss,
   speed/acceleration, Snell reflection and wall constraints (eqs. 17–28); the ``WallMap``
   protocol.
-* :mod:`~raytrack.tracking.kalman` — KF, EKF, UKF (eqs. 29–36).
+* :mod:`~raytrack.tracking.kalman` — KF, EKF, UKF (eqs. 29–36); ``kf_predict`` /
+  ``kf_update`` take FilterPy's argument order (``update(x, P, z, R, H)``).
+* :mod:`~raytrack.tracking.interop` — Stone Soup's state order ``[x, vx, y, vy]`` and back.
 * :mod:`~raytrack.tracking.particle` — constrained particle filter (eqs. 37–41).
 * :mod:`~raytrack.tracking.resampling` — systematic, stratified, residual, multinomial.
 * :mod:`~raytrack.tracking.bounds` — static CRLB and posterior CRLB.
@@ -39,6 +41,12 @@ from raytrack.tracking.kalman import (
     kf_update,
     ukf_predict,
     ukf_update,
+)
+from raytrack.tracking.interop import (
+    covariance_from_stonesoup_order,
+    covariance_to_stonesoup_order,
+    from_stonesoup_order,
+    to_stonesoup_order,
 )
 from raytrack.tracking.los import FloorPlanLos
 from raytrack.tracking.likelihood import (
@@ -101,11 +109,14 @@ __all__ = [
     "TrackResult",
     "UnscentedKalmanFilter",
     "WallMap",
+    "covariance_from_stonesoup_order",
+    "covariance_to_stonesoup_order",
     "crlb_rmse_m",
     "cv_process_noise",
     "cv_transition",
     "effective_sample_size",
     "ekf_update",
+    "from_stonesoup_order",
     "kf_predict",
     "kf_update",
     "make_tracker",
@@ -119,6 +130,7 @@ __all__ = [
     "run_filter",
     "stratified_resample",
     "systematic_resample",
+    "to_stonesoup_order",
     "toa_fim",
     "track_metrics",
     "ukf_predict",
