@@ -1,4 +1,4 @@
-"""Mesh checks and repair (raytrack.geometry.check)."""
+"""Mesh checks and repair (raytrack.geometry.check, raytrack.io.check)."""
 
 from __future__ import annotations
 
@@ -10,9 +10,10 @@ import numpy as np
 import pytest
 import trimesh
 
-from raytrack.errors import InputError, RaytrackWarning
+from raytrack.errors import InputError, MapError, RaytrackWarning
 from raytrack.geometry.building import make_building
-from raytrack.geometry.check import CheckReport, check_mesh, repair
+from raytrack.geometry.check import CheckReport
+from raytrack.io.check import check_mesh, repair
 from raytrack.materials import itu_material
 
 CONCRETE = itu_material("concrete", 0.2)
@@ -47,9 +48,6 @@ def issue(report: CheckReport, code: str):
 def test_clean_meshes_have_no_issues(tmp_path):
     solid = check_mesh(box())
     assert solid.ok and solid.issues == (), solid.lines()
-    shell = box((0, 0, 0), (5, 4, 3))
-    shell.invert()
-    assert check_mesh(shell).issues == ()
     # touching solid boxes (a partition against an outer wall) are no double wall
     path = glb(tmp_path / "two.glb", {"outer_wall": box((0, 0, 0), (6, 0.2, 3)),
                                       "partition": box((2, 0.2, 0), (2.1, 4, 3))},
@@ -188,9 +186,10 @@ def test_repair_fixes_each_defect(tmp_path):
     done = " | ".join(after.repairs)
     assert "removed 1 faces with invalid indices or NaN" in done and "1 faces degenerate" in done, done
     assert "1 faces duplicate" in done and "flipped the winding of 2 faces" in done, done
+    assert "wound inward outward: 'room' (12 faces)" in done, done
     assert set(after.parts) == {"wall", "room"} and after.faces == 24
     assert not list(out.parent.glob("*.tmp")), "no temporary file left behind"
-    # the repaired wall is a solid box again; the room shell keeps its inward normals
+    # the repaired wall is a solid box again; the closed room shell is turned outward, as the loader would
     scene = trimesh.load_scene(out, process=False)
     assert scene.geometry["wall"].visual.material.name == "concrete"
     wall, room = scene.geometry["wall"], scene.geometry["room"]
@@ -198,7 +197,34 @@ def test_repair_fixes_each_defect(tmp_path):
         warnings.simplefilter("error", RaytrackWarning)
         b = make_building(wall.vertices, wall.faces, np.zeros(len(wall.faces), int), ["wall"], [CONCRETE], name="w")
     assert b.wall_model == "solid" and len(b.surfaces) == 6
-    assert room.volume < 0, f"a room shell stays inward-facing, volume {room.volume:.3g}"
+    assert room.volume > 0, f"a closed shell is wound outward, volume {room.volume:.3g}"
+
+
+def test_check_and_loader_name_obj_parts_alike(tmp_path):
+    """maps check reads with the loader's reader: a part has one name in both (not 'broken.obj')."""
+    from raytrack.io import load_building
+
+    path = tmp_path / "broken.obj"  # no o/g statement: one part named after the file stem
+    path.write_text("v 0 0 0\nv 4 0 0\nv 4 0 3\nv 0 0 3\nv 2 0 0\nf 1 2 3\nf 1 3 4\nf 1 5 2\n")  # last: zero area
+    report = check_mesh(path)
+    assert report.parts == ("broken",), report.parts
+    assert issue(report, "degenerate-face").part == issue(report, "no-material").part == "broken"
+    with pytest.raises(MapError, match=r"part 'broken' in \S*broken\.obj has no radio material"):
+        load_building(path)
+    # one group under two materials, and a crate wound inward: the check and the load warning agree
+    crate = box((1, 1, 0), (2, 2, 1))
+    crate.invert()
+    lines = [f"v {x:g} {y:g} {z:g}" for x, y, z in crate.vertices] + ["v 0 5 0", "v 4 5 0", "v 4 5 3", "v 0 5 3"]
+    lines += ["g crate", "usemtl concrete"] + [f"f {a + 1} {b + 1} {c + 1}" for a, b, c in crate.faces]
+    lines += ["g wall", "usemtl concrete", "f 9 10 11", "usemtl glass", "f 9 11 12"]
+    odd = tmp_path / "odd.obj"
+    odd.write_text("\n".join(lines) + "\n")
+    report = check_mesh(odd)
+    with pytest.warns(RaytrackWarning, match=r"odd\.obj: part 'crate' is a closed body wound inward") as caught:
+        b = load_building(odd)
+    assert report.parts == b.part_names == ("crate", "wall:concrete", "wall:glass"), (report.parts, b.part_names)
+    assert issue(report, "wound-inward").part == "crate" and report.ok, report.lines()
+    assert sum("wound inward" in str(w.message) for w in caught) == 1
 
 
 def test_repair_writes_glb_only(tmp_path):

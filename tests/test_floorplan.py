@@ -26,7 +26,7 @@ def box(lo, hi) -> trimesh.Trimesh:
     return b
 
 
-def building(parts: dict):
+def building(parts: dict, **kw):
     v, f, fp, off = [], [], [], 0
     for i, (m, _) in enumerate(parts.values()):
         v.append(m.vertices)
@@ -34,7 +34,7 @@ def building(parts: dict):
         fp.append(np.full(len(m.faces), i))
         off += len(m.vertices)
     return make_building(np.vstack(v), np.vstack(f), np.concatenate(fp), list(parts),
-                         [m for _, m in parts.values()], name="test", tracking_height_m=1.0)
+                         [m for _, m in parts.values()], name="test", tracking_height_m=1.0, **kw)
 
 
 def solid_two_rooms():
@@ -64,7 +64,8 @@ def thin_two_rooms():
         a, b, c, d = idx(i, j), idx(i + 1, j), idx(i + 1, j + 1), idx(i, j + 1)
         faces += [[a, b, c], [a, c, d]]
     sheet = trimesh.Trimesh(grid, np.array(faces), process=False)
-    return building({"shell": (shell, CONCRETE), "partition": (sheet, PLASTER)})
+    # a closed shell is a room only as thin sheets: "auto" would take it for a solid block
+    return building({"shell": (shell, CONCRETE), "partition": (sheet, PLASTER)}, wall_model="thin")
 
 
 @pytest.mark.parametrize("make", [solid_two_rooms, thin_two_rooms], ids=["solid", "thin"])

@@ -1,9 +1,10 @@
 """Random and mutated input to every reader: each failure is a raytrack error, one line, naming the file.
 
-Readers: the mesh files (GLB, glTF, OBJ, PLY, STL), a Mitsuba scene and the meshes it names,
-the TOML sidecar, and the anchors and measurements CSV files of ``raytrack track``. Any other
-exception (a traceback from deep inside trimesh, tomllib or csv), or a message that does not
-name the file, fails the test and hypothesis shrinks it to a small input.
+Readers: the mesh files (GLB, glTF, OBJ, PLY, STL; loaded and through ``maps check``), a
+Mitsuba scene and the meshes it names, the TOML sidecar, and the anchors and measurements CSV
+files of ``raytrack track``. Any other exception (a traceback from deep inside trimesh, tomllib
+or csv), or a message that does not name the file, fails the test and hypothesis shrinks it to
+a small input.
 
 Bounded for CI: derandomized (the same examples every run) and a few dozen examples per
 test, so the file runs in a few seconds. To search longer, raise ``FUZZ_EXAMPLES`` (400
@@ -26,7 +27,9 @@ from hypothesis import strategies as st
 from raytrack.catalog import maps_dir
 from raytrack.errors import InputError, RaytrackError, RaytrackWarning
 from raytrack.geometry.building import Building
+from raytrack.geometry.check import CheckReport
 from raytrack.io import load_building, read_sidecar
+from raytrack.io.check import check_mesh
 from raytrack.tracking.csvio import CsvWarning, read_anchors, read_measurements
 
 EXAMPLES = int(os.environ.get("FUZZ_EXAMPLES", "30"))
@@ -114,6 +117,16 @@ def test_mutated_valid_meshes(tmp_path, suffix, which, changes):
     if suffix == ".obj":  # give its parts a material, so more files get past the reader into assembly
         path.with_suffix(".toml").write_text('default_material = "concrete"\n')
     assert isinstance(outcome(load_building, path), (Building, RaytrackError))
+
+
+@fuzz()
+@given(suffix=st.sampled_from(MESH_SUFFIXES), which=st.integers(0, 1), changes=edits)
+def test_maps_check_of_mutated_meshes(tmp_path, suffix, which, changes):
+    """``maps check`` reads with the loader's readers: a broken file is a raytrack error there too."""
+    seeds = SEEDS[suffix]
+    path = tmp_path / f"checked{suffix}"
+    path.write_bytes(edit(seeds[which % len(seeds)], changes))
+    assert isinstance(outcome(check_mesh, path), (CheckReport, RaytrackError))
 
 
 JSON_VALUES = st.one_of(st.none(), st.booleans(), st.integers(-2**64, 2**64), st.floats(), st.text(max_size=6),

@@ -210,27 +210,28 @@ def test_a_bug_in_the_gltf_resolver_is_not_called_a_bad_file(tmp_path, monkeypat
 
 
 def test_a_bug_in_check_mesh_is_not_called_a_bad_file(tmp_path, monkeypatch):
-    import raytrack.geometry.check as check
+    import raytrack.io.check as check
 
     path = tmp_path / "wall.ply"
     _quad_ply(path)
     assert check.check_mesh(path) is not None
     from raytrack.io.safepath import referenced_path
 
-    monkeypatch.setattr(check, "_Raw", referenced_path)  # wrong signature: a TypeError in check.py itself
-    with pytest.raises(TypeError, match="positional argument"):
+    monkeypatch.setattr(check, "_Source", referenced_path)  # wrong signature: a TypeError in check.py itself
+    with pytest.raises(TypeError, match=r"referenced_path\(\) got"):
         check.check_mesh(path)
 
 
 def test_trimesh_failures_stay_map_errors(tmp_path):
-    from raytrack.geometry.check import check_mesh
+    from raytrack.io.check import check_mesh
 
     path = tmp_path / "bad.glb"
     path.write_bytes(b"glTF\x01\x00\x00\x00" + bytes(12))  # glTF 1: trimesh raises NotImplementedError
-    with pytest.raises(MapError, match=r"bad.glb: not a readable GLB file \(NotImplementedError"):
+    with pytest.raises(MapError, match=r"bad.glb: not a readable GLB file \(NotImplementedError") as loading:
         load_building(path)
-    with pytest.raises(MapError, match=r"bad.glb: not a readable mesh \(NotImplementedError"):
+    with pytest.raises(MapError) as checking:
         check_mesh(path)
+    assert str(checking.value) == str(loading.value), "maps check reads with the loader's reader"
 
 
 def test_a_mesh_in_millimetres_is_named_with_its_likely_unit(tmp_path):

@@ -74,7 +74,8 @@ def shoebox_mesh(size=(5.0, 4.0, 3.0)) -> trimesh.Trimesh:
 
 
 def test_shoebox_gives_six_thin_surfaces():
-    b = building({"room": (shoebox_mesh(), CONCRETE)})
+    # a closed shell is a room only as thin sheets ("auto" turns it outward into a solid block)
+    b = building({"room": (shoebox_mesh(), CONCRETE)}, wall_model="thin")
     s = b.surfaces
     assert len(s) == 6, f"expected 6 surfaces, got {len(s)}"
     assert b.wall_model == "thin"
@@ -192,8 +193,9 @@ def test_wall_model_forcing_and_mixed():
     with pytest.raises(MapError, match="'floor'.*not closed"):
         building({"wall": (box((0, 0, 0.5), (4, 0.3, 3)), CONCRETE), "floor": (floor, CONCRETE)},
                  wall_model="solid")
-    with pytest.raises(MapError, match="'room'.*inward"):
-        building({"room": (shoebox_mesh(), CONCRETE)}, wall_model="solid")
+    with pytest.warns(RaytrackWarning, match="'room' is a closed body wound inward.*repaired"):
+        inward = building({"room": (shoebox_mesh(), CONCRETE)}, wall_model="solid")
+    assert inward.wall_model == "solid" and not inward.surfaces.two_sided.any()
     with pytest.raises(MapError, match="wall_model"):
         merge_surfaces(wall, np.zeros(12, int), np.zeros(12, int), [CONCRETE], wall_model="thick")
 
@@ -240,15 +242,17 @@ def _rotation(q: np.ndarray) -> np.ndarray:
 def test_surfaces_invariant_under_rigid_motion(q, t, inward):
     m = box((0, 0, 0), (3.0, 0.25, 2.5))
     if inward:
-        m.invert()
-    ref = building({"b": (m.copy(), CONCRETE)})
-    T = _rotation(np.asarray(q))
-    T[:3, 3] = t
-    m.apply_transform(T)
-    b = building({"b": (m, CONCRETE)})
+        m.invert()  # turned outward again on the way in: a solid either way
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", RaytrackWarning)
+        ref = building({"b": (m.copy(), CONCRETE)})
+        T = _rotation(np.asarray(q))
+        T[:3, 3] = t
+        m.apply_transform(T)
+        b = building({"b": (m, CONCRETE)})
     s = b.surfaces
     assert len(s) == 6, f"surface count changed under a rigid motion: {len(s)}"
-    assert b.wall_model == ("thin" if inward else "solid")
+    assert b.wall_model == "solid"
     np.testing.assert_allclose(sorted(s.area_m2), sorted(ref.surfaces.area_m2), rtol=1e-9)
     np.testing.assert_allclose(sorted(s.thickness_m), sorted(ref.surfaces.thickness_m), atol=1e-5)
     # every vertex of every face lies on its surface's plane: n·x = offset

@@ -150,7 +150,7 @@ def run_show(args: argparse.Namespace) -> int:
 
 
 def run_check(args: argparse.Namespace) -> int:
-    from raytrack.geometry.check import check_mesh, repair
+    from raytrack.io.check import check_mesh, repair
 
     report = repair(args.file, Path(args.repair)) if args.repair else check_mesh(args.file)
     if args.json:

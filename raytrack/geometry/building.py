@@ -292,7 +292,9 @@ def make_building(
     part_names : sequence of str, length P
     part_materials : sequence of Material, length P
     wall_model : {"auto", "thin", "solid"}
-        ``"auto"`` detects closed outward-oriented bodies (solid walls) per connected part.
+        ``"auto"`` detects closed bodies (solid walls) per connected part. Unless
+        ``"thin"``, a closed body wound inward is flipped first, with a warning naming
+        its part, so it is the same solid as when wound outward.
 
     Raises
     ------
@@ -350,6 +352,8 @@ def make_building(
         mesh.remove_unreferenced_vertices()
         face_part = face_part[keep]
         face_material = face_material[keep]
+    if wall_model != "thin":  # two-sided sheets do not care how they are wound
+        mesh = _wind_outward(mesh, face_part, part_names, str(source) if source else name)
     face_surface, surfaces, detected = merge_surfaces(
         mesh, face_material, face_part, tuple(materials), wall_model=wall_model, part_names=tuple(part_names)
     )
@@ -373,3 +377,21 @@ def make_building(
         wall_model=detected,
         source=source,
     )
+
+
+def _wind_outward(mesh: trimesh.Trimesh, face_part: np.ndarray, part_names: Sequence[str],
+                  where: str) -> trimesh.Trimesh:
+    """Flip the closed bodies wound inward (a solid exported with reversed normals), warning per part."""
+    from raytrack.geometry.surfaces import inward_faces
+
+    flip = inward_faces(mesh.vertices, mesh.faces, face_part)
+    if not flip.any():
+        return mesh
+    for part in np.unique(face_part[flip]):
+        n = int(np.count_nonzero(flip & (face_part == part)))
+        warnings.warn(f"{where}: part {part_names[int(part)]!r} is a closed body wound inward (normals into the "
+                      f"material): repaired, its {n} faces flipped so it is a solid as if wound outward "
+                      "(a room shell needs wall_model 'thin')", RaytrackWarning, stacklevel=3)
+    faces = np.asarray(mesh.faces).copy()
+    faces[flip] = faces[flip][:, ::-1]
+    return trimesh.Trimesh(vertices=mesh.vertices, faces=faces, process=False, validate=False)

@@ -1,9 +1,10 @@
-"""Mesh checks and repairs for building files (``raytrack maps check``).
+"""Mesh checks and repairs of raw triangles (the geometry behind ``raytrack maps check``).
 
-:func:`check_mesh` reads the raw triangles (with trimesh, so a file the loaders reject
-can still be diagnosed) and reports each defect with where it is. When the file also
-loads as a building, material problems are reported too. :func:`repair` removes what
-cannot be right, makes the winding consistent and writes a GLB that keeps part names.
+:func:`mesh_issues` reports each defect of raw triangles (as read, before the loader
+drops anything) with where it is; :func:`building_issues` the carrier problems of a
+:class:`Building`; :func:`repair_parts` removes what cannot be right and makes the
+winding consistent and outward. Reading files and materials is
+:mod:`raytrack.io.check`'s (the loader's own readers, so both name parts alike).
 
 Checks (code — severity — meaning):
 
@@ -14,33 +15,33 @@ Checks (code — severity — meaning):
   repeating an earlier one (same vertices, same winding); the loaders drop both;
 * ``inconsistent-normals`` — warning — two faces of a part share an edge in the same
   direction (one of them is wound the other way round);
+* ``wound-inward`` — warning — a closed body whose normals all point into it; the
+  loader flips it (unless the wall model is ``"thin"``), so it is the solid it is when
+  wound outward;
 * ``two-faced-wall`` — warning — overlapping coplanar faces with opposite normals
-  within 1 mm (a zero-thickness double wall a tracer meets twice); a solid (closed,
-  outward) body resting against another body is not reported: its one-sided face is
-  met only from inside the material;
+  within 1 mm (a zero-thickness double wall a tracer meets twice); a solid (closed)
+  body resting against another body is not reported: its one-sided face is met only
+  from inside the material;
 * ``gap`` — warning — boundary edges of a nearly closed body (one meant to be solid),
   or vertices closer than 1 mm that are not shared (cracks between walls);
-* ``no-material``, ``unknown-material``, ``frequency-range`` — error — from loading the
-  file as a building (its materials and sidecar).
+* ``frequency-range`` — error — the carrier is outside a material's validity range
+  (``no-material`` and ``unknown-material`` come from loading a file).
 """
 
 from __future__ import annotations
 
-import re
-import warnings
-from dataclasses import dataclass, field
-from pathlib import Path
+from dataclasses import dataclass
 
 import numpy as np
 import shapely
 import trimesh
 from scipy.spatial import cKDTree
 
-from raytrack.atomic import write_bytes
-from raytrack.errors import FrequencyRangeError, InputError, MapError, MaterialError, RaytrackError, RaytrackWarning
+from raytrack.errors import FrequencyRangeError
 from raytrack.geometry.building import Building
 from raytrack.geometry.surfaces import (
-    degenerate_faces, duplicate_faces, face_bodies, face_geometry, part_vertex_ids, signed_volume,
+    degenerate_faces, duplicate_faces, face_bodies, face_geometry, inward_faces, part_vertex_ids, signed_volume,
+    volume_tolerance_m3,
 )
 
 CRACK_M = 1e-3
@@ -52,7 +53,7 @@ NEARLY_CLOSED = 0.25
 
 @dataclass(frozen=True, slots=True)
 class Issue:
-    """One finding of :func:`check_mesh`.
+    """One finding of :func:`mesh_issues` (or of :func:`raytrack.io.check.check_mesh`).
 
     Attributes
     ----------
@@ -96,7 +97,7 @@ class CheckReport:
         Counts as read.
     parts : tuple of str
     repairs : tuple of str
-        What :func:`repair` changed (empty for a plain check).
+        What :func:`raytrack.io.check.repair` changed (empty for a plain check).
     """
 
     source: str
@@ -135,52 +136,95 @@ class CheckReport:
         return out
 
 
-@dataclass(frozen=True)
-class _Raw:
-    """Triangles as read, with their parts; ``materials`` maps part → the file's material object."""
+def mesh_issues(vertices: np.ndarray, faces: np.ndarray, face_part: np.ndarray,
+                part_names: tuple[str, ...]) -> list[Issue]:
+    """Defects of raw triangles, each located (see the module docstring for the codes).
 
-    vertices: np.ndarray
-    faces: np.ndarray
-    face_part: np.ndarray
-    part_names: tuple[str, ...]
-    source: str
-    path: Path | None = None
-    building: Building | None = None
-    materials: dict = field(default_factory=dict)
-
-
-def check_mesh(source: str | Path | Building | trimesh.Trimesh | trimesh.Scene) -> CheckReport:
-    """Check a building file, a bundled map name, a :class:`Building` or a trimesh object.
-
-    Raises
-    ------
-    MapError
-        The file is missing or unreadable as a mesh at all.
+    Parameters
+    ----------
+    vertices : (V, 3) float64
+        May hold NaN (reported).
+    faces : (F, 3) int64
+        May index past ``V`` (reported).
+    face_part : (F,) int64
+        Index into ``part_names`` per face.
+    part_names : tuple of str
     """
-    raw = _read(source)
-    issues = _geometry_issues(raw)
-    issues += _material_issues(raw, has_errors=any(i.severity == "error" for i in issues))
-    return CheckReport(raw.source, tuple(issues), len(raw.faces), len(raw.vertices), raw.part_names)
+    v = np.asarray(vertices, dtype=np.float64).reshape(-1, 3)
+    f = np.asarray(faces, dtype=np.int64).reshape(-1, 3)
+    fp = np.asarray(face_part, dtype=np.int64).reshape(-1)
+    if len(f) == 0:
+        return [Issue("error", "empty-mesh", "the mesh has no triangles")]
+    out: list[Issue] = []
+    valid = np.all((f >= 0) & (f < len(v)), axis=1)
+    if not valid.all():
+        i = int(np.flatnonzero(~valid)[0])
+        out.append(Issue("error", "invalid-face", f"{int((~valid).sum())} faces index vertices outside "
+                         f"0..{len(v) - 1}", int((~valid).sum()), face=i, part=part_names[fp[i]]))
+    finite = np.all(np.isfinite(v), axis=1)
+    used = np.zeros(len(v), dtype=bool)
+    used[f[valid].reshape(-1)] = True
+    nan_v = np.flatnonzero(used & ~finite)
+    if len(nan_v):
+        out.append(Issue("error", "nan-vertex", f"{len(nan_v)} vertices used by faces are NaN or infinite",
+                         len(nan_v), vertex=int(nan_v[0])))
+    valid[valid] = finite[f[valid]].all(axis=1)
+    idx = np.flatnonzero(valid)  # original face index of each checked face
+    if len(idx) == 0:
+        return out
+    mesh = trimesh.Trimesh(np.where(finite[:, None], v, 0.0), f[idx], process=False, validate=False)
+    mesh.merge_vertices()
+    mv, mf, mp = np.asarray(mesh.vertices), np.asarray(mesh.faces), fp[idx]
+    centroid = mv[mf].mean(axis=1)
+    bad = degenerate_faces(mv, mf)
+    dup = duplicate_faces(mf) & ~bad
+    for mask, code, what in ((bad, "degenerate-face", "zero-area faces"), (dup, "duplicate-face", "duplicate faces")):
+        if mask.any():
+            k = int(np.flatnonzero(mask)[0])
+            out.append(Issue("warning", code, f"{int(mask.sum())} {what} (dropped on load)", int(mask.sum()),
+                             face=int(idx[k]), part=part_names[mp[k]], point_m=_pt(centroid[k])))
+    good = ~(bad | dup)
+    idx, mf, mp = idx[good], mf[good], mp[good]
+    if len(mf) == 0:
+        return out
+    body, closed, edges = face_bodies(mf, mp)
+    out += _winding_issues(mv, mf, mp, idx, part_names, edges)
+    out += _inward_issues(mv, mf, mp, idx, part_names)
+    out += _gap_issues(mv, mf, mp, idx, part_names, body, closed, edges)
+    out += _double_walls(mv, mf, mp, idx, part_names, body, closed)
+    return out
 
 
-def repair(source: str | Path | Building | trimesh.Trimesh | trimesh.Scene, out_path: str | Path) -> CheckReport:
-    """Repair a mesh and write it as GLB (one node per part, names and material names kept).
+def building_issues(building: Building) -> list[Issue]:
+    """Carrier problems of a building: each material must cover its ``frequency_hz``."""
+    b = building
+    out = []
+    for m_index, m in enumerate(b.materials):
+        try:
+            m.check_frequency(b.frequency_hz)
+        except FrequencyRangeError as exc:
+            parts = sorted({b.part_names[p] for p in np.unique(b.face_part[b.face_material == m_index])})
+            out.append(Issue("error", "frequency-range", str(exc), part=", ".join(parts) or None))
+    return out
 
-    Removes faces with invalid indices or NaN vertices, zero-area and duplicate faces,
-    and flips the minority winding of each edge-connected piece of a part so all its
-    faces agree (a piece whose faces are all inward, like a room shell, stays so). The
-    file is written to a temporary file beside ``out_path`` and moved into place.
+
+def repair_parts(vertices: np.ndarray, faces: np.ndarray, face_part: np.ndarray, part_names: tuple[str, ...]
+                 ) -> tuple[list[tuple[str, np.ndarray, np.ndarray]], list[str]]:
+    """Repaired triangles per part and what was done.
+
+    Removes faces with invalid indices or NaN vertices, zero-area and duplicate faces;
+    flips the minority winding of each edge-connected piece of a part so all its faces
+    agree, then turns each closed body wound inward outward (as the loader would).
 
     Returns
     -------
-    CheckReport
-        The check of the written file, with :attr:`CheckReport.repairs` listing the changes.
+    parts : list of (name, (V, 3) float64, (F, 3) int64)
+        Parts that keep faces, in order.
+    done : list of str
+        One line per kind of change.
     """
-    out = Path(out_path)
-    if out.suffix.lower() != ".glb":
-        raise InputError(f"repair writes GLB only; give an output path ending in .glb, got {out}")
-    raw = _read(source)
-    v, f, fp = raw.vertices, raw.faces, raw.face_part
+    v, f, fp = (np.asarray(vertices, dtype=np.float64), np.asarray(faces, dtype=np.int64),
+                np.asarray(face_part, dtype=np.int64))
     done: list[str] = []
     valid = np.all((f >= 0) & (f < len(v)), axis=1)
     valid[valid] = np.all(np.isfinite(v[f[valid]]), axis=(1, 2))
@@ -194,29 +238,26 @@ def repair(source: str | Path | Building | trimesh.Trimesh | trimesh.Scene, out_
         if n:
             done.append(f"removed {n} faces {what}")
     keep = ~(bad | dup)
-    faces, fpart = np.asarray(mesh.faces)[keep], fp[valid][keep]
-    if len(faces) == 0:
-        raise MapError(f"{raw.source}: nothing left to write after removing broken faces")
-    scene = trimesh.Scene()
-    flipped = 0
-    for k, name in enumerate(raw.part_names):
-        pf = faces[fpart == k]
+    kept, fpart = np.asarray(mesh.faces)[keep], fp[valid][keep]
+    parts, flipped, turned = [], 0, []
+    for k, name in enumerate(part_names):
+        pf = kept[fpart == k]
         if len(pf) == 0:
             continue
         used, inv = np.unique(pf, return_inverse=True)
         part = trimesh.Trimesh(mesh.vertices[used], inv.reshape(-1, 3), process=False, validate=False)
         flipped += _fix_winding(part)
-        material = raw.materials.get(name)
-        if material is not None:
-            part.visual = trimesh.visual.TextureVisuals(material=material)
-        scene.add_geometry(part, geom_name=name, node_name=name)
+        pfaces = np.asarray(part.faces).copy()
+        inward = inward_faces(part.vertices, pfaces, np.zeros(len(pfaces), dtype=np.int64))
+        if inward.any():
+            pfaces[inward] = pfaces[inward][:, ::-1]
+            turned.append(f"{name!r} ({int(inward.sum())} faces)")
+        parts.append((name, np.asarray(part.vertices), pfaces))
     if flipped:
         done.append(f"flipped the winding of {flipped} faces")
-    data = scene.export(file_type="glb")
-    write_bytes(out, data)
-    report = check_mesh(out)
-    return CheckReport(report.source, report.issues, report.faces, report.vertices, report.parts,
-                       tuple(done) or ("nothing to repair",))
+    if turned:
+        done.append(f"turned closed bodies wound inward outward: {', '.join(turned)}")
+    return parts, done
 
 
 def _fix_winding(part: trimesh.Trimesh) -> int:
@@ -244,121 +285,8 @@ def _cyclic(faces: np.ndarray) -> np.ndarray:
     return faces[np.arange(len(faces))[:, None], (shift[:, None] + np.arange(3)) % 3]
 
 
-def _read(source) -> _Raw:
-    if isinstance(source, Building):
-        m = source.mesh
-        names = tuple(source.part_names)
-        materials = {}
-        for k, name in enumerate(names):  # keep each part's material name for the GLB
-            used = source.face_material[source.face_part == k]
-            if len(used):
-                materials[name] = trimesh.visual.material.PBRMaterial(name=source.materials[int(used[0])].name)
-        return _Raw(np.asarray(m.vertices, dtype=np.float64), np.asarray(m.faces, dtype=np.int64),
-                    np.asarray(source.face_part, dtype=np.int64), names, str(source.source or source.name),
-                    building=source, materials=materials)
-    if isinstance(source, trimesh.Trimesh):
-        return _Raw(np.asarray(source.vertices, dtype=np.float64), np.asarray(source.faces, dtype=np.int64),
-                    np.zeros(len(source.faces), dtype=np.int64), ("mesh",), "<trimesh>")
-    if isinstance(source, trimesh.Scene):
-        return _from_scene(source, "<scene>", None)
-    from raytrack.catalog import resolve_map
-    from raytrack.io.meshes import TRIMESH_ERRORS, trimesh_failure
-
-    path = resolve_map(source)
-    suffix = path.suffix.lower()
-    try:
-        if suffix == ".xml":  # Mitsuba: only raytrack reads it
-            from raytrack.io import read_raw
-
-            r = read_raw(path)
-            return _Raw(r.vertices, r.faces, r.face_part, tuple(r.part_names), str(path), path)
-        if suffix == ".obj":
-            scene = trimesh.load_scene(str(path), process=False, split_objects=True, group_material=False)
-        elif suffix in (".ply", ".stl"):
-            mesh = trimesh.load_mesh(str(path), process=False)
-            return _Raw(np.asarray(mesh.vertices, dtype=np.float64), np.asarray(mesh.faces, dtype=np.int64),
-                        np.zeros(len(mesh.faces), dtype=np.int64), (path.stem,), str(path), path)
-        else:
-            scene = trimesh.load_scene(str(path), process=False)
-    except RaytrackError:
-        raise
-    except TRIMESH_ERRORS as exc:  # what trimesh raises on a corrupt file; a bug of raytrack's propagates
-        why = trimesh_failure(exc)
-        if why is None:
-            raise
-        raise MapError(f"{path}: not a readable mesh ({why})"[:400]) from None
-    return _from_scene(scene, str(path), path)
-
-
-def _from_scene(scene: trimesh.Scene, source: str, path: Path | None) -> _Raw:
-    verts, faces, fpart, names, materials, off = [], [], [], [], {}, 0
-    for node in sorted(scene.graph.nodes_geometry, key=str):
-        transform, gname = scene.graph[node]
-        geom = scene.geometry.get(gname)
-        if not isinstance(geom, trimesh.Trimesh) or len(geom.faces) == 0:
-            continue
-        name = str(gname) if re.fullmatch(r"\d+(_\d+)?", str(node)) else str(node)
-        while name in names:
-            name += "_1"
-        m = np.asarray(transform, dtype=np.float64)
-        f = np.asarray(geom.faces, dtype=np.int64)
-        verts.append(np.asarray(geom.vertices, dtype=np.float64) @ m[:3, :3].T + m[:3, 3])
-        faces.append((f[:, ::-1] if np.linalg.det(m[:3, :3]) < 0 else f) + off)
-        fpart.append(np.full(len(f), len(names), dtype=np.int64))
-        materials[name] = getattr(geom.visual, "material", None)
-        names.append(name)
-        off += len(geom.vertices)
-    if not names:
-        return _Raw(np.zeros((0, 3)), np.zeros((0, 3), dtype=np.int64), np.zeros(0, dtype=np.int64), (), source, path)
-    return _Raw(np.concatenate(verts), np.concatenate(faces), np.concatenate(fpart), tuple(names), source, path,
-                materials=materials)
-
-
 def _pt(x) -> tuple[float, float, float]:
     return tuple(float(c) for c in np.asarray(x, dtype=np.float64).reshape(3))
-
-
-def _geometry_issues(raw: _Raw) -> list[Issue]:
-    v, f, fp, names = raw.vertices, raw.faces, raw.face_part, raw.part_names
-    if len(f) == 0:
-        return [Issue("error", "empty-mesh", "the mesh has no triangles")]
-    out: list[Issue] = []
-    valid = np.all((f >= 0) & (f < len(v)), axis=1)
-    if not valid.all():
-        i = int(np.flatnonzero(~valid)[0])
-        out.append(Issue("error", "invalid-face", f"{int((~valid).sum())} faces index vertices outside "
-                         f"0..{len(v) - 1}", int((~valid).sum()), face=i, part=names[fp[i]]))
-    finite = np.all(np.isfinite(v), axis=1)
-    used = np.zeros(len(v), dtype=bool)
-    used[f[valid].reshape(-1)] = True
-    nan_v = np.flatnonzero(used & ~finite)
-    if len(nan_v):
-        out.append(Issue("error", "nan-vertex", f"{len(nan_v)} vertices used by faces are NaN or infinite",
-                         len(nan_v), vertex=int(nan_v[0])))
-    valid[valid] = finite[f[valid]].all(axis=1)
-    idx = np.flatnonzero(valid)  # original face index of each checked face
-    if len(idx) == 0:
-        return out
-    mesh = trimesh.Trimesh(np.where(finite[:, None], v, 0.0), f[idx], process=False, validate=False)
-    mesh.merge_vertices()
-    mv, mf, mp = np.asarray(mesh.vertices), np.asarray(mesh.faces), fp[idx]
-    centroid = mv[mf].mean(axis=1)
-    bad = degenerate_faces(mv, mf)
-    dup = duplicate_faces(mf) & ~bad
-    for mask, code, what in ((bad, "degenerate-face", "zero-area faces"), (dup, "duplicate-face", "duplicate faces")):
-        if mask.any():
-            k = int(np.flatnonzero(mask)[0])
-            out.append(Issue("warning", code, f"{int(mask.sum())} {what} (dropped on load)", int(mask.sum()),
-                             face=int(idx[k]), part=names[mp[k]], point_m=_pt(centroid[k])))
-    good = ~(bad | dup)
-    idx, mf, mp, centroid = idx[good], mf[good], mp[good], centroid[good]
-    if len(mf) == 0:
-        return out
-    body, closed, edges = face_bodies(mf, mp)
-    out += _winding_issues(mv, mf, mp, idx, names, edges)
-    out += _gap_issues(mv, mf, mp, idx, names, body, closed, edges)
-    out += _double_walls(mv, mf, mp, idx, names, body, closed)
-    return out
 
 
 def _winding_issues(mv, mf, mp, idx, names, edges) -> list[Issue]:
@@ -378,6 +306,20 @@ def _winding_issues(mv, mf, mp, idx, names, edges) -> list[Issue]:
         out.append(Issue("warning", "inconsistent-normals",
                          f"{n_edges} edges join faces wound in opposite senses (flipped normals)", n_edges,
                          face=int(idx[k]), part=names[part], point_m=_pt(_edge_mid(mv, mf, mp, k, e))))
+    return out
+
+
+def _inward_issues(mv, mf, mp, idx, names) -> list[Issue]:
+    """Closed bodies wound inward, one warning per part."""
+    inward = inward_faces(mv, mf, mp)
+    out = []
+    for part in np.unique(mp[inward]):
+        sel = np.flatnonzero(inward & (mp == part))
+        vol = -float(signed_volume(mv, mf[sel], np.zeros(len(sel), dtype=np.int64), 1)[0])
+        out.append(Issue("warning", "wound-inward", f"a closed body of {vol:.3g} m³ is wound inward (normals into "
+                         "the material): repaired on load, its faces flipped so it is a solid as if wound outward "
+                         "(a room shell needs wall_model 'thin')", len(sel), face=int(idx[sel[0]]),
+                         part=names[part], point_m=_pt(mv[mf[sel]].mean(axis=(0, 1)))))
     return out
 
 
@@ -430,7 +372,8 @@ def _double_walls(mv, mf, mp, idx, names, body, closed) -> list[Issue]:
     nc = n * sign[:, None]
     d = np.einsum("ij,ij->i", nc, mv[mf[:, 0]])
     key = np.column_stack([np.round(nc * 1e4).astype(np.int64), np.floor(d / CRACK_M).astype(np.int64)])
-    solid = closed & (signed_volume(mv, mf, body, len(closed)) > 0)
+    # closed either way round: the loader turns an inward body outward
+    solid = closed & (np.abs(signed_volume(mv, mf, body, len(closed))) > volume_tolerance_m3(mv))
     pos, neg = np.flatnonzero(sign > 0), np.flatnonzero(sign < 0)
     if len(pos) == 0 or len(neg) == 0:
         return []
@@ -460,44 +403,3 @@ def _double_walls(mv, mf, mp, idx, names, body, closed) -> list[Issue]:
                   point_m=_pt(mv[mf[a]].mean(axis=0)))]
 
 
-def _material_issues(raw: _Raw, has_errors: bool) -> list[Issue]:
-    """Material and carrier problems, from the building itself or from loading the file."""
-    if raw.building is not None:
-        b = raw.building
-        out = []
-        for m_index, m in enumerate(b.materials):
-            try:
-                m.check_frequency(b.frequency_hz)
-            except FrequencyRangeError as exc:
-                parts = sorted({b.part_names[p] for p in np.unique(b.face_part[b.face_material == m_index])})
-                out.append(Issue("error", "frequency-range", str(exc), part=", ".join(parts) or None))
-        return out
-    if raw.path is None:
-        return []
-    try:
-        from raytrack.io import load_building
-    except ImportError:
-        return []
-    try:
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore", RaytrackWarning)  # dropped faces are reported above
-            load_building(raw.path)
-    except FrequencyRangeError as exc:
-        return [Issue("error", "frequency-range", str(exc), part=_part_in(str(exc)))]
-    except MaterialError as exc:
-        return [Issue("error", "unknown-material", str(exc), part=_part_in(str(exc)))]
-    except MapError as exc:
-        text = str(exc)
-        if "material" in text:
-            return [Issue("error", "no-material", text, part=_part_in(text))]
-        if not has_errors:
-            return [Issue("error", "load-error", text)]
-    except RaytrackError as exc:
-        if not has_errors:
-            return [Issue("error", "load-error", str(exc))]
-    return []
-
-
-def _part_in(text: str) -> str | None:
-    m = re.search(r"part '([^']+)'", text)
-    return m.group(1) if m else None

@@ -5,8 +5,11 @@ and one part. A **body** is a vertex-connected piece of one part. A body that is
 (every directed edge matched by its reverse) with a positive signed volume is **solid**:
 its faces point out of the material, reflect on their normal side only, and their
 thickness is measured through the body. Every other body (open, or closed with inward
-normals such as a shoebox room shell) is **thin**: two-sided sheets of the material's
-nominal thickness.
+normals) is **thin**: two-sided sheets of the material's nominal thickness. Winding is no
+sign of intent, so :func:`~raytrack.geometry.building.make_building` first flips a closed
+body wound inward (:func:`inward_faces`) unless the wall model is ``"thin"``: inward and
+outward winding of one closed part give one building. A room modelled as a closed shell
+therefore needs ``wall_model = "thin"``.
 
 ``wall_index`` of solid surfaces (see :class:`~raytrack.geometry.building.Surfaces`):
 
@@ -78,7 +81,7 @@ def duplicate_faces(faces: np.ndarray) -> np.ndarray:
     """``(F,)`` bool: faces repeating an earlier face's vertices in the same cyclic order.
 
     The same triangle with the opposite winding is not a duplicate (it is a second,
-    back-facing sheet; :func:`raytrack.geometry.check.check_mesh` reports it).
+    back-facing sheet; :func:`raytrack.geometry.check.mesh_issues` reports it).
     """
     faces = np.asarray(faces, dtype=np.int64)
     if len(faces) == 0:
@@ -177,6 +180,23 @@ def signed_volume(vertices: np.ndarray, faces: np.ndarray, label: np.ndarray, n_
     return np.bincount(label, weights=six_v, minlength=n_labels) / 6.0
 
 
+def volume_tolerance_m3(vertices: np.ndarray) -> float:
+    """Signed volumes within this of zero are flat (a sheet folded shut), neither outward nor inward."""
+    v = np.asarray(vertices, dtype=np.float64)
+    scale = max(float(np.ptp(v, axis=0).max()), 1.0) if len(v) else 1.0
+    return 1e-12 * scale**3
+
+
+def inward_faces(vertices: np.ndarray, faces: np.ndarray, face_part: np.ndarray) -> np.ndarray:
+    """``(F,)`` bool: the faces of closed bodies wound inward (negative signed volume).
+
+    Such a body is a solid with every face reversed: flipping these faces makes it one.
+    """
+    body, closed, _ = face_bodies(faces, face_part)
+    volume = signed_volume(vertices, faces, body, len(closed))
+    return (closed & (volume < -volume_tolerance_m3(vertices)))[body]
+
+
 def merge_surfaces(
     mesh: trimesh.Trimesh,
     face_material: np.ndarray,
@@ -256,8 +276,7 @@ def merge_surfaces(
     body_s = body[first_face]
 
     # --- wall model per body ---
-    vol_tol = 1e-12 * scale**3
-    body_solid = closed & (volume > vol_tol)
+    body_solid = closed & (volume > volume_tolerance_m3(vertices))
     if wall_model == "thin":
         body_solid[:] = False
     elif wall_model == "solid" and not body_solid.all():

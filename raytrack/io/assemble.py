@@ -102,15 +102,20 @@ def load_building(path_or_name: str | Path, *, sidecar: str | Path | Sidecar | N
             raise MapError(f"{given}: not a regular file (a device, FIFO or socket); a map file must be "
                            "a regular file") from None
         raise
-    if isinstance(sidecar, Sidecar):
-        side = sidecar
-    elif sidecar is not None:
-        side = read_sidecar(sidecar, max_file_bytes=max_file_bytes)
-    else:
-        beside = sidecar_path(path)
-        side = read_sidecar(beside, max_file_bytes=max_file_bytes) if beside.is_file() else Sidecar()
+    side = sidecar_for(path, sidecar, max_file_bytes=max_file_bytes)
     raw = read_raw(path, allow_outside_files=allow_outside_files, max_file_bytes=max_file_bytes)
     return assemble(raw, side, frequency_hz=frequency_hz, wall_model=wall_model)
+
+
+def sidecar_for(path: Path, sidecar: str | Path | Sidecar | None = None, *,
+                max_file_bytes: int = MAX_FILE_BYTES) -> Sidecar:
+    """The sidecar of a mesh file: ``sidecar`` if given, else ``NAME.toml`` beside it, else the defaults."""
+    if isinstance(sidecar, Sidecar):
+        return sidecar
+    if sidecar is not None:
+        return read_sidecar(sidecar, max_file_bytes=max_file_bytes)
+    beside = sidecar_path(path)
+    return read_sidecar(beside, max_file_bytes=max_file_bytes) if beside.is_file() else Sidecar()
 
 
 def part_materials(raw: RawMesh, sidecar: Sidecar) -> list[Material]:

@@ -85,18 +85,25 @@ def raw_from_parts(parts: Sequence[tuple[str, Hint, np.ndarray, np.ndarray]], so
 
     Parts without faces are dropped.
     """
-    parts = [p for p in parts if len(p[3])]
-    if not parts:
+    if not any(len(p[3]) for p in parts):
         raise MapError(f"{source}: the file has no triangles")
-    names = unique_names([p[0] for p in parts])
+    return RawMesh(*stack_parts(parts), source=source)
+
+
+def stack_parts(parts: Sequence[tuple[str, Hint, np.ndarray, np.ndarray]]
+                ) -> tuple[np.ndarray, np.ndarray, np.ndarray, tuple[str, ...], tuple[Hint, ...]]:
+    """``vertices, faces, face_part, part_names, part_hints`` of parts, unvalidated (for ``maps check``).
+
+    Parts without faces are dropped; repeated names get ``_1``, ``_2``... suffixes.
+    """
+    parts = [p for p in parts if len(p[3])]
     offsets = np.cumsum([0] + [len(p[2]) for p in parts])
-    return RawMesh(
-        vertices=np.concatenate([np.asarray(p[2], dtype=np.float64).reshape(-1, 3) for p in parts]),
-        faces=np.concatenate([np.asarray(p[3], dtype=np.int64).reshape(-1, 3) + offsets[i]
-                              for i, p in enumerate(parts)]),
-        face_part=np.concatenate([np.full(len(p[3]), i, dtype=np.int64) for i, p in enumerate(parts)]),
-        part_names=tuple(names), part_hints=tuple(p[1] for p in parts), source=source,
-    )
+    vertices = [np.zeros((0, 3))] + [np.asarray(p[2], dtype=np.float64).reshape(-1, 3) for p in parts]
+    faces = [np.zeros((0, 3), dtype=np.int64)] + [np.asarray(p[3], dtype=np.int64).reshape(-1, 3) + offsets[i]
+                                                  for i, p in enumerate(parts)]
+    face_part = [np.zeros(0, dtype=np.int64)] + [np.full(len(p[3]), i, dtype=np.int64) for i, p in enumerate(parts)]
+    return (np.concatenate(vertices), np.concatenate(faces), np.concatenate(face_part),
+            tuple(unique_names([p[0] for p in parts])), tuple(p[1] for p in parts))
 
 
 def unique_names(names: Sequence[str]) -> list[str]:
@@ -117,6 +124,14 @@ def read_gltf(path: Path, *, access: FileAccess = FileAccess(), quote: bool = Tr
     """Parts of a glTF 2.0 file (``.glb`` binary or ``.gltf`` JSON with its buffers)."""
     path = Path(path)
     scene = _trimesh_load(path, path.suffix.lower().lstrip("."), scene=True, access=access, quote=quote)
+    return raw_from_parts(scene_parts(scene, path), path)
+
+
+def scene_parts(scene: trimesh.Scene, source: Path | str) -> list[tuple[str, Hint, np.ndarray, np.ndarray]]:
+    """``(name, hint, vertices, faces)`` per scene node holding triangles, in world coordinates.
+
+    Named after the node (the geometry's name for an unnamed node); hint = its material name.
+    """
     order = {name: i for i, name in enumerate(scene.geometry)}
     nodes = sorted(scene.graph.nodes_geometry, key=lambda n: (order.get(scene.graph[n][1], -1), str(n)))
     parts = []
@@ -129,9 +144,9 @@ def read_gltf(path: Path, *, access: FileAccess = FileAccess(), quote: bool = Tr
         v = np.asarray(geom.vertices, dtype=np.float64)
         f = np.asarray(geom.faces, dtype=np.int64)
         if matrix.shape != (4, 4) or not np.all(np.isfinite(matrix)):
-            raise MapError(f"{path}: node {str(node)[:60]!r} has a transform that is not a finite 4×4 matrix")
+            raise MapError(f"{source}: node {str(node)[:60]!r} has a transform that is not a finite 4×4 matrix")
         if v.ndim != 2 or v.shape[1] != 3 or f.ndim != 2 or f.shape[1] != 3:
-            raise MapError(f"{path}: node {str(node)[:60]!r}: vertices {v.shape} and faces {f.shape} "
+            raise MapError(f"{source}: node {str(node)[:60]!r}: vertices {v.shape} and faces {f.shape} "
                            "are not (n, 3) points and triangles")
         v = v @ matrix[:3, :3].T + matrix[:3, 3]
         if np.linalg.det(matrix[:3, :3]) < 0:  # glTF 2.0 §3.7.4: a mirroring transform reverses the winding
@@ -139,7 +154,7 @@ def read_gltf(path: Path, *, access: FileAccess = FileAccess(), quote: bool = Tr
         # trimesh names an unnamed node by its index ("3", "3_1" per primitive)
         name = str(geom_name) if re.fullmatch(r"\d+(_\d+)?", str(node)) else str(node)
         parts.append((name, _material_name(geom), v, f))
-    return raw_from_parts(parts, path)
+    return parts
 
 
 def read_obj(path: Path, *, access: FileAccess = FileAccess(), quote: bool = True) -> RawMesh:
