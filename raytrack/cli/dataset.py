@@ -82,6 +82,7 @@ def register(sub: argparse._SubParsersAction) -> None:
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
+    from raytrack.cli.plural import plural
     from raytrack.datasets.config import DatasetConfig
     from raytrack.datasets.runner import run_dataset
     from raytrack.simulation.measurements import RadioConfig
@@ -101,6 +102,6 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         rows = sum(s.rows.values())
         rate = f": {s.episodes_per_s:.2f} episodes/s, {s.rows_per_s:,.0f} rows/s" if s.written else ""
-        print(f"{s.root}: wrote {s.written} episodes ({rows:,} rows) in {s.seconds:.1f} s{rate}; "
-              f"{s.already_done + s.written} of {s.episodes} complete")
+        print(f"{s.root}: wrote {plural(s.written, 'episode')} ({rows:,} {'row' if rows == 1 else 'rows'}) "
+              f"in {s.seconds:.1f} s{rate}; {s.already_done + s.written} of {s.episodes} complete")
     return 0

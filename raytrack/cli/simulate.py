@@ -6,6 +6,7 @@ import argparse
 import time
 
 from raytrack.cli.arguments import particle_count, positive_finite
+from raytrack.cli.plural import plural
 
 HELP = "simulate a walk through a map, track it, print metrics, record to Rerun"
 DESCRIPTION = """\
@@ -130,8 +131,8 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         import numpy as np
 
-        print(f"{building.name}: {len(result.truth)} epochs at {cfg.rate_hz:g} Hz ({result.truth.name}), "
-              f"{len(meas.anchor_ids)} anchors, {100 * float(np.mean(~meas.los)):.0f} % of links NLOS, "
+        print(f"{building.name}: {plural(len(result.truth), 'epoch')} at {cfg.rate_hz:g} Hz ({result.truth.name}), "
+              f"{plural(len(meas.anchor_ids), 'anchor')}, {100 * float(np.mean(~meas.los)):.0f} % of links NLOS, "
               f"{100 * float(np.mean(~np.isfinite(meas.toa_s))):.0f} % undetected")
     print(format_table(result.table()))
     if not args.quiet:

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 
 from raytrack.cli.arguments import check_output, map_inputs
+from raytrack.cli.plural import plural
 from raytrack.errors import InputError
 
 HELP = "trace the specular paths between a transmitter and receivers"
@@ -109,11 +110,6 @@ def run(args: argparse.Namespace) -> int:
     if args.out is not None:
         print(f"wrote {plural(len(paths), 'path')} for {plural(paths.num_rx, 'receiver')} to {args.out} ({fmt})")
     return 0
-
-
-def plural(n: int, word: str) -> str:
-    """``1 path``, ``2 paths``, ``0 paths``."""
-    return f"{n} {word}" if n == 1 else f"{n} {word}s"
 
 
 def output_format(args: argparse.Namespace) -> str | None:

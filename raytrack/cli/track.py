@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 
 from raytrack.cli.arguments import check_output, map_inputs, particle_count
+from raytrack.cli.plural import plural
 from raytrack.errors import InputError, MapError
 
 # The choices as plain names: importing raytrack.tracking here would cost every raytrack
@@ -236,8 +237,9 @@ def run(args: argparse.Namespace) -> int:
         _record(args.rrd, args.filter, result, ids, anchors, building, wall_map, height)
         print(f"recording: {args.rrd}")
     n_rec = int(result.recovered.sum())
-    extra = f", {n_rec} recoveries from weight collapse (see warnings)" if n_rec else ""
-    print(f"wrote {len(result)} epochs to {out} (filter {args.filter}{how}, {len(ids)} anchors{extra})")
+    extra = f", {plural(n_rec, 'recovery', 'recoveries')} from weight collapse (see warnings)" if n_rec else ""
+    print(f"wrote {plural(len(result), 'epoch')} to {out} (filter {args.filter}{how}, "
+          f"{plural(len(ids), 'anchor')}{extra})")
     return 0
 
 
@@ -283,7 +285,7 @@ def _warn_implausible(meas, ids, anchors: np.ndarray, where: str) -> None:
     seen = np.isfinite(toa).any(axis=0)
     if seen.sum() < 3:
         warnings.warn(
-            f"{where}: only {int(seen.sum())} anchor(s) ({', '.join(str(i) for i, s in zip(ids, seen) if s) or 'none'}) "
+            f"{where}: only {plural(int(seen.sum()), 'anchor')} ({', '.join(str(i) for i, s in zip(ids, seen) if s) or 'none'}) "
             "report a TOA: a position in the plane is not observable from fewer than 3 ranges (a circle, or two "
             "mirror-image points); the track rests on the motion model and the map",
             UserWarning, stacklevel=2)

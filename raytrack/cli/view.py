@@ -11,6 +11,8 @@ import sys
 from collections.abc import Mapping
 from pathlib import Path
 
+from raytrack.cli.plural import plural
+
 HELP = "open a .rrd recording in the Rerun viewer (or summarise it with --stats)"
 DESCRIPTION = """\
 Open FILE.rrd (written by `raytrack simulate --rrd` or `raytrack track --rrd`) in the
@@ -69,7 +71,7 @@ def can_display(environ: Mapping[str, str] | None = None, platform: str | None =
 def format_summary(path: Path, summary: dict[str, dict]) -> str:
     """The ``--stats`` table."""
     rows = sum(e["rows"] for e in summary.values())
-    lines = [f"{path}: {len(summary)} entities, {rows} rows",
+    lines = [f"{path}: {plural(len(summary), 'entity', 'entities')}, {plural(rows, 'row')}",
              f"  {'entity':<44} {'rows':>7} {'instances':>10}  timelines"]
     for name, e in summary.items():
         ranges = ", ".join(f"{t} {lo:g}..{hi:g}" for t, (lo, hi) in e["ranges"].items())
@@ -101,6 +103,6 @@ def run(args: argparse.Namespace) -> int:
         return subprocess.call([viewer, str(path)])
     summary = summarize_rrd(path)  # at least say whether the file is sound
     what = "a valid recording" if complete else "an INCOMPLETE recording (no footer)"
-    print(f"{path}: {what} of {len(summary)} entities.")
+    print(f"{path}: {what} of {plural(len(summary), 'entity', 'entities')}.")
     print(HEADLESS_HINT.format(path=path))
     return 0
