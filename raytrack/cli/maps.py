@@ -6,6 +6,8 @@ import argparse
 import json
 from pathlib import Path
 
+from raytrack.cli.plural import plural
+
 HELP = "list, show and check building maps"
 DESCRIPTION = """\
 Building maps are triangle meshes with a radio material per face: GLB/glTF, OBJ, PLY,
@@ -143,7 +145,7 @@ def run_show(args: argparse.Namespace) -> int:
         length = float(sum((seg ** 2).sum(axis=1) ** 0.5))
         if t.loop:
             length += float(((t.waypoints_m[0] - t.waypoints_m[-1]) ** 2).sum() ** 0.5)
-        lines.append(f"    {tname:10s} {len(t.waypoints_m)} waypoints, {length:.1f} m at {t.speed_m_s:g} m/s"
+        lines.append(f"    {tname:10s} {plural(len(t.waypoints_m), 'waypoint')}, {length:.1f} m at {t.speed_m_s:g} m/s"
                      + (", loop" if t.loop else ""))
     print("\n".join(lines))
     return 0
