@@ -28,6 +28,8 @@ orientation tests on candidate pairs from a uniform grid of cells; they agree wi
 GEOS's ``intersects`` on the segments. Semantics: a zero-length move crosses nothing; a
 move that touches a wall (ends on it, starts on it, grazes an end point or slides along
 it) crosses it. :meth:`FloorPlan.distance_to_wall` searches rings of the same grid.
+:meth:`FloorPlan.contains` is GEOS's ``contains_xy`` on the free space, answered from a
+raster of inside / outside / boundary cells (``RegionRaster``) where it can be.
 """
 
 from __future__ import annotations
@@ -43,7 +45,7 @@ from scipy.spatial import cKDTree
 
 from raytrack.errors import GeometryError, InputError
 from raytrack.geometry.building import Building
-from raytrack.geometry.segments import SegmentGrid, segments_touch
+from raytrack.geometry.segments import RegionRaster, SegmentGrid, segments_touch
 from raytrack.geometry.surfaces import edge_table, part_vertex_ids
 
 __all__ = ["FloorPlan", "floor_plan", "free_space_points", "segments_touch"]
@@ -86,6 +88,7 @@ class FloorPlan:
     rooms: tuple
     room_height_m: float
     _grid: "SegmentGrid" = field(init=False, repr=False)
+    _free: "RegionRaster" = field(init=False, repr=False)
 
     def __post_init__(self) -> None:
         walls = np.asarray(self.walls_m, dtype=np.float64).reshape(-1, 2, 2)
@@ -95,21 +98,16 @@ class FloorPlan:
             if arr.shape != (len(walls),):
                 raise InputError(f"FloorPlan.{name} must be ({len(walls)},), got {arr.shape}")
             object.__setattr__(self, name, arr)
-        shapely.prepare(self.free_space)
         object.__setattr__(self, "_grid", SegmentGrid.build(walls))
+        object.__setattr__(self, "_free", RegionRaster.build(self.free_space))  # prepares free_space
 
     def contains(self, points_xy: np.ndarray) -> np.ndarray:
         """``(n,)`` bool: points ``(n, 2)`` strictly inside the free space."""
-        p = _xy(points_xy, "points_xy")
-        return shapely.contains_xy(self.free_space, p[:, 0], p[:, 1])
+        return self._free.contains(_xy(points_xy, "points_xy"))
 
     def crosses_wall(self, a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
         """``(n,)`` bool: the move a→b touches or crosses a wall segment (zero-length: False)."""
-        a, b = _xy(a_xy, "a_xy"), _xy(b_xy, "b_xy")
-        move, _ = self._grid.hits(a, b, self.walls_m)
-        out = np.zeros(len(a), dtype=bool)
-        out[move] = True
-        return out
+        return self._grid.crosses(_xy(a_xy, "a_xy"), _xy(b_xy, "b_xy"), self.walls_m)
 
     def walls_crossed(self, a_xy: np.ndarray, b_xy: np.ndarray) -> np.ndarray:
         """``(n,)`` int64: distinct physical walls (``wall_index``) the move a→b touches.
