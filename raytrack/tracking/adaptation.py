@@ -13,9 +13,15 @@ and the M-step a stochastic-approximation step towards it,
 
 — an exponentially weighted window of about ``1/α`` epochs, so a weight follows a world
 that changes (a door opens, a crowd gathers) while one epoch cannot swing it.
+
+The timing noise's scale is a continuous parameter with no latent label per link; it is
+chosen on a grid of levels by windowed maximum likelihood (:func:`adapt_noise_level`,
+:class:`~raytrack.tracking.likelihood.NoiseScaleModel`).
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -56,4 +62,30 @@ def adapt_state(model: MeasurementModel, state: AdaptiveState, terms: EpochTerms
             j = terms.missed_anchors
             q[j] = np.clip((1 - m.forgetting) * q[j] + m.forgetting * posterior_share(terms.dropout_log_resp, weights),
                            m.min_dropout, m.max_dropout)
-    return AdaptiveState(eps, q)
+    return replace(state, outlier_weight=eps, dropout=q)
+
+
+def adapt_noise_level(model: MeasurementModel, state: AdaptiveState, level_log_likelihood: np.ndarray) -> AdaptiveState:
+    """One epoch of :class:`~raytrack.tracking.likelihood.NoiseScaleModel`'s windowed maximum likelihood.
+
+    Parameters
+    ----------
+    model : MeasurementModel
+        Its ``noise`` model (None: ``state`` is returned as is).
+    state : AdaptiveState
+    level_log_likelihood : (3,) float64
+        This epoch's predictive log-likelihood at ``noise_level − 1``, ``noise_level`` and
+        ``noise_level + 1`` (−inf beyond the bounds; NaN: no evidence this epoch).
+    """
+    noise = model.noise
+    ll = np.asarray(level_log_likelihood, dtype=np.float64).reshape(3)
+    if noise is None or not np.all(np.isfinite(ll[1:2])):
+        return state
+    a = noise.forgetting
+    scores = (1 - a) * state.noise_scores + a * ll  # −inf stays −inf: a bound is never crossed
+    dwell = state.noise_dwell + 1
+    best = int(np.argmax(scores))
+    if dwell >= noise.dwell and best != 1 and scores[best] > scores[1]:
+        # a neighbour explains the window better: move, and score the new neighbours afresh
+        return replace(state, noise_level=state.noise_level + best - 1, noise_scores=np.zeros(3), noise_dwell=0)
+    return replace(state, noise_scores=scores, noise_dwell=dwell)

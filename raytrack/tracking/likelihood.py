@@ -17,15 +17,17 @@ providers:
   reports a first arrival at all (``detection_probability(xy) -> (n, M)``), so a missing
   TOA is evidence (the traced map predicts it).
 
-Robustness to a map that is not the world lives in two small models with online weights
-(:mod:`~raytrack.tracking.adaptation` updates them): a uniform outlier component mixed into
-every TOA density, and a dropout probability for missing TOAs.
+Robustness to a map that is not the world lives in three small models with online
+estimates (:mod:`~raytrack.tracking.adaptation` updates them): a uniform outlier component
+mixed into every TOA density, a dropout probability for missing TOAs, and the scale of the
+timing noise (:class:`NoiseScaleModel`, for densities that are a
+:class:`ScalableToaLikelihood`).
 """
 
 from __future__ import annotations
 
-from dataclasses import dataclass
-from typing import Protocol
+from dataclasses import dataclass, replace
+from typing import Protocol, runtime_checkable
 
 import numpy as np
 
@@ -38,6 +40,15 @@ class ToaLikelihood(Protocol):
 
     def log_pdf(self, xy: np.ndarray, residual_s: np.ndarray, anchors: np.ndarray) -> np.ndarray:
         """``xy (n, 2)``, ``residual_s (n, K)`` seconds, ``anchors (K,)`` anchor indices → ``(n, K)`` 1/s (log)."""
+        ...
+
+
+@runtime_checkable
+class ScalableToaLikelihood(ToaLikelihood, Protocol):
+    """A TOA density whose timing noise can be rescaled: the same physics with ``σ → scale · σ``."""
+
+    def at_noise_scale(self, scale: float) -> ToaLikelihood:
+        """The density with its timing-noise σ multiplied by ``scale`` (> 0); 1 gives itself."""
         ...
 
 
@@ -88,6 +99,10 @@ class MixtureLikelihood:
             p = np.asarray(p_all, dtype=np.float64)[:, idx]
             b = b_all if np.ndim(b_all) == 0 else np.asarray(b_all, dtype=np.float64)[:, idx]
         return mixture_logpdf(r, self.toa.sigma_s, p, b, self.toa.nlos_shape)
+
+    def at_noise_scale(self, scale: float) -> "MixtureLikelihood":
+        """The mixture with ``σ`` scaled (the NLOS part keeps its mean bias)."""
+        return self if scale == 1.0 else replace(self, toa=replace(self.toa, sigma_s=self.toa.sigma_s * float(scale)))
 
 
 def _check_adaptive(what: str, low: float, initial: float, high: float, forgetting: float) -> None:
@@ -218,3 +233,57 @@ class MissedDetectionModel:
         """``(n, K)``: ``(1 − q) · clip(P_d)`` for ``(n, K)`` detection probabilities and ``(K,)`` dropouts."""
         p = np.clip(np.asarray(p_detect, dtype=np.float64), self.min_detection, self.max_detection)
         return (1.0 - np.asarray(dropout, dtype=np.float64))[None, :] * p
+
+
+@dataclass(frozen=True, slots=True)
+class NoiseScaleModel:
+    """The timing noise's scale as a discrete parameter, chosen online by windowed maximum likelihood.
+
+    A receiver other than the one the map assumes (another bandwidth, noise figure or
+    clock) makes every link noisier or quieter than the nominal σ; a density too narrow
+    makes the filter overconfident and brittle, one too wide wastes the map. The scale
+    takes values ``ratio ** level`` (``level`` in ``[min_level, max_level]``) and moves one
+    level at a time: each epoch the filter scores the current level and its two
+    neighbours by the predictive likelihood ``p(z_k | z_1:k−1, level)`` of a subsample of
+    its prior particles (the same particles for all three, so the comparison is
+    low-variance), keeps an exponentially weighted mean of each (step ``forgetting``),
+    and moves to a neighbour that scores higher once ``dwell`` epochs have passed since the
+    last move — recursive maximum likelihood of a static parameter over a window of about
+    ``1/forgetting`` epochs (Kantas et al. 2015, "On particle methods for parameter
+    estimation in state-space models", Statistical Science 30(3), §4), on a grid.
+
+    Parameters
+    ----------
+    ratio : float
+        Scale between neighbouring levels (> 1).
+    min_level, max_level : int
+        Bounds of the level (``min_level <= 0 <= max_level``).
+    forgetting : float
+        Step of the scores' moving average, in (0, 1].
+    dwell : int
+        Epochs at a level before the next move (>= 1).
+    subsample : int
+        Prior particles scored per level (>= 1).
+    """
+
+    ratio: float = 2.0**0.25
+    min_level: int = -8
+    max_level: int = 8
+    forgetting: float = 0.05
+    dwell: int = 20
+    subsample: int = 512
+
+    def __post_init__(self) -> None:
+        if not (np.isfinite(self.ratio) and self.ratio > 1.0):
+            raise InputError(f"noise-scale ratio must be finite and > 1, got {self.ratio}")
+        if not int(self.min_level) <= 0 <= int(self.max_level):
+            raise InputError(f"noise-scale levels need min_level <= 0 <= max_level, got {self.min_level}, "
+                             f"{self.max_level}")
+        if not 0.0 < self.forgetting <= 1.0:
+            raise InputError(f"noise-scale forgetting must be in (0, 1], got {self.forgetting}")
+        if int(self.dwell) < 1 or int(self.subsample) < 1:
+            raise InputError(f"noise-scale dwell and subsample must be >= 1, got {self.dwell}, {self.subsample}")
+
+    def scale(self, level: int) -> float:
+        """``ratio ** level``."""
+        return float(self.ratio ** int(level))

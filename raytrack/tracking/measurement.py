@@ -8,7 +8,9 @@ protocol of :mod:`~raytrack.tracking.likelihood`:
   ``toa``, with ``los_prior``'s per-hypothesis LOS probabilities when given);
 * ``los_prior`` — per-hypothesis LOS probability and NLOS bias (also weighs RSS);
 * ``detection`` with ``missed`` — missing TOAs as evidence;
-* ``outlier`` — a uniform outlier component with adaptive weights.
+* ``outlier`` — a uniform outlier component with adaptive weights;
+* ``noise`` — the timing noise's scale, chosen online (the density must be a
+  :class:`~raytrack.tracking.likelihood.ScalableToaLikelihood`).
 
 :func:`epoch_log_likelihood` evaluates one epoch for many hypotheses and also returns the
 per-link responsibilities the online adaptation (:mod:`~raytrack.tracking.adaptation`)
@@ -18,7 +20,7 @@ epoch's CIR features) replaces ``toa_likelihood`` for that epoch only.
 
 from __future__ import annotations
 
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
@@ -29,7 +31,9 @@ from raytrack.tracking.likelihood import (
     LosPrior,
     MissedDetectionModel,
     MixtureLikelihood,
+    NoiseScaleModel,
     OutlierModel,
+    ScalableToaLikelihood,
     ToaLikelihood,
 )
 from raytrack.tracking.noise import RssModel, ToaModel, mixture_logpdf
@@ -49,7 +53,7 @@ def ranges_m(xy: np.ndarray, anchors_m: np.ndarray, height_m: float) -> np.ndarr
 
 @dataclass(frozen=True, slots=True)
 class AdaptiveState:
-    """The online-estimated weights of one track: outlier weight and dropout rate per anchor.
+    """The online estimates of one track: outlier weight and dropout rate per anchor, the noise level.
 
     Attributes
     ----------
@@ -57,10 +61,20 @@ class AdaptiveState:
         ``ε_m`` of :class:`~raytrack.tracking.likelihood.OutlierModel`.
     dropout : (M,) float64
         ``q_m`` of :class:`~raytrack.tracking.likelihood.MissedDetectionModel`.
+    noise_level : int
+        Level of :class:`~raytrack.tracking.likelihood.NoiseScaleModel` (0: the nominal σ).
+    noise_scores : (3,) float64
+        Moving averages of the predictive log-likelihood at ``noise_level − 1``, ``noise_level``
+        and ``noise_level + 1``.
+    noise_dwell : int
+        Epochs since the level last moved.
     """
 
     outlier_weight: np.ndarray
     dropout: np.ndarray
+    noise_level: int = 0
+    noise_scores: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    noise_dwell: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -86,6 +100,9 @@ class MeasurementModel:
     missed : MissedDetectionModel or None
     outlier : OutlierModel or None
         A uniform outlier component mixed into the TOA density, adaptive per anchor.
+    noise : NoiseScaleModel or None
+        The timing noise's scale, chosen online; the TOA density must then be a
+        :class:`~raytrack.tracking.likelihood.ScalableToaLikelihood`.
     """
 
     anchors_m: np.ndarray
@@ -97,6 +114,7 @@ class MeasurementModel:
     detection: DetectionPrior | None = None
     missed: MissedDetectionModel | None = None
     outlier: OutlierModel | None = None
+    noise: NoiseScaleModel | None = None
 
     def __post_init__(self) -> None:
         a = np.asarray(self.anchors_m, dtype=np.float64)
@@ -106,6 +124,9 @@ class MeasurementModel:
             raise InputError(f"height_m must be finite, got {self.height_m}")
         if (self.missed is None) != (self.detection is None):
             raise InputError("missed-detection evidence needs both a detection prior and a MissedDetectionModel")
+        if self.noise is not None and not isinstance(self.toa_density, ScalableToaLikelihood):
+            raise InputError(f"a noise-scale model needs a density with at_noise_scale; "
+                             f"{type(self.toa_density).__name__} has none")
         object.__setattr__(self, "anchors_m", a)
 
     @property
@@ -118,6 +139,14 @@ class MeasurementModel:
         if self.toa_likelihood is not None:
             return self.toa_likelihood
         return MixtureLikelihood(self.toa, self.los_prior)
+
+    def density_at(self, level: int) -> ToaLikelihood:
+        """The TOA density at noise level ``level`` (:class:`NoiseScaleModel`; level 0 or no model: as is)."""
+        density = self.toa_density
+        if self.noise is None or level == 0:
+            return density
+        assert isinstance(density, ScalableToaLikelihood)  # checked at construction
+        return density.at_noise_scale(self.noise.scale(level))
 
     def initial_state(self) -> AdaptiveState:
         """The adaptive weights before any data."""
@@ -217,9 +246,9 @@ def epoch_log_likelihood(
     ranges : (n, M) float64, optional
         Precomputed :meth:`MeasurementModel.ranges_m` of ``xy``.
     likelihood : ToaLikelihood, optional
-        This epoch's TOA density instead of ``model.toa_density``.
+        This epoch's TOA density instead of the model's (which is at ``state.noise_level``).
     state : AdaptiveState, optional
-        Outlier weights and dropout rates; default ``model.initial_state()``.
+        Outlier weights, dropout rates and noise level; default ``model.initial_state()``.
     inlier_log_weight : (n, K) float64, optional
         Constraint log-weights of the measured links (columns as ``toa_anchors``) that
         bind a correct detection but not an outlier — the speed of light: with an
@@ -240,7 +269,7 @@ def epoch_log_likelihood(
     resp = None
     if len(measured):
         r = toa[measured] - d[:, measured] / SPEED_OF_LIGHT_M_S  # residual of eq. 16, seconds
-        density = model.toa_density if likelihood is None else likelihood
+        density = model.density_at(state.noise_level) if likelihood is None else likelihood
         ll = np.asarray(density.log_pdf(xy, r, measured), dtype=np.float64)
         if inlier_log_weight is not None:
             ll = ll + inlier_log_weight

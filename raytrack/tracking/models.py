@@ -11,7 +11,13 @@
 * ``"mixture"`` — the map-free LOS/NLOS mixture.
 
 ``robust=True`` mixes the adaptive uniform outlier component into the density (any
-kind; it needs no map), so a world that differs from the map costs a bounded amount.
+kind; it needs no map), so a world that differs from the map costs a bounded amount. With
+the traced density it also lets the timing noise's scale adapt
+(:class:`~raytrack.tracking.likelihood.NoiseScaleModel`), so a receiver noisier or quieter
+than the map assumed keeps the filter's spread honest. The map-free mixtures keep their σ:
+with a fixed LOS share their NLOS part explains the spread of positive residuals, so the
+likelihood's best σ is narrower than the LOS noise and the spread would be overconfident
+(measured: 95 % coverage 0.92 → 0.60 on the office, RMSE unchanged).
 """
 
 from __future__ import annotations
@@ -22,7 +28,7 @@ import numpy as np
 
 from raytrack.errors import InputError
 from raytrack.tracking.constraints import WallMap
-from raytrack.tracking.likelihood import MissedDetectionModel, OutlierModel
+from raytrack.tracking.likelihood import MissedDetectionModel, NoiseScaleModel, OutlierModel
 from raytrack.tracking.los import FloorPlanLos
 from raytrack.tracking.measurement import MeasurementModel
 from raytrack.tracking.noise import RssModel, ToaModel
@@ -45,6 +51,7 @@ def make_measurement_model(
     missed: bool = True,
     outlier: OutlierModel | None = None,
     missed_model: MissedDetectionModel | None = None,
+    noise: NoiseScaleModel | None = None,
     los_raster_m: float | None = 0.05,
 ) -> MeasurementModel:
     """A :class:`MeasurementModel` with the named likelihood (see the module doc).
@@ -61,10 +68,14 @@ def make_measurement_model(
         Required for ``"floorplan"``.
     rss : RssModel or None
     robust : bool
-        Mix in the adaptive outlier component (``outlier``, default :class:`OutlierModel()`).
+        Mix in the adaptive outlier component (``outlier``, default :class:`OutlierModel()`)
+        and, for ``"traced"``, adapt the noise scale (``noise``, default :class:`NoiseScaleModel()`).
     missed : bool
         ``"traced"`` only: missing TOAs as evidence (``missed_model``, default
         :class:`MissedDetectionModel()`).
+    noise : NoiseScaleModel, optional
+        The noise-scale model (``"traced"`` with ``robust``: default :class:`NoiseScaleModel()`;
+        the mixtures adapt only with one given).
     los_raster_m : float or None
         ``"floorplan"``: raster of the line-of-sight test (None: exact).
     """
@@ -72,6 +83,7 @@ def make_measurement_model(
         raise InputError(f"unknown likelihood {likelihood!r}; choose one of {', '.join(LIKELIHOODS)}")
     anchors = np.asarray(anchors_m, dtype=np.float64)
     out = (outlier or OutlierModel()) if robust else None
+    scale = (noise or NoiseScaleModel()) if robust else noise
     if likelihood == "traced":
         if traced_map is None:
             raise InputError("likelihood 'traced' needs a traced map (traced_bias_map)")
@@ -79,10 +91,11 @@ def make_measurement_model(
             raise InputError(f"the traced map has {traced_map.num_anchors} anchors, the model {len(anchors)}")
         return MeasurementModel(anchors, height_m, toa, rss, toa_likelihood=traced_map, los_prior=traced_map,
                                 detection=traced_map if missed else None,
-                                missed=(missed_model or MissedDetectionModel()) if missed else None, outlier=out)
+                                missed=(missed_model or MissedDetectionModel()) if missed else None, outlier=out,
+                                noise=scale)
     if likelihood == "floorplan":
         if wall_map is None:
             raise InputError("likelihood 'floorplan' needs a wall map (a floor plan)")
         prior = FloorPlanLos(wall_map, anchors, nlos_bias_mean_s=toa.nlos_bias_mean_s, raster_m=los_raster_m)
-        return MeasurementModel(anchors, height_m, toa, rss, los_prior=prior, outlier=out)
-    return MeasurementModel(anchors, height_m, toa, rss, outlier=out)
+        return MeasurementModel(anchors, height_m, toa, rss, los_prior=prior, outlier=out, noise=noise)
+    return MeasurementModel(anchors, height_m, toa, rss, outlier=out, noise=noise)

@@ -8,7 +8,8 @@ the effective sample size drops below ``ess_threshold · N`` and roughen.
 
 The measurement model's outlier weights and dropout rates (the robust likelihood,
 :mod:`~raytrack.tracking.likelihood`) are re-estimated after each epoch from the posterior
-particles (:mod:`~raytrack.tracking.adaptation`). The reported estimate is a point in free
+particles, and its noise level from the predictive likelihood of a subsample of the prior
+particles at the current level and its neighbours (:mod:`~raytrack.tracking.adaptation`). The reported estimate is a point in free
 space: the weighted mean, or the dominant cluster's mean for a multimodal posterior, moved
 to the nearest particle if it fell inside a wall. Post-processing of the reported track
 (projection onto the motion bounds) is not the filter's: see
@@ -23,14 +24,14 @@ from __future__ import annotations
 
 import logging
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from typing import Literal
 
 import numpy as np
 
 from raytrack.errors import InputError
 from raytrack.tracking import constraints as C
-from raytrack.tracking.adaptation import adapt_state
+from raytrack.tracking.adaptation import adapt_noise_level, adapt_state
 from raytrack.tracking.likelihood import ToaLikelihood
 from raytrack.tracking.measurement import AdaptiveState, EpochTerms, MeasurementModel, epoch_log_likelihood, position_fix
 from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, clip_norm, propagate_particles
@@ -179,7 +180,10 @@ def measurement_terms(
     toa = np.asarray(toa_s, dtype=np.float64)
     xy = states[:, :2]
     d = model.ranges_m(xy)
-    slack = cs.sol_slack_sigma * model.toa.sigma_m
+    state = model.initial_state() if state is None else state
+    # the slack is in units of the timing noise in force: a noisier receiver's early lobes are further out
+    scale = 1.0 if model.noise is None or likelihood is not None else model.noise.scale(state.noise_level)
+    slack = cs.sol_slack_sigma * model.toa.sigma_m * scale
     measured = np.flatnonzero(np.isfinite(toa))
     v_sol = None
     if cs.speed_of_light.mode != "off" and len(measured):
@@ -198,6 +202,33 @@ def measurement_terms(
             pl_slack = cs.path_loss_slack_sigma * model.rss.sigma_db
             lw += cs.path_loss.total(C.path_loss_violation_db(rss, model.rss.mean_dbm(d), pl_slack), axes=(1,))
     return lw, terms
+
+
+def noise_level_log_likelihood(
+    model: MeasurementModel,
+    constraints: C.ConstraintSet,
+    states: np.ndarray,
+    toa_s: np.ndarray,
+    rss_dbm: np.ndarray | None,
+    arrivals_s: np.ndarray | None,
+    state: AdaptiveState,
+) -> np.ndarray:
+    """``(3,)`` predictive log-likelihood ``log mean_i p(z | x_i, level)`` at the noise level − 1, itself and + 1.
+
+    ``states`` are equally weighted draws from the prior; the same draws score every
+    level. −inf beyond the model's bounds.
+    """
+    noise = model.noise
+    assert noise is not None
+    out = np.full(3, -np.inf)
+    for j, level in enumerate(range(state.noise_level - 1, state.noise_level + 2)):
+        if noise.min_level <= level <= noise.max_level:
+            lw = measurement_terms(model, constraints, states, toa_s, rss_dbm, arrivals_s, None,
+                                   replace(state, noise_level=level))[0]
+            top = float(np.max(lw))
+            if np.isfinite(top):
+                out[j] = top + float(np.log(np.mean(np.exp(lw - top))))
+    return out
 
 
 def move_particles(
@@ -426,6 +457,11 @@ class ParticleFilter:
             lw = self.log_weights + lw_move
         lw[np.isnan(lw)] = -np.inf
         log_prior_norm = normalise_log_weights(lw)[1] if np.isfinite(lw).any() else -np.inf
+        level_ll = None
+        if self.model.noise is not None and likelihood is None and num_used and np.isfinite(log_prior_norm):
+            pick = self._resample(normalise_log_weights(lw)[0], self.rng, min(self.model.noise.subsample, len(lw)))
+            level_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa, rss,
+                                                  arrivals, self._adaptive)
         terms = None
         if num_used or self.model.missed is not None:
             lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
@@ -444,6 +480,8 @@ class ParticleFilter:
         self.log_weights = self.log_weights - log_norm
         if terms is not None:
             self._adaptive = adapt_state(self.model, self._adaptive, terms, w)
+        if level_ll is not None and not recovered:
+            self._adaptive = adapt_noise_level(self.model, self._adaptive, level_ll)
 
         state, cov, multimodal = self._estimate(w)
         ess = effective_sample_size(w)

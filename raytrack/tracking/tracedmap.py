@@ -13,19 +13,24 @@ misses. Tabulated on a residual grid, eq. (1) costs one gather per particle and 
 :class:`TracedBiasMap` implements the three protocols of
 :mod:`~raytrack.tracking.likelihood`: the TOA density (:meth:`TracedBiasMap.log_pdf`), the LOS
 prior (majority LOS state and median bias per cell) and the detection prior (share of a
-cell's samples the detector found).
+cell's samples the detector found). It is a
+:class:`~raytrack.tracking.likelihood.ScalableToaLikelihood`: at another noise scale the
+kernel σ_k is scaled and eq. (1) re-tabulated from the same samples (kept for the few
+levels a track visits).
 """
 
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import numpy as np
 
 from raytrack.errors import InputError
 from raytrack.tracking.noise import ToaModel, gaussian_logpdf, mixture_logpdf
 
+SCALED_TABLES = 4
+"""Re-tabulated noise scales a map keeps (each as large as the map's own table)."""
 MAX_GRID = 512
 """Residual grid points per density (bounds memory: anchors × cells × grid float32)."""
 GRID_QUANTILE = 5e-4
@@ -80,6 +85,7 @@ class TracedBiasMap:
     p_los_clear: float = 0.95
     p_los_blocked: float = 0.05
     min_bias_s: float = 0.3e-9
+    _scaled: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
     def num_anchors(self) -> int:
@@ -91,6 +97,19 @@ class TracedBiasMap:
         check_kernel(kernel_sigma_s, eps)
         return tabulate_traced_map(self.origin_xy_m, self.cell_m, self.bias_samples_s, self.los, self.attempts,
                                    kernel_sigma_s, eps, min_samples=self.min_samples)
+
+    def at_noise_scale(self, scale: float) -> "TracedBiasMap":
+        """Eq. (1) with the kernel σ_k × ``scale`` (the same samples, no tracing); cached per scale."""
+        if scale == 1.0:
+            return self
+        key = round(float(scale), 9)
+        hit = self._scaled.pop(key, None)
+        if hit is None:
+            hit = self.with_kernel(self.fallback.sigma_s * key)
+        self._scaled[key] = hit  # most recent last: the oldest goes first
+        while len(self._scaled) > SCALED_TABLES:
+            self._scaled.pop(next(iter(self._scaled)))
+        return hit
 
     def cell_index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flat cell index ``(n,)`` of ``(n, 2)`` points and whether each is on the raster."""

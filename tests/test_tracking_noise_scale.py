@@ -1,0 +1,110 @@
+"""The timing noise's scale, chosen online: it follows the receiver, keeps the spread honest, stays proper."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+from scipy.stats import chi2
+
+from raytrack.errors import InputError
+from raytrack.tracking import ParticleFilter, ParticleFilterConfig
+from raytrack.tracking.adaptation import adapt_noise_level
+from raytrack.tracking.likelihood import MixtureLikelihood, NoiseScaleModel, OutlierModel
+from raytrack.tracking.measurement import MeasurementModel
+from raytrack.tracking.noise import ToaModel
+from raytrack.tracking.tracedmap import SCALED_TABLES, tabulate_traced_map
+
+ANCHORS = np.array([[0.0, 0.0, 2.0], [12.0, 0.0, 2.0], [12.0, 10.0, 2.0], [0.0, 10.0, 2.0], [6.0, -1.0, 2.5]])
+NOMINAL_S = 0.5e-9
+
+
+def _track(true_sigma_s: float, noise: NoiseScaleModel | None, steps: int, seed: int):
+    """A walk measured with ``true_sigma_s`` of Gaussian timing noise, filtered assuming ``NOMINAL_S``."""
+    model = MeasurementModel(ANCHORS, 1.0, ToaModel(sigma_s=NOMINAL_S, p_los=1.0), outlier=OutlierModel(), noise=noise)
+    pf = ParticleFilter(model, ParticleFilterConfig(num_particles=1500, accel_psd_m2_s3=0.5, limits=None),
+                        np.random.default_rng(seed))
+    rng = np.random.default_rng(seed + 100)
+    levels, nees = [], []
+    for k in range(steps):
+        phase = 0.3 * 0.1 * k  # a 3 m circle at 0.9 m/s inside the anchors
+        x = np.array([6.0 + 3.0 * np.cos(phase), 5.0 + 3.0 * np.sin(phase)])
+        toa = model.toa_s(x[None])[0] + true_sigma_s * rng.standard_normal(len(ANCHORS))
+        res = pf.step(0.1 * (k + 1), toa)
+        levels.append(pf.adaptive_state.noise_level)
+        e = res.state[:2] - x
+        nees.append(float(e @ np.linalg.solve(res.covariance[:2, :2], e)))
+    return np.array(levels), np.array(nees)
+
+
+@pytest.mark.parametrize("factor", [0.5, 2.0])
+def test_the_noise_level_follows_the_receivers_timing_noise(factor):
+    noise = NoiseScaleModel()
+    levels, _ = _track(factor * NOMINAL_S, noise, 300, seed=3)
+    expected = np.log(factor) / np.log(noise.ratio)  # ±4 levels
+    got = levels[150:].mean()
+    assert abs(got - expected) <= 1.0, f"noise level {got:.2f} for a receiver {factor} × nominal (expected {expected})"
+
+
+def test_a_noisier_receiver_keeps_the_95_percent_ellipse_honest():
+    """σ twice the assumed: without the adaptation the ellipse is far too small; with it, calibrated.
+
+    This needs the speed-of-light slack to scale with the noise level too: at the nominal
+    slack the early side of the noisier density is cut off and the spread is too narrow.
+    """
+    bound = chi2.ppf(0.95, 2)
+    _, fixed = _track(2 * NOMINAL_S, None, 300, seed=5)
+    _, adapted = _track(2 * NOMINAL_S, NoiseScaleModel(), 300, seed=5)
+    cov_fixed, cov_adapted = np.mean(fixed[120:] <= bound), np.mean(adapted[120:] <= bound)
+    assert cov_fixed < 0.85, f"coverage with the nominal σ {cov_fixed:.2f}: the test scenario lost its point"
+    assert 0.88 <= cov_adapted <= 0.995, f"95 % coverage with the adapted noise level {cov_adapted:.2f}"
+
+
+def test_scaled_densities_are_proper_and_cached(rng):
+    r = np.linspace(-60e-9, 260e-9, 160_001)
+    bias = rng.exponential(2e-9, (2, 6, 5))
+    bias[:, 5, :] = np.nan
+    traced = tabulate_traced_map(np.zeros(2), 1.0, bias, np.zeros((2, 3, 2), bool), np.full((2, 3, 2), 5), 0.5e-9, 0.03)
+    mixture = MixtureLikelihood(ToaModel(sigma_s=0.5e-9))
+    xy = np.array([[0.5, 0.5], [2.5, 1.5]])
+    for density in (traced, mixture):
+        assert density.at_noise_scale(1.0) is density
+        for scale in (0.5, 2.0):
+            scaled = density.at_noise_scale(scale)
+            for i in range(len(xy)):
+                got = np.trapezoid(np.exp(scaled.log_pdf(np.repeat(xy[i:i + 1], len(r), 0), r[:, None], np.array([1]))[:, 0]), r)
+                assert abs(got - 1.0) < 1e-3, f"{type(density).__name__} at scale {scale}: ∫ p dr = {got:.6f}"
+    assert traced.at_noise_scale(2.0).fallback.sigma_s == pytest.approx(1e-9)
+    assert traced.at_noise_scale(2.0) is traced.at_noise_scale(2.0)  # re-tabulated once
+    for k in range(SCALED_TABLES + 3):
+        traced.at_noise_scale(1.1 + 0.1 * k)
+    assert len(traced._scaled) == SCALED_TABLES
+
+
+def test_the_level_moves_one_step_after_the_dwell_and_never_past_its_bounds():
+    noise = NoiseScaleModel(min_level=-1, max_level=1, dwell=3, forgetting=0.5)
+    model = MeasurementModel(ANCHORS, 1.0, noise=noise)
+    state = model.initial_state()
+    up = np.array([-5.0, -4.0, -3.0])  # the level above explains every epoch best
+    for k in range(2):
+        state = adapt_noise_level(model, state, up)
+        assert state.noise_level == 0, "moved before the dwell"
+    state = adapt_noise_level(model, state, up)
+    assert state.noise_level == 1 and state.noise_dwell == 0
+    for _ in range(10):  # beyond max_level the score is −inf: it stays
+        state = adapt_noise_level(model, state, np.array([-5.0, -4.0, -np.inf]))
+    assert state.noise_level == 1
+    assert adapt_noise_level(model, state, np.array([-1.0, np.nan, -1.0])) is state  # no evidence: no change
+
+
+def test_bad_noise_settings_are_refused():
+    for kwargs in ({"ratio": 1.0}, {"min_level": 1}, {"max_level": -1}, {"forgetting": 0.0}, {"dwell": 0},
+                   {"subsample": 0}):
+        with pytest.raises(InputError):
+            NoiseScaleModel(**kwargs)
+
+    class Fixed:
+        def log_pdf(self, xy, residual_s, anchors):
+            return np.zeros(np.shape(residual_s))
+
+    with pytest.raises(InputError, match="at_noise_scale"):
+        MeasurementModel(ANCHORS, 1.0, toa_likelihood=Fixed(), noise=NoiseScaleModel())
