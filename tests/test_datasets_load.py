@@ -12,11 +12,11 @@ import pytest
 
 from raytrack.cli import main
 from raytrack.datasets import DatasetConfig, export_episode_csv, load, run_dataset
-from raytrack.datasets.writer import partition_path
+from raytrack.datasets.layout import plan_shards
 from raytrack.errors import InputError
 from raytrack.tracking.csvio import read_anchors, read_measurements
 
-CFG = DatasetConfig(maps=("office",), episodes=3, seconds=6.0, seed=3)
+CFG = DatasetConfig(maps=("office",), episodes=3, seconds=6.0, seed=3, episodes_per_shard=1)
 
 
 @pytest.fixture(scope="module")
@@ -48,7 +48,8 @@ def test_load_refuses_a_partial_dataset_unless_asked(root, tmp_path):
 
     part = tmp_path / "part"
     shutil.copytree(root, part)
-    partition_path(part, "episodes", 1, 5).unlink()  # as if killed before episode 1 was committed
+    # as if killed while writing the shard of episode 1: its other tables are there, not its episodes file
+    plan_shards(CFG.episodes, CFG.episodes_per_shard)[1].path(part, "episodes").unlink()
     with pytest.raises(InputError, match="1 of 3 episodes missing"):
         load(part)
     assert load(part, allow_partial=True).episodes == (0, 2)
@@ -130,22 +131,3 @@ def test_missing_values_are_arrow_nulls_that_duckdb_counts(tmp_path):
     nulls = con.execute(f"select count(*) from '{path}' where toa_s is null").fetchone()[0]
     mean = con.execute(f"select avg(toa_s) from '{path}'").fetchone()[0]
     assert nulls == undetected and mean == mean, (nulls, mean)  # avg skips nulls: a number, not NaN
-
-
-def test_a_schema_1_dataset_still_loads(tmp_path):
-    import json
-
-    from raytrack.datasets import DatasetConfig, load, run_dataset
-    from raytrack.errors import InputError
-
-    root = tmp_path / "old"
-    run_dataset(DatasetConfig(maps=("shoebox",), episodes=1, seconds=2.0), root, workers=1)
-    manifest = json.loads((root / "dataset.json").read_text())
-    for version, readable in ((1, True), (99, False)):
-        manifest["schema_version"] = version
-        (root / "dataset.json").write_text(json.dumps(manifest))
-        if readable:
-            assert load(root).episode(0)["measurements"].num_rows > 0
-        else:
-            with pytest.raises(InputError, match="schema version 99"):
-                load(root)

@@ -16,13 +16,22 @@ import pyarrow.parquet as pq
 import pytest
 
 from raytrack.cli import main
-from raytrack.datasets import DatasetConfig, run_dataset
-from raytrack.datasets.writer import TEMP_DIR, episode_files
+from raytrack.datasets import DatasetConfig, load, run_dataset
+from raytrack.datasets.layout import plan_shards
+from raytrack.datasets.writer import PARTS_DIR, TEMP_DIR, staged_episodes
 from raytrack.errors import InputError, MapError
 
 distributed = pytest.importorskip("distributed")
 
-CFG = DatasetConfig(maps=("office", "lcorridor"), episodes=8, seconds=3.0, seed=5, with_cir=True)
+# 8 episodes in shards of 3, 3 and 2: shards are written while other episodes still run
+CFG = DatasetConfig(maps=("office", "lcorridor"), episodes=8, seconds=3.0, seed=5, with_cir=True, episodes_per_shard=3)
+SHARDS = plan_shards(CFG.episodes, CFG.episodes_per_shard)
+
+
+def _done(root: Path) -> set[int]:
+    """Episodes staged or in a shard whose episodes file is written."""
+    written = {e for s in SHARDS if s.path(root, "episodes").is_file() for e in s.episodes}
+    return written | set(staged_episodes(root))
 
 
 def _files(root: Path) -> dict[str, bytes]:
@@ -45,7 +54,8 @@ def _assert_same(a: Path, b: Path) -> None:
 def reference(tmp_path_factory) -> Path:
     root = tmp_path_factory.mktemp("ref") / "serial"
     s = run_dataset(CFG, root, workers=1)
-    assert s.written == CFG.episodes and not (root / TEMP_DIR).exists()
+    assert s.written == CFG.episodes and s.shards_written == len(SHARDS) == 3
+    assert not (root / TEMP_DIR).exists() and not (root / PARTS_DIR).exists()
     return root
 
 
@@ -78,7 +88,7 @@ def test_a_killed_worker_loses_and_duplicates_no_episode(reference, client, tmp_
     def kill_after_first_episode() -> None:
         deadline = time.monotonic() + 120
         while time.monotonic() < deadline:
-            done = len(episode_files(root, "episodes"))
+            done = len(_done(root))
             if done >= 1:
                 os.kill(victim, signal.SIGKILL)
                 killed_at.append(done)
@@ -98,40 +108,45 @@ def test_a_killed_worker_loses_and_duplicates_no_episode(reference, client, tmp_
 def test_cli_on_an_existing_scheduler(reference, client, tmp_path):
     root = tmp_path / "sched"
     argv = ["dataset", "office", "lcorridor", "--out", str(root), "--episodes", str(CFG.episodes), "--seconds", "3",
-            "--seed", "5", "--with-cir", "--scheduler", client.scheduler.address, "--quiet"]
+            "--seed", "5", "--with-cir", "--episodes-per-shard", "3", "--scheduler", client.scheduler.address, "--quiet"]
     assert main(argv) == 0
     _assert_same(reference, root)
 
 
 def test_failed_episodes_are_reported_and_the_rest_written(tmp_path, monkeypatch):
-    import raytrack.datasets.runner as runner
+    import raytrack.datasets.tasks as tasks
     from raytrack.errors import GeometryError, RaytrackError
 
-    real = runner.simulate_episode
+    real = tasks.simulate_episode
 
     def flaky(cfg, index, ctx):
         if index == 2:
             raise GeometryError("no free start point")
         return real(cfg, index, ctx)
 
-    small = replace(CFG, episodes=4, with_cir=False)
-    monkeypatch.setattr(runner, "simulate_episode", flaky)
+    small = replace(CFG, episodes=4, with_cir=False, episodes_per_shard=2)  # shards [0, 1] and [2, 3]
+    root = tmp_path / "flaky"
+    monkeypatch.setattr(tasks, "simulate_episode", flaky)
     with pytest.raises(RaytrackError, match=r"1 of 4 episodes failed \(episode 2: GeometryError: no free start"):
-        run_dataset(small, tmp_path / "flaky", workers=1)
-    assert sorted(episode_files(tmp_path / "flaky", "episodes")) == [0, 1, 3]
-    monkeypatch.setattr(runner, "simulate_episode", real)
-    s = run_dataset(small, tmp_path / "flaky", workers=1, resume=True)
-    assert s.written == 1 and s.already_done == 3
+        run_dataset(small, root, workers=1)
+    assert load(root, allow_partial=True).episodes == (0, 1), "the shard without a failure is written"
+    assert sorted(staged_episodes(root)) == [3], "the other episode of the failed one's shard stays staged"
+    monkeypatch.setattr(tasks, "simulate_episode", real)
+    s = run_dataset(small, root, workers=1, resume=True)
+    assert (s.written, s.already_done, s.shards_written) == (1, 3, 1)
+    assert load(root).episodes == (0, 1, 2, 3) and not (root / PARTS_DIR).exists()
 
 
 def test_resume_after_the_run_is_killed(reference, tmp_path):
     root = tmp_path / "resumed"
     cmd = [sys.executable, "-m", "raytrack", "dataset", "office", "lcorridor", "--out", str(root),
-           "--episodes", str(CFG.episodes), "--seconds", "3", "--seed", "5", "--with-cir", "--workers", "1", "--quiet"]
+           "--episodes", str(CFG.episodes), "--seconds", "3", "--seed", "5", "--with-cir", "--episodes-per-shard", "3",
+           "--workers", "1", "--quiet"]
     proc = subprocess.Popen(cmd, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
     try:
         deadline = time.monotonic() + 120
-        while len(episode_files(root, "episodes")) < 2 and time.monotonic() < deadline and proc.poll() is None:
+        # past the first shard (3 episodes), inside the second
+        while len(_done(root)) < 4 and time.monotonic() < deadline and proc.poll() is None:
             time.sleep(0.005)
         assert proc.poll() is None, f"the run ended before it could be killed: {proc.stderr.read().decode()[-500:]}"
         proc.send_signal(signal.SIGKILL)
@@ -140,23 +155,45 @@ def test_resume_after_the_run_is_killed(reference, tmp_path):
         if proc.poll() is None:
             proc.kill()
             proc.wait()
-    done_before = set(episode_files(root, "episodes"))
-    assert 2 <= len(done_before) < CFG.episodes, f"{len(done_before)} episodes done at the kill"
-    tables = [p.name for p in root.iterdir() if p.is_dir() and p.name != TEMP_DIR]
+    done_before = _done(root)
+    assert 4 <= len(done_before) < CFG.episodes, f"{len(done_before)} episodes done at the kill"
+    tables = [p.name for p in root.iterdir() if p.is_dir() and not p.name.startswith(".")]
     for table in tables:
-        for path in episode_files(root, table).values():
+        for path in (root / table).glob("*.parquet"):
             pq.read_table(path)  # every file in place is whole
-    # the episodes file is moved last: an episode listed there has all its tables
-    for e in done_before:
-        assert all(e in episode_files(root, t) for t in tables), f"episode {e} listed but not complete"
-    inodes = {e: os.stat(episode_files(root, "paths")[e]).st_ino for e in done_before}
-    argv = cmd[3:-1] + ["--resume"]  # the same command, in this process
-    assert main(argv) == 0
-    after = episode_files(root, "episodes")
-    assert sorted(after) == list(range(CFG.episodes))
-    assert all(os.stat(episode_files(root, "paths")[e]).st_ino == inodes[e] for e in done_before), \
-        "a complete episode was recomputed"
-    assert not (root / TEMP_DIR).exists(), "temporary files left behind"
+    for folder in staged_episodes(root).values():
+        for path in folder.iterdir():
+            pq.read_table(path)
+    # the episodes file is moved last: a shard listed there has all its tables
+    for s in SHARDS:
+        if s.path(root, "episodes").is_file():
+            assert all(s.path(root, t).is_file() for t in tables), f"shard {s.name} listed but not complete"
+    first = SHARDS[0]
+    assert first.path(root, "episodes").is_file(), "the first shard was written before the kill"
+    inodes = {t: os.stat(first.path(root, t)).st_ino for t in tables}
+    s = run_dataset(CFG, root, workers=1, resume=True)
+    assert s.written == CFG.episodes - len(done_before), "a staged or written episode was recomputed"
+    assert {t: os.stat(first.path(root, t)).st_ino for t in tables} == inodes, "a written shard was rewritten"
+    assert load(root).episodes == tuple(range(CFG.episodes))
+    assert not (root / TEMP_DIR).exists() and not (root / PARTS_DIR).exists(), "temporary files left behind"
+    _assert_same(reference, root)
+
+
+def test_resume_redoes_a_shard_written_for_some_tables_only(reference, tmp_path):
+    """Killed while writing a shard: its episodes file (written last) is missing, and a temporary file is left."""
+    import shutil
+
+    root = tmp_path / "cut"
+    shutil.copytree(reference, root)
+    victim = SHARDS[1]
+    victim.path(root, "episodes").unlink()
+    leftover = victim.path(root, "paths").parent / f".{victim.name}.parquet.abc123.tmp"  # atomic_file's temporary
+    leftover.write_bytes(b"PAR1 half a file")
+    with pytest.raises(InputError, match=r"3 of 8 episodes missing \(first \[3, 4, 5\]\)"):
+        load(root)
+    s = run_dataset(CFG, root, workers=1, resume=True)
+    assert (s.already_done, s.written, s.shards_written) == (5, 3, 1), s
+    assert not leftover.exists(), "the cut temporary file was left in the table folder"
     _assert_same(reference, root)
 
 
@@ -176,6 +213,8 @@ def test_bad_input_gives_one_line_errors(reference, tmp_path, capsys):
         "other config, resume": (base + ["--out", str(reference), "--resume"], "another configuration"),
         "nothing to resume": (base + ["--out", str(tmp_path / "c"), "--resume"], "no dataset to resume"),
         "bad order": (base + ["--out", str(tmp_path / "d"), "--max-order", "9"], "max_order"),
+        "bad shard size": (base + ["--out", str(tmp_path / "e"), "--episodes-per-shard", "0"], "episodes_per_shard"),
+        "bad licence": (base + ["--out", str(tmp_path / "f"), "--license", "CC BY"], "licence identifier"),
     }
     for name, (argv, message) in cases.items():
         assert main(argv) == 2, name
@@ -210,7 +249,7 @@ def test_overwrite_replaces_a_dataset_of_another_config(tmp_path):
         run_dataset(small, root, workers=1)
     s = run_dataset(small, root, workers=1, overwrite=True)
     assert s.written == 2
-    assert not (root / "cir").exists() and sorted(episode_files(root, "episodes")) == [0, 1]
+    assert not (root / "cir").exists() and load(root).episodes == (0, 1)
     with pytest.raises(MapError):
         run_dataset(replace(small, maps=("nowhere.glb",)), root, workers=1, overwrite=True)
 
@@ -253,17 +292,41 @@ def test_second_run_on_a_folder_is_refused_and_a_killed_holder_leaves_no_lock(tm
     assert summary.written == 2
 
 
-def test_resume_redoes_an_episode_whose_file_was_truncated(tmp_path):
-    small = replace(CFG, maps=("shoebox",), episodes=3, with_cir=False)
+def test_resume_redoes_a_shard_whose_file_was_truncated(tmp_path):
+    small = replace(CFG, maps=("shoebox",), episodes=5, with_cir=False, episodes_per_shard=2)  # shards of 2, 2, 1
     out = tmp_path / "ds"
     run_dataset(small, out, workers=1)
-    victim = episode_files(out, "measurements")[1]
+    victim = plan_shards(5, 2)[1].path(out, "measurements")
     whole = victim.read_bytes()
     victim.write_bytes(whole[: len(whole) // 2])  # a crash or a full disk cut it
     summary = run_dataset(small, out, workers=1, resume=True)
-    assert (summary.already_done, summary.written) == (2, 1), summary
+    assert (summary.already_done, summary.written) == (3, 2), summary
     assert pq.read_table(victim).num_rows > 0
-    assert victim.read_bytes() == whole, "the redone episode differs from the first run's (determinism)"
+    assert victim.read_bytes() == whole, "the redone shard differs from the first run's (determinism)"
+
+
+def test_resume_redoes_a_staged_episode_that_is_not_whole(tmp_path, monkeypatch):
+    import raytrack.datasets.tasks as tasks
+    from raytrack.errors import GeometryError, RaytrackError
+
+    small = replace(CFG, maps=("shoebox",), episodes=2, with_cir=False)  # one shard of both
+    out = tmp_path / "ds"
+    real = tasks.simulate_episode
+
+    def fail_second(cfg, index, ctx):
+        if index == 1:
+            raise GeometryError("stop here")
+        return real(cfg, index, ctx)
+
+    monkeypatch.setattr(tasks, "simulate_episode", fail_second)
+    with pytest.raises(RaytrackError, match="1 of 2 episodes failed"):
+        run_dataset(small, out, workers=1)
+    monkeypatch.setattr(tasks, "simulate_episode", real)
+    part = staged_episodes(out)[0] / "paths.parquet"
+    part.write_bytes(part.read_bytes()[:-20])  # its footer cut
+    s = run_dataset(small, out, workers=1, resume=True)
+    assert (s.already_done, s.written) == (0, 2), "the cut staged episode is recomputed"
+    assert load(out).table("paths", [0]).num_rows > 0
 
 
 def test_a_refused_folder_is_left_as_it_was(tmp_path):

@@ -15,14 +15,15 @@ from raytrack.channel.toa import causality_margin_s
 from raytrack.constants import SPEED_OF_LIGHT_M_S as C
 from raytrack.datasets import DatasetConfig, load, run_dataset
 from raytrack.datasets.schema import COLUMNS, NO_UNIT, SCHEMA_VERSION, schema
+from raytrack.datasets.layout import plan_shards
 from raytrack.datasets.tables import CIR_ROLLOFF
-from raytrack.datasets.writer import episode_files
 from raytrack.geometry.floorplan import floor_plan
 from raytrack.io import load_building
 from raytrack.tracing import REFLECTION, TRANSMISSION
 
 MAPS = ("office", "lcorridor", "shoebox")
-CFG = DatasetConfig(maps=MAPS, episodes=6, seconds=4.0, rate_hz=10.0, min_anchors=3, with_cir=True, seed=11)
+CFG = DatasetConfig(maps=MAPS, episodes=6, seconds=4.0, rate_hz=10.0, min_anchors=3, with_cir=True, seed=11,
+                    episodes_per_shard=4)
 
 
 @pytest.fixture(scope="module")
@@ -47,10 +48,12 @@ _SUFFIX_UNITS = (("_m_s2", "m/s^2"), ("_m_s", "m/s"), ("_dbm", "dBm"), ("_db", "
 
 
 def test_files_carry_the_documented_schema_with_units(ds):
+    shards = plan_shards(CFG.episodes, CFG.episodes_per_shard)
+    assert [s.num_episodes for s in shards] == [3, 3]
     for table in ds.tables:
-        files = episode_files(ds.root, table)
-        assert sorted(files) == list(range(CFG.episodes)), f"{table}: episodes {sorted(files)}"
-        for path in files.values():
+        files = sorted((ds.root / table).iterdir())
+        assert files == [s.path(ds.root, table) for s in shards], f"{table}: files {[p.name for p in files]}"
+        for path in files:
             got = pq.read_schema(path)
             assert got.equals(schema(table), check_metadata=True), f"{path}: schema differs from schema({table!r})"
         for c in COLUMNS[table]:
@@ -179,6 +182,8 @@ def test_paths_are_consistent_with_the_measurements(ds):
         np.testing.assert_allclose(excess_m, first - dist / C, rtol=0, atol=1e-15)
         np.testing.assert_array_equal(los_m, np.bincount(link[los], minlength=m.num_rows) > 0)
         kinds = p.column("interactions").to_pylist()
+        codes = {c for k in kinds for c in k}
+        assert codes <= {1, 4}, f"episode {e}: interaction codes {sorted(codes)} (Sionna RT: 1 SPECULAR, 4 REFRACTION)"
         counts = np.array([[k.count(REFLECTION), k.count(TRANSMISSION), len(k)] for k in kinds]).reshape(-1, 3)
         np.testing.assert_array_equal(counts[:, 0], order, err_msg="order = number of reflections")
         np.testing.assert_array_equal(counts[:, 1], ntx, err_msg="num_transmissions = number of transmissions")
@@ -211,12 +216,11 @@ def test_cir_is_the_band_limited_sum_of_the_paths(ds):
 
 
 def test_episode_content_depends_on_seed_and_index_only(ds, tmp_path):
-    """Two episodes of a 2-episode dataset are the same bytes as in the 6-episode one."""
+    """The two episodes of a 2-episode dataset are the same rows as in the 6-episode one."""
     from dataclasses import replace
 
-    run_dataset(replace(CFG, episodes=2), tmp_path / "small", workers=1)
+    small = load(run_dataset(replace(CFG, episodes=2), tmp_path / "small", workers=1).root)
     for table in ds.tables:
         for e in (0, 1):
-            a = episode_files(ds.root, table)[e].read_bytes()
-            b = episode_files(tmp_path / "small", table)[e].read_bytes()
-            assert a == b, f"{table} episode {e} depends on the number of episodes"
+            a, b = ds.table(table, [e]), small.table(table, [e])
+            assert a.equals(b, check_metadata=True), f"{table} episode {e} depends on the number of episodes"

@@ -14,20 +14,29 @@ per epoch and anchor: TOA, RSS, the LOS/NLOS label, the true distance, the first
 excess delay, the walls crossed and every traced path (delay, gain, order, angles,
 surfaces, materials); with --with-cir also the band-limited CIR.
 
-Output in DIR (readable with pandas, polars or DuckDB, no raytrack needed):
-  TABLE/episode-NNNNN.parquet   tables episodes, anchors, truth, measurements, paths, cir
-  dataset.json                  schema version, full configuration, versions, map
-                                file digests, the surfaces of each map, episode seeds
-  README.md                     the dataset card: every column with its meaning and unit
+Output in DIR (readable with pandas, polars, DuckDB or Hugging Face datasets, no
+raytrack needed):
+  TABLE/SPLIT-KKKKK-of-NNNNN.parquet
+                   tables episodes, anchors, truth, measurements, paths, cir, in
+                   shards of up to --episodes-per-shard consecutive episodes (one
+                   row group per episode); splits train, validation and test (the
+                   last 2 x N//10 episodes, N//10 each)
+  dataset.json     schema version, full configuration, versions, map file digests,
+                   the surfaces of each map, episode seeds and splits, the shards
+  README.md        the dataset card: YAML front matter (licence, one config per
+                   table), every column with its meaning and unit
 
 Episode i uses map i mod (number of maps) and draws everything from
 numpy.random.SeedSequence(--seed, spawn_key=(i,)): the same command gives
 byte-identical files whatever the number of workers.
 
-Each episode is written atomically (all tables into DIR/.tmp, then renamed into place,
-the episodes table last), so a killed run leaves no partial file; rerunning the same
-command (or adding --resume) computes only the missing episodes. A worker that dies
-mid-run has its episodes rescheduled (and failed tasks are retried --retries times).
+Each episode is staged atomically (its tables into DIR/.tmp, fsynced, the folder then
+renamed into DIR/.parts); when all episodes of a shard are staged, the shard is written
+table by table (temporary file, fsync, rename; the episodes table last) and its staged
+episodes removed. A killed run leaves no partial file; rerunning the same command (or
+adding --resume) checks what is there, redoes any shard that is not whole and computes
+only the missing episodes. A worker that dies mid-run has its tasks rescheduled (and
+failed tasks are retried --retries times).
 
 Scale-out: by default a local Dask cluster with one worker process per core
 (--workers 1 runs in this process); --scheduler tcp://HOST:PORT uses an existing
@@ -66,6 +75,11 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--frequency-hz", type=float, default=None, metavar="F", help="carrier (default: the map's)")
     r.add_argument("--bandwidth-hz", type=float, default=500e6, metavar="B", help="receiver bandwidth (default 500e6)")
     r.add_argument("--with-cir", action="store_true", help="also write the band-limited CIR of every link")
+    o = p.add_argument_group("files")
+    o.add_argument("--episodes-per-shard", type=int, default=100, metavar="K",
+                   help="most episodes in one file of a table (default 100)")
+    o.add_argument("--license", default="cc-by-4.0", metavar="ID",
+                   help="licence of the data, for the card's front matter (default cc-by-4.0)")
     x = p.add_argument_group("execution")
     where = x.add_mutually_exclusive_group()
     where.add_argument("--workers", type=int, default=None, metavar="K",
@@ -91,7 +105,8 @@ def run(args: argparse.Namespace) -> int:
                     bandwidth_hz=args.bandwidth_hz)
     cfg = DatasetConfig(maps=tuple(args.maps), episodes=args.episodes, seconds=args.seconds, rate_hz=args.rate_hz,
                         trajectory=args.trajectory, v_max_m_s=args.v_max_m_s, a_max_m_s2=args.a_max_m_s2,
-                        min_anchors=args.min_anchors, radio=radio, with_cir=args.with_cir, seed=args.seed)
+                        min_anchors=args.min_anchors, radio=radio, with_cir=args.with_cir, seed=args.seed,
+                        episodes_per_shard=args.episodes_per_shard, license=args.license)
 
     def log(msg: str) -> None:
         if not args.quiet:
@@ -102,6 +117,7 @@ def run(args: argparse.Namespace) -> int:
     if not args.quiet:
         rows = sum(s.rows.values())
         rate = f": {s.episodes_per_s:.2f} episodes/s, {s.rows_per_s:,.0f} rows/s" if s.written else ""
-        print(f"{s.root}: wrote {plural(s.written, 'episode')} ({rows:,} {'row' if rows == 1 else 'rows'}) "
-              f"in {s.seconds:.1f} s{rate}; {s.already_done + s.written} of {s.episodes} complete")
+        print(f"{s.root}: wrote {plural(s.written, 'episode')} ({rows:,} {'row' if rows == 1 else 'rows'}) and "
+              f"{plural(s.shards_written, 'shard')} per table in {s.seconds:.1f} s{rate}; "
+              f"{s.already_done + s.written} of {s.episodes} complete")
     return 0

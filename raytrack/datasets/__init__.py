@@ -4,13 +4,16 @@
 episodes — a map, its anchors, a physically valid trajectory and, per epoch and
 anchor, TOA, RSS, LOS/NLOS labels, true distance, first-path excess delay, walls
 crossed and every traced path — on one machine or a Dask cluster, and writes them as
-one Parquet file per table and episode, with ``dataset.json`` (configuration, versions,
-map digests, seeds) and a dataset card (``README.md``). The same configuration and
-seed give byte-identical files whatever the number of workers.
+Parquet shards of many episodes per table, split into train/validation/test
+(:mod:`raytrack.datasets.layout`), with ``dataset.json`` (configuration, versions, map
+digests, seeds, splits, shards) and a dataset card (``README.md``, with Hugging Face
+front matter: one config per table). The same configuration and seed give
+byte-identical files whatever the number of workers.
 
 >>> from raytrack.datasets import DatasetConfig, run_dataset, load
 >>> run_dataset(DatasetConfig(maps=("office",), episodes=4), "data/office", workers=2)
 >>> load("data/office").table("measurements")
+>>> ds = load("data/office"); ds.table("truth", ds.split("test"))
 """
 
 from raytrack.datasets.config import DatasetConfig

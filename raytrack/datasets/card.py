@@ -1,7 +1,11 @@
 """The dataset card: ``README.md`` in the dataset folder, generated from the schema.
 
-It says how the data were made (configuration, maps and their digests, versions), how
-to read them without raytrack, and what every column means, with its unit.
+It opens with YAML front matter in the Hugging Face datasets style
+(:func:`front_matter`: licence, one ``config`` per table with its ``data_files`` per
+split), so the Hub and ``datasets.load_dataset(DIR, TABLE)`` find the tables and never
+merge two tables of different schemas. Then it says how the data were made
+(configuration, maps and their digests, versions), how to read them without raytrack,
+and what every column means, with its unit.
 """
 
 from __future__ import annotations
@@ -9,8 +13,14 @@ from __future__ import annotations
 import json
 
 from raytrack.channel.toa import causality_margin_s
+from raytrack.datasets.layout import HELD_OUT_DIVISOR, SPLITS
+from raytrack.datasets.legacy import OLD_TRANSMISSION
 from raytrack.datasets.schema import COLUMNS, SCHEMA_VERSION
 from raytrack.datasets.tables import CIR_PULSE, CIR_ROLLOFF
+from raytrack.em.interactions import InteractionType as K
+
+DEFAULT_CONFIG = "measurements"
+"""The table a viewer opens first."""
 
 _TABLE_DOC = {
     "episodes": "one row per episode: map, how the truth was drawn, radio settings, summary and seed",
@@ -22,12 +32,49 @@ _TABLE_DOC = {
 }
 
 
+def _code(kind: K) -> str:
+    return f"{int(kind)} `{kind.name}`"
+
+
+def _yaml_str(text: str) -> str:
+    """A YAML scalar in double quotes (JSON's string syntax is YAML's)."""
+    return json.dumps(text, ensure_ascii=False)
+
+
+def front_matter(manifest: dict) -> list[str]:
+    """The card's YAML front matter, ``---`` lines included: licence, tags, one config per table.
+
+    A config lists, per split with episodes, the glob of that table's shards of the split
+    (``measurements/train-*.parquet``).
+    """
+    cfg = manifest["config"]
+    names = ", ".join(m["name"] for m in manifest["maps"])
+    splits = [s for s in SPLITS if any(sh["split"] == s for sh in manifest["shards"])]
+    lines = ["---", f"license: {cfg['license']}", f"pretty_name: {_yaml_str('raytrack simulated RF tracking: ' + names)}",
+             "tags:", "- raytrack", "- indoor-positioning", "- rf-tracking", "- ray-tracing", "- simulation",
+             "configs:"]
+    for table in manifest["tables"]:
+        lines.append(f"- config_name: {table}")
+        if table == DEFAULT_CONFIG:
+            lines.append("  default: true")
+        lines.append("  data_files:")
+        for split in splits:
+            lines += [f"  - split: {split}", f"    path: {_yaml_str(f'{table}/{split}-*.parquet')}"]
+    return lines + ["---", ""]
+
+
 def dataset_card(manifest: dict) -> str:
     """Markdown text of the card for ``manifest`` (deterministic: no dates)."""
     cfg = manifest["config"]
     radio = cfg["radio"]
     tables = manifest["tables"]
-    lines = [
+    counts = {s: sum(sh["num_episodes"] for sh in manifest["shards"] if sh["split"] == s) for s in SPLITS}
+    ranges, first = [], 0
+    for s in SPLITS:
+        if counts[s]:
+            ranges.append(f"`{s}` episodes {first}–{first + counts[s] - 1} ({counts[s]})")
+        first += counts[s]
+    lines = front_matter(manifest) + [
         "# raytrack simulated RF tracking dataset",
         "",
         f"{cfg['episodes']} episodes of a target walking through "
@@ -44,7 +91,11 @@ def dataset_card(manifest: dict) -> str:
         "",
         "## Reading it (no raytrack needed)",
         "",
-        "One Parquet file per table and episode: `TABLE/episode-NNNNN.parquet`, the `episode` column inside.",
+        "One folder per table, each a set of Parquet shards `TABLE/SPLIT-KKKKK-of-NNNNN.parquet` of consecutive "
+        f"episodes (at most {cfg['episodes_per_shard']} per shard); row group k of a shard is its k-th episode, "
+        "and every table has the `episode` column. Splits, by episode number: " + "; ".join(ranges) + " (the last "
+        f"2 × ⌊N/{HELD_OUT_DIVISOR}⌋ episodes are held out; `dataset.json` lists each episode's split and every "
+        "shard). The tables have different schemas: read one table at a time (one Hugging Face config each).",
         "",
         "```python",
         "import pandas as pd                      # or pyarrow.parquet.read_table(\"DIR/measurements\")",
@@ -52,16 +103,20 @@ def dataset_card(manifest: dict) -> str:
         "paths = pd.read_parquet(\"DIR/paths\", filters=[(\"episode\", \"==\", 0)])",
         "",
         "import polars as pl",
-        "truth = pl.read_parquet(\"DIR/truth/*.parquet\")",
+        "truth = pl.read_parquet(\"DIR/truth/train-*.parquet\")",
         "",
         "import duckdb",
         "duckdb.sql(\"SELECT episode, avg(nlos_bias_s) FROM 'DIR/measurements/*.parquet' "
         "WHERE detected AND NOT los GROUP BY episode\")",
+        "",
+        "import datasets                          # Hugging Face: one config per table",
+        "train = datasets.load_dataset(\"DIR\", \"measurements\", split=\"train\")",
         "```",
         "",
-        "An episode is complete when its `episodes` file exists (it is moved into place last). With raytrack: "
-        "`raytrack.datasets.load(DIR)`, and `raytrack.datasets.export_episode_csv(DIR, episode, OUT)` writes the "
-        "`ANCHORS.csv`/`MEAS.csv` that `raytrack track` reads.",
+        "A shard is complete when its `episodes` file exists (it is moved into place last). With raytrack: "
+        "`raytrack.datasets.load(DIR)` (`.split(\"test\")` lists that split's episodes), and "
+        "`raytrack.datasets.export_episode_csv(DIR, episode, OUT)` writes the `ANCHORS.csv`/`MEAS.csv` that "
+        "`raytrack track` reads.",
         "",
         "## Conventions",
         "",
@@ -69,6 +124,13 @@ def dataset_card(manifest: dict) -> str:
         "`unit` and `description`); `-` marks identifiers, labels, counts and flags; `1` a dimensionless amplitude.",
         "* Missing values (no detection, no path) are Arrow nulls (SQL NULL: `avg()` skips them); padding "
         "inside list columns (unused vertex slots) stays NaN. Schema version 1 datasets wrote NaN for both.",
+        "* Identifiers and labels (`anchor_id`, `map`, `map_sha256`, `trajectory`) are Arrow dictionaries "
+        "(pandas: categorical; DuckDB: VARCHAR); `anchor_id`'s dictionary is the map's anchor list. `materials` is a "
+        "list of strings, dictionary-encoded in the Parquet pages.",
+        f"* `interactions` holds NVIDIA Sionna RT's `InteractionType` codes: {_code(K.SPECULAR)} (a reflection), "
+        f"{_code(K.REFRACTION)} (a transmission through a wall); {_code(K.DIFFUSE)} and {_code(K.DIFFRACTION)} are "
+        f"not produced. Schema versions 1 and 2 wrote {OLD_TRANSMISSION} for a transmission "
+        f"(`raytrack.datasets.load` reads it as {int(K.REFRACTION)}).",
         "* Positions are in the map's world frame, z up. Angles: zenith θ from +z, azimuth φ from +x towards +y.",
         "* TOA is the one-way flight time from anchor to target. A detector may fire up to one pulse period "
         f"({causality_margin_s(radio['bandwidth_hz']) * 1e9:.2f} ns here) before distance/c.",
@@ -81,6 +143,8 @@ def dataset_card(manifest: dict) -> str:
         if "cir" in tables else "* No CIR table (generate with `--with-cir`).",
         "* Randomness: episode i draws everything from `numpy.random.SeedSequence(seed, spawn_key=(i,))`, so "
         "the tables do not depend on the number of workers; episode i uses map `maps[i % len(maps)]`.",
+        "* Integrity: every Parquet page carries a CRC-32 "
+        "(`pyarrow.parquet.ParquetFile(path, page_checksum_verification=True)` checks it).",
         "",
         "## Tables",
         "",

@@ -9,6 +9,7 @@ worker computes it and in whatever order.
 from __future__ import annotations
 
 import math
+import re
 from dataclasses import asdict, dataclass, field, fields
 
 import numpy as np
@@ -21,6 +22,8 @@ TRAJECTORIES = ("mixed", "random-walk", "waypoints")
 wall; ``waypoints``: one of the map's named walks, from a random waypoint (loops), in a
 random direction, at a random speed; ``mixed``: either, with equal probability (random
 walks only on maps without named walks)."""
+
+_LICENSE = re.compile(r"^[a-z0-9][a-z0-9.+-]*$")
 
 WAYPOINT_BRAKING_M_S2 = 1.5
 """Deceleration of a waypoint walk at its corners and stops
@@ -59,6 +62,12 @@ class DatasetConfig:
         Also write the band-limited CIR of every link (the ``cir`` table).
     seed : int
         Dataset seed (>= 0).
+    episodes_per_shard : int
+        Most episodes in one file of a table (:mod:`raytrack.datasets.layout`): a 20 s
+        office episode adds about 1 MB to a ``paths`` shard.
+    license : str
+        Licence of the data, as the dataset card's front matter names it (a Hugging Face
+        licence identifier such as ``cc-by-4.0``, ``apache-2.0`` or ``other``).
     """
 
     maps: tuple[str, ...]
@@ -73,6 +82,8 @@ class DatasetConfig:
     radio: RadioConfig = field(default_factory=RadioConfig)
     with_cir: bool = False
     seed: int = 0
+    episodes_per_shard: int = 100
+    license: str = "cc-by-4.0"
 
     def __post_init__(self) -> None:
         maps = (self.maps,) if isinstance(self.maps, str) else tuple(str(m) for m in self.maps)
@@ -98,6 +109,11 @@ class DatasetConfig:
             raise InputError(f"min_anchors must be an integer >= 1 or None, got {self.min_anchors!r}")
         if not _is_int(self.seed) or not 0 <= self.seed < 2**63:
             raise InputError(f"seed must be an integer in [0, 2^63), got {self.seed!r}")
+        if not _is_int(self.episodes_per_shard) or self.episodes_per_shard < 1:
+            raise InputError(f"episodes_per_shard must be an integer >= 1, got {self.episodes_per_shard!r}")
+        if not (isinstance(self.license, str) and _LICENSE.match(self.license)):
+            raise InputError(f"license must be a licence identifier such as 'cc-by-4.0' (lower case letters, digits, "
+                             f"'.', '-', '+'), got {self.license!r}")
         r = self.radio
         if not isinstance(r, RadioConfig):
             raise InputError(f"radio must be a RadioConfig, got {type(r).__name__}")

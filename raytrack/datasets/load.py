@@ -3,12 +3,14 @@
 >>> ds = raytrack.datasets.load("data/office")
 >>> meas = ds.table("measurements").to_pandas()          # needs pandas
 >>> ep = ds.episode(3)                                   # {table: pyarrow.Table}
+>>> test = ds.table("truth", ds.split("test"))
 >>> raytrack.datasets.export_episode_csv("data/office", 3, "ep3/")   # ANCHORS.csv, MEAS.csv, TRUTH.csv
 """
 
 from __future__ import annotations
 
 import csv
+import itertools
 import math
 from collections.abc import Iterable
 from dataclasses import dataclass
@@ -18,9 +20,10 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from raytrack.atomic import atomic_file
+from raytrack.datasets.layout import SPLITS, Shard, legacy_episode_files, plan_shards, shard_of, split_sizes
+from raytrack.datasets.legacy import upgrade
 from raytrack.datasets.manifest import read_manifest
 from raytrack.datasets.schema import READABLE_SCHEMA_VERSIONS, schema
-from raytrack.datasets.writer import episode_files
 from raytrack.errors import InputError
 
 
@@ -28,13 +31,16 @@ from raytrack.errors import InputError
 class Dataset:
     """A dataset folder opened for reading.
 
+    Tables come back in the current schema (:func:`~raytrack.datasets.schema.schema`)
+    whatever the dataset's schema version (:mod:`raytrack.datasets.legacy`).
+
     Attributes
     ----------
     root : Path
     manifest : dict
         ``dataset.json``.
     episodes : tuple of int
-        Complete episodes (every table present), ascending.
+        Complete episodes (in a shard present in every table), ascending.
     tables : tuple of str
     """
 
@@ -47,8 +53,28 @@ class Dataset:
     def config(self) -> dict:
         return self.manifest["config"]
 
+    @property
+    def schema_version(self) -> int:
+        return int(self.manifest["schema_version"])
+
+    @property
+    def shards(self) -> tuple[Shard, ...]:
+        """The shards of a schema version 3 dataset (empty for the one-file-per-episode layout)."""
+        return _shards(self.manifest)
+
+    def split(self, name: str) -> tuple[int, ...]:
+        """Complete episodes of split ``name`` (``train``, ``validation`` or ``test``)."""
+        if name not in SPLITS:
+            raise InputError(f"no split {name!r} (the splits are {', '.join(SPLITS)})")
+        mine = {e for s in self.shards if s.split == name for e in s.episodes}
+        if not self.shards:  # one file per episode: the same rule over the episode count
+            sizes = split_sizes(int(self.config["episodes"]))
+            first = sum(sizes[s] for s in SPLITS[:SPLITS.index(name)])
+            mine = set(range(first, first + sizes[name]))
+        return tuple(e for e in self.episodes if e in mine)
+
     def table(self, name: str, episodes: Iterable[int] | None = None, columns: list[str] | None = None) -> pa.Table:
-        """Table ``name`` of the given (default: all complete) episodes, in episode order.
+        """Table ``name`` of the given (default: all complete) episodes, in that order.
 
         Raises
         ------
@@ -61,8 +87,11 @@ class Dataset:
         missing = sorted(set(wanted) - set(self.episodes))
         if missing:
             raise InputError(f"{self.root}: episode(s) {missing[:5]} not complete or not in the dataset")
-        files = episode_files(self.root, name)
-        parts = [pq.read_table(files[e], columns=columns, schema=None) for e in wanted]
+        if self.shards:
+            parts = _read_shards(self.root, self.shards, name, wanted, columns)
+        else:
+            files = legacy_episode_files(self.root, name)
+            parts = [upgrade(name, pq.read_table(files[e], columns=columns), self.schema_version) for e in wanted]
         if not parts:
             sch = schema(name)
             return sch.empty_table() if columns is None else pa.schema([sch.field(c) for c in columns]).empty_table()
@@ -73,6 +102,24 @@ class Dataset:
         return {name: self.table(name, [episode]) for name in self.tables}
 
 
+def _shards(manifest: dict) -> tuple[Shard, ...]:
+    if int(manifest["schema_version"]) < 3:
+        return ()
+    cfg = manifest["config"]
+    return plan_shards(int(cfg["episodes"]), int(cfg["episodes_per_shard"]))
+
+
+def _read_shards(root: Path, shards: tuple, name: str, wanted: tuple, columns) -> list[pa.Table]:
+    """The row groups of the ``wanted`` episodes (row group k of a shard = its k-th episode), in that order."""
+    files: dict[str, pq.ParquetFile] = {}
+    parts = []
+    for shard, run in itertools.groupby(wanted, key=lambda e: shard_of(shards, e)):
+        if shard.name not in files:
+            files[shard.name] = pq.ParquetFile(shard.path(root, name))
+        parts.append(files[shard.name].read_row_groups([e - shard.first for e in run], columns=columns))
+    return parts
+
+
 def load(root: str | Path, *, allow_partial: bool = False) -> Dataset:
     """Open the dataset in ``root``.
 
@@ -80,7 +127,8 @@ def load(root: str | Path, *, allow_partial: bool = False) -> Dataset:
     ----------
     root : path
     allow_partial : bool
-        Accept a dataset whose run has not finished (only complete episodes are read).
+        Accept a dataset whose run has not finished (only complete episodes are read:
+        those of the shards written for every table; staged episodes are not).
 
     Raises
     ------
@@ -95,10 +143,14 @@ def load(root: str | Path, *, allow_partial: bool = False) -> Dataset:
                          f"(this raytrack reads {', '.join(map(str, READABLE_SCHEMA_VERSIONS))})")
     tables = tuple(manifest["tables"])
     n = int(manifest["config"]["episodes"])
-    present = None
-    for t in tables:
-        here = {e for e in episode_files(root, t) if e < n}
-        present = here if present is None else present & here
+    shards = _shards(manifest)
+    if shards:
+        present = {e for s in shards if all(s.path(root, t).is_file() for t in tables) for e in s.episodes}
+    else:
+        present = None
+        for t in tables:
+            here = {e for e in legacy_episode_files(root, t) if e < n}
+            present = here if present is None else present & here
     complete = tuple(sorted(present or ()))
     if len(complete) < n and not allow_partial:
         missing = sorted(set(range(n)) - set(complete))

@@ -15,6 +15,7 @@ from pathlib import Path
 from raytrack.atomic import write_text
 from raytrack.catalog import map_digest, map_files  # noqa: F401 - map_files re-exported
 from raytrack.datasets.config import DatasetConfig
+from raytrack.datasets.layout import plan_shards, shard_of
 from raytrack.datasets.schema import SCHEMA_VERSION, tables_for
 from raytrack.errors import InputError, MapError
 from raytrack.geometry.building import Building
@@ -66,7 +67,7 @@ def map_entry(spec: str, building: Building) -> dict:
 
 
 def episode_width(episodes: int) -> int:
-    """Digits of the episode number in file names (at least 5)."""
+    """Digits of the episode number in staged episodes' folder names (at least 5)."""
     return max(5, len(str(episodes - 1)))
 
 
@@ -77,6 +78,7 @@ def build_manifest(cfg: DatasetConfig, maps: list[dict]) -> dict:
     from raytrack import __version__
 
     by_spec = {m["map"]: m for m in maps}
+    shards = plan_shards(cfg.episodes, cfg.episodes_per_shard)
     return {
         "format": FORMAT,
         "schema_version": SCHEMA_VERSION,
@@ -84,12 +86,14 @@ def build_manifest(cfg: DatasetConfig, maps: list[dict]) -> dict:
         "pyarrow_version": pyarrow.__version__,
         "config": cfg.to_dict(),
         "tables": list(tables_for(cfg.with_cir)),
-        "layout": "TABLE/episode-NNNNN.parquet (one file per table and episode; the episode column inside)",
+        "layout": "TABLE/SPLIT-KKKKK-of-NNNNN.parquet (shards of consecutive episodes, row group k = the shard's "
+                  "k-th episode; the episode column inside)",
         "episode_width": episode_width(cfg.episodes),
+        "shards": [s.to_dict() for s in shards],
         "maps": maps,
         "episodes": [
-            {"episode": i, "map": by_spec[cfg.map_of(i)]["name"], "map_sha256": by_spec[cfg.map_of(i)]["sha256"],
-             "seed": {"entropy": cfg.seed, "spawn_key": [i]}}
+            {"episode": i, "split": shard_of(shards, i).split, "map": by_spec[cfg.map_of(i)]["name"],
+             "map_sha256": by_spec[cfg.map_of(i)]["sha256"], "seed": {"entropy": cfg.seed, "spawn_key": [i]}}
             for i in range(cfg.episodes)
         ],
     }

@@ -1,23 +1,23 @@
 """Generate a dataset: plan it, then compute the missing episodes here or on a Dask cluster.
 
 * :func:`plan_dataset` checks the inputs and the folder, writes ``dataset.json`` and
-  the card, and lists the episodes still missing (a rerun finishes only those).
-* :func:`episode_task` computes and writes one episode; it is what a worker runs. It
-  is idempotent: an episode already on disk is skipped, and a retry after a worker died
-  half-way writes the same bytes, so no episode is lost or duplicated.
+  the card, checks what a killed run left (:mod:`raytrack.datasets.integrity`: a shard
+  or a staged episode that is not whole is removed, to be redone) and lists the episodes
+  still missing and the shards ready to write (a rerun finishes only those).
+* :func:`episode_task` computes and stages one episode; :func:`shard_task` writes a
+  shard once all its episodes are staged (:mod:`raytrack.datasets.writer`). Both are
+  what a worker runs, and both are idempotent: what is already on disk is skipped, and a
+  retry after a worker died half-way writes the same bytes, so no episode is lost or
+  duplicated.
 * :func:`run_dataset` runs the tasks serially in this process, on a
   ``dask.distributed.LocalCluster`` (one single-threaded worker process per core: the
-  tracer's embree queries hold the GIL), or on an existing cluster, streaming a bounded
-  window of tasks so neither side ever holds the whole dataset.
+  tracer's embree queries hold the GIL), or on an existing cluster
+  (:mod:`raytrack.datasets.execution`).
 """
 
 from __future__ import annotations
 
-import contextlib
 import itertools
-import logging
-import os
-import threading
 import time
 import uuid
 from collections.abc import Callable
@@ -26,11 +26,22 @@ from pathlib import Path
 
 from raytrack.datasets.card import dataset_card
 from raytrack.datasets.config import DatasetConfig
-from raytrack.datasets.episode import cached_context, simulate_episode
+from raytrack.datasets.episode import cached_context
+from raytrack.datasets.execution import (
+    Job,
+    cores,
+    has_distributed,
+    local_cluster,  # noqa: F401 - re-exported: benchmarks and tests start clusters with it
+    run_dask,
+    run_local_cluster,
+    run_scheduler,
+    run_serial,
+)
+from raytrack.datasets.integrity import part_is_whole, shard_is_whole
+from raytrack.datasets.layout import Shard, plan_shards, shard_of
 from raytrack.datasets.manifest import (
     MANIFEST,
     build_manifest,
-    check_map_digest,
     differences,
     manifest_text,
     map_entry,
@@ -39,25 +50,28 @@ from raytrack.datasets.manifest import (
     write_text_atomic,
 )
 from raytrack.datasets.schema import tables_for
-from raytrack.datasets.tables import episode_tables
+from raytrack.datasets.tasks import episode_task, shard_task
 from raytrack.datasets.writer import (
     LOCK_FILE,
+    PARTS_DIR,
     TEMP_DIR,
-    broken_episodes,
     clear_temp,
-    complete_episodes,
     dataset_lock,
-    episode_files,
-    is_complete,
+    finish,
     remove_dataset,
-    write_episode,
+    remove_parts,
+    remove_shard,
+    shard_present,
+    staged_episodes,
 )
 from raytrack.errors import InputError, RaytrackError
+
+__all__ = ["Plan", "RunSummary", "episode_task", "local_cluster", "plan_dataset", "run_dataset", "shard_task"]
 
 
 @dataclass(frozen=True)
 class Plan:
-    """A checked dataset folder and the episodes it still needs.
+    """A checked dataset folder and what it still needs.
 
     Attributes
     ----------
@@ -68,7 +82,13 @@ class Plan:
     tables : tuple of str
         In write order.
     todo : tuple of int
-        Missing episodes, ascending.
+        Episodes to compute (neither staged nor in a written shard), ascending.
+    shards : tuple of Shard
+        Every shard of the dataset.
+    written : frozenset of str
+        Names of the shards already whole on disk.
+    ready : tuple of Shard
+        Shards not written whose episodes are all staged.
     """
 
     root: Path
@@ -76,6 +96,9 @@ class Plan:
     manifest: dict
     tables: tuple
     todo: tuple
+    shards: tuple = ()
+    written: frozenset = frozenset()
+    ready: tuple = ()
 
     @property
     def width(self) -> int:
@@ -92,6 +115,7 @@ class RunSummary:
     ``rows`` counts rows written per table; rates are over ``seconds`` (wall time of the
     computing, after planning); ``busy_s`` and ``cpu_s`` sum the episode tasks' wall and
     CPU times (``busy_s / (workers × seconds)`` is how busy the workers were).
+    ``failed`` lists ``(episode, error)``, ``failed_shards`` ``(shard name, error)``.
     """
 
     root: Path
@@ -103,6 +127,8 @@ class RunSummary:
     failed: tuple = ()
     busy_s: float = 0.0
     cpu_s: float = 0.0
+    shards_written: int = 0
+    failed_shards: tuple = ()
 
     @property
     def episodes_per_s(self) -> float:
@@ -114,7 +140,7 @@ class RunSummary:
 
 
 def plan_dataset(cfg: DatasetConfig, out_dir: str | Path, *, resume: bool = False, overwrite: bool = False) -> Plan:
-    """Check ``cfg`` and ``out_dir``, write the manifest and card, list missing episodes.
+    """Check ``cfg`` and ``out_dir``, write the manifest and card, list what is missing.
 
     ``out_dir`` must be new, empty, or hold a dataset of the same configuration (then its
     missing episodes are finished); ``resume`` insists that it holds one, ``overwrite``
@@ -155,18 +181,35 @@ def plan_dataset(cfg: DatasetConfig, out_dir: str | Path, *, resume: bool = Fals
     root = _writable_folder(root)
     if old is not None and overwrite:
         remove_dataset(root, tuple(old.get("tables", ())))
-    clear_temp(root)
+    clear_temp(root, tables)
     write_text_atomic(root / MANIFEST, manifest_text(manifest))
     write_text_atomic(root / "README.md", dataset_card(manifest))
-    done = complete_episodes(root, tables, cfg.episodes)
-    for e in broken_episodes(root, tables, done):  # truncated by a crash or a full disk: redo
-        for t in tables:
-            path = episode_files(root, t).get(e)
-            if path is not None:
-                path.unlink(missing_ok=True)
-        done.discard(e)
-    todo = tuple(i for i in range(cfg.episodes) if i not in done)
-    return Plan(root=root, config=cfg, manifest=manifest, tables=tables, todo=todo)
+    shards = plan_shards(cfg.episodes, cfg.episodes_per_shard)
+    written, staged = _check_files(root, shards, tables)
+    todo = tuple(e for s in shards if s.name not in written for e in s.episodes if e not in staged)
+    ready = tuple(s for s in shards if s.name not in written and all(e in staged for e in s.episodes))
+    return Plan(root=root, config=cfg, manifest=manifest, tables=tables, todo=todo, shards=shards,
+                written=frozenset(written), ready=ready)
+
+
+def _check_files(root: Path, shards: tuple[Shard, ...], tables: tuple[str, ...]) -> tuple[set, set]:
+    """Names of the whole shards and numbers of the whole staged episodes; what is not whole is removed."""
+    written = set()
+    for s in shards:
+        if shard_present(root, s, tables) and shard_is_whole(root, s, tables):
+            written.add(s.name)
+        else:  # a shard not written for every table, or cut: redone from its (staged or recomputed) episodes
+            remove_shard(root, s, tables)
+    in_shards = {e for s in shards if s.name in written for e in s.episodes}
+    total = shards[-1].episodes.stop
+    staged, broken = set(), []
+    for e, folder in sorted(staged_episodes(root).items()):
+        if e < total and e not in in_shards and part_is_whole(folder, tables, e):
+            staged.add(e)
+        else:  # written into its shard already (the run was killed before cleaning up), cut, or foreign
+            broken.append(e)
+    remove_parts(root, broken)
+    return written, staged
 
 
 def _existing_manifest(root: Path) -> dict | None:
@@ -178,7 +221,7 @@ def _existing_manifest(root: Path) -> dict | None:
     if (root / MANIFEST).exists():
         return read_manifest(root)
     try:
-        others = sorted(p.name for p in root.iterdir() if p.name not in (TEMP_DIR, LOCK_FILE))
+        others = sorted(p.name for p in root.iterdir() if p.name not in (TEMP_DIR, LOCK_FILE, PARTS_DIR))
     except OSError as exc:
         raise InputError(f"cannot read the dataset folder {root}: {exc.strerror or exc}") from None
     if others:
@@ -198,44 +241,10 @@ def _writable_folder(root: Path) -> Path:
     return root.resolve()
 
 
-_VERIFIED: set = set()
-_VERIFIED_LOCK = threading.Lock()
-
-
-def episode_task(root: str, cfg: DatasetConfig, episode: int, map_sha256: str, width: int) -> dict:
-    """Compute and write ``episode`` unless it is already complete (what a worker runs).
-
-    Returns ``{"episode", "skipped", "rows": {table: n}, "seconds", "cpu_s", "error"}``
-    (``seconds`` and ``cpu_s``: wall and CPU time of this task). A
-    :class:`RaytrackError` (bad map, impossible walk: it would fail again) is returned as
-    ``error`` rather than raised, so Dask spends its retries only on what may pass on a
-    second try (a lost worker, an exhausted resource).
-    """
-    t0, c0 = time.perf_counter(), time.process_time()
-    tables = tables_for(cfg.with_cir)
-    if is_complete(Path(root), tables, episode, width):
-        return {"episode": episode, "skipped": True, "rows": {}, "seconds": 0.0, "cpu_s": 0.0, "error": None}
-    try:
-        spec = cfg.map_of(episode)
-        with _VERIFIED_LOCK:
-            if (spec, map_sha256) not in _VERIFIED:
-                check_map_digest(spec, map_sha256)  # a worker elsewhere must hold the same map
-                _VERIFIED.add((spec, map_sha256))
-        ctx = cached_context(spec, cfg)
-        ep = simulate_episode(cfg, episode, ctx)
-        out = episode_tables(cfg, ep, map_sha256, ctx.building)
-        write_episode(Path(root), episode, out, tables, width)
-    except RaytrackError as exc:
-        return {"episode": episode, "skipped": False, "rows": {}, "seconds": time.perf_counter() - t0,
-                "cpu_s": time.process_time() - c0, "error": f"{type(exc).__name__}: {exc}"}
-    return {"episode": episode, "skipped": False, "rows": {k: v.num_rows for k, v in out.items()},
-            "seconds": time.perf_counter() - t0, "cpu_s": time.process_time() - c0, "error": None}
-
-
 def run_dataset(cfg: DatasetConfig, out_dir: str | Path, *, workers: int | None = None, scheduler: str | None = None,
                 client=None, resume: bool = False, overwrite: bool = False, retries: int = 3,
                 progress: bool = False, log: Callable[[str], None] | None = None) -> RunSummary:
-    """Plan the dataset and compute its missing episodes.
+    """Plan the dataset, compute its missing episodes and write its shards.
 
     Parameters
     ----------
@@ -245,14 +254,14 @@ def run_dataset(cfg: DatasetConfig, out_dir: str | Path, *, workers: int | None 
         Local worker processes (default: the usable cores). 1 runs serially in this process.
     scheduler : str, optional
         Address of an existing Dask scheduler (``tcp://HOST:PORT``); its workers need
-        raytrack and the maps.
+        raytrack, the maps and access to ``out_dir``.
     client : distributed.Client, optional
         An existing client to use (it is not closed).
     resume, overwrite : bool
         See :func:`plan_dataset`.
     retries : int
-        Times Dask retries a failed episode task (a killed worker's tasks are also
-        rescheduled by the scheduler).
+        Times Dask retries a failed task (a killed worker's tasks are also rescheduled
+        by the scheduler).
     progress : bool
         Show a progress bar (episodes/s, ETA) on stderr.
     log : callable, optional
@@ -261,8 +270,8 @@ def run_dataset(cfg: DatasetConfig, out_dir: str | Path, *, workers: int | None 
     Raises
     ------
     RaytrackError
-        Planning failed (see :func:`plan_dataset`), or some episodes failed (the others are
-        written; a rerun finishes the rest).
+        Planning failed (see :func:`plan_dataset`), or some episodes or shards failed
+        (the others are written; a rerun finishes the rest).
     """
     say = log or (lambda msg: None)
     if workers is not None and workers < 1:
@@ -275,173 +284,107 @@ def run_dataset(cfg: DatasetConfig, out_dir: str | Path, *, workers: int | None 
         return _run_locked(cfg, out_dir, workers, scheduler, client, resume, overwrite, retries, progress, say)
 
 
+class _Progress:
+    """What a run has done so far; turns each finished job into the jobs it unlocks."""
+
+    def __init__(self, plan: Plan, bar) -> None:
+        self.plan, self.bar, self.t0 = plan, bar, time.perf_counter()
+        self.rows: dict = {}
+        self.failed: list = []
+        self.failed_shards: list = []
+        self.busy = [0.0, 0.0]
+        self.shards_written = 0
+        todo = set(plan.todo)
+        self.waiting = {s.name: {e for e in s.episodes if e in todo} for s in plan.shards}
+
+    def jobs(self):
+        """The ready shards, then every missing episode (lazily)."""
+        p = self.plan
+        root = str(p.root)
+        return itertools.chain((self.shard_job(s) for s in p.ready),
+                               (Job(f"episode-{e}", episode_task, (root, p.config, e, p.map_sha256(e), p.width), e)
+                                for e in p.todo))
+
+    def shard_job(self, shard: Shard) -> Job:
+        return Job(f"shard-{shard.name}", shard_task, (str(self.plan.root), shard, self.plan.tables, self.plan.width),
+                   shard)
+
+    def on_done(self, job: Job, result: dict | None, error: BaseException | None) -> list[Job]:
+        message = f"{type(error).__name__}: {error}" if error is not None else result.get("error")
+        if isinstance(job.tag, Shard):
+            if message:
+                self.failed_shards.append((job.tag.name, message))
+            elif not result["skipped"]:
+                self.shards_written += 1
+            return []
+        episode = job.tag
+        if not message and not result["skipped"]:
+            for k, v in result["rows"].items():
+                self.rows[k] = self.rows.get(k, 0) + v
+            self.busy[0] += result["seconds"]
+            self.busy[1] += result["cpu_s"]
+        if self.bar is not None:
+            self.bar.update(1)
+            elapsed = time.perf_counter() - self.t0
+            self.bar.set_postfix_str(f"{sum(self.rows.values()) / max(elapsed, 1e-9):,.0f} rows/s", refresh=False)
+        if message:
+            self.failed.append((episode, message))
+            return []
+        shard = shard_of(self.plan.shards, episode)
+        waiting = self.waiting[shard.name]
+        waiting.discard(episode)
+        return [] if waiting else [self.shard_job(shard)]
+
+
 def _run_locked(cfg, out_dir, workers, scheduler, client, resume, overwrite, retries, progress, say) -> RunSummary:
     """:func:`run_dataset` while holding the folder's lock."""
     plan = plan_dataset(cfg, out_dir, resume=resume, overwrite=overwrite)
     n_done = plan.config.episodes - len(plan.todo)
     if n_done:
-        say(f"{plan.root}: {n_done} of {plan.config.episodes} episodes already complete")
+        say(f"{plan.root}: {n_done} of {plan.config.episodes} episodes already complete or staged")
     bar = _bar(plan, n_done) if progress else None
-    t0 = time.perf_counter()
-    rows: dict = {}
-    failed: list = []
-    busy = [0.0, 0.0]
-
-    def record(result: dict | None, episode: int, error: BaseException | None) -> None:
-        if error is None and result.get("error"):
-            failed.append((episode, result["error"]))
-        elif error is not None:
-            failed.append((episode, f"{type(error).__name__}: {error}"))
-        elif not result["skipped"]:
-            for k, v in result["rows"].items():
-                rows[k] = rows.get(k, 0) + v
-            busy[0] += result["seconds"]
-            busy[1] += result["cpu_s"]
-        if bar is not None:
-            bar.update(1)
-            elapsed = time.perf_counter() - t0
-            bar.set_postfix_str(f"{sum(rows.values()) / max(elapsed, 1e-9):,.0f} rows/s", refresh=False)
-
+    state = _Progress(plan, bar)
     try:
-        if plan.todo:
+        if plan.todo or plan.ready:
+            jobs = state.jobs()
             if client is not None:
-                _run_dask(plan, client, retries, record)
+                run_dask(client, jobs, state.on_done, retries)
             elif scheduler is not None:
-                _run_scheduler(plan, scheduler, retries, record)
+                run_scheduler(scheduler, jobs, state.on_done, retries)
             else:
-                k = min(workers or _cores(), len(plan.todo))
-                if k > 1 and workers is None and not _has_distributed():
+                k = min(workers or cores(), max(len(plan.todo), 1))
+                if k > 1 and workers is None and not has_distributed():
                     say("dask.distributed is not installed (pip install 'raytrack[distributed]'): one process")
                     k = 1
                 if k <= 1:
-                    _run_serial(plan, record)
+                    run_serial(jobs, state.on_done)
                 else:
-                    _run_local_cluster(plan, k, retries, record, say)
+                    run_local_cluster(k, jobs, state.on_done, retries, say)
     finally:
         if bar is not None:
             bar.close()
-    seconds = time.perf_counter() - t0
-    if not failed:
-        clear_temp(plan.root)
-    summary = RunSummary(root=plan.root, episodes=plan.config.episodes, written=len(plan.todo) - len(failed),
-                         already_done=n_done, seconds=seconds, rows=rows, failed=tuple(sorted(failed)),
-                         busy_s=busy[0], cpu_s=busy[1])
-    if failed:
+    seconds = time.perf_counter() - state.t0
+    if state.failed or state.failed_shards:
+        clear_temp(plan.root)  # staged episodes stay for the rerun
+    else:
+        finish(plan.root)
+    summary = RunSummary(root=plan.root, episodes=plan.config.episodes, written=len(plan.todo) - len(state.failed),
+                         already_done=n_done, seconds=seconds, rows=state.rows, failed=tuple(sorted(state.failed)),
+                         busy_s=state.busy[0], cpu_s=state.busy[1], shards_written=state.shards_written,
+                         failed_shards=tuple(sorted(state.failed_shards)))
+    if summary.failed:
         first = summary.failed[0]
-        raise RaytrackError(f"{len(failed)} of {len(plan.todo)} episodes failed (episode {first[0]}: {first[1]}); "
-                            f"the others are written in {plan.root}: fix the cause and rerun with --resume")
+        raise RaytrackError(f"{len(summary.failed)} of {len(plan.todo)} episodes failed (episode {first[0]}: "
+                            f"{first[1]}); the others are written or staged in {plan.root}: fix the cause and rerun "
+                            "with --resume")
+    if summary.failed_shards:
+        first = summary.failed_shards[0]
+        raise RaytrackError(f"{len(summary.failed_shards)} shards could not be written (shard {first[0]}: {first[1]}); "
+                            f"their episodes are staged in {plan.root}: fix the cause and rerun with --resume")
     return summary
-
-
-def _cores() -> int:
-    try:
-        return len(os.sched_getaffinity(0))
-    except AttributeError:  # not on Linux
-        return os.cpu_count() or 1
-
-
-def _has_distributed() -> bool:
-    import importlib.util
-
-    return importlib.util.find_spec("distributed") is not None
-
-
-def _distributed():
-    try:
-        import distributed
-    except ImportError:
-        raise InputError("--workers K > 1 and --scheduler need dask.distributed: "
-                         "pip install 'raytrack[distributed]' (or run with --workers 1)") from None
-    return distributed
 
 
 def _bar(plan: Plan, n_done: int):
     from raytrack.progress import progress
 
     return progress(plan.config.episodes, "dataset", "episode", initial=n_done)
-
-
-def _run_serial(plan: Plan, record) -> None:
-    try:  # one BLAS thread, as on a Dask worker: the tracer's small matrix products only lose by threading
-        from threadpoolctl import threadpool_limits
-    except ImportError:  # optional
-        threadpool_limits = None
-    with threadpool_limits(1) if threadpool_limits else contextlib.nullcontext():
-        for e in plan.todo:
-            record(episode_task(str(plan.root), plan.config, e, plan.map_sha256(e), plan.width), e, None)
-
-
-# Worker settings for episode tasks. Dask's default MALLOC_TRIM_THRESHOLD_ (64 KiB) pins
-# glibc's mmap threshold, so every large numpy temporary is mapped and unmapped afresh:
-# measured 28 % slower episodes. The sampling profiler also costs time in a busy worker.
-WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": None,
-                 "distributed.worker.profile.enabled": False}
-
-
-@contextlib.contextmanager
-def local_cluster(n_workers: int):
-    """A ``LocalCluster`` of ``n_workers`` single-threaded processes set up for episode tasks.
-
-    Processes, not threads: the tracer's embree queries hold the GIL. Closed on exit.
-    """
-    dd = _distributed()
-    import dask
-
-    with dask.config.set(WORKER_CONFIG):
-        cluster = dd.LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                                  dashboard_address=":0", silence_logs=logging.ERROR)
-        try:
-            yield cluster
-        finally:
-            cluster.close()
-
-
-def _run_local_cluster(plan: Plan, n_workers: int, retries: int, record, say) -> None:
-    say(f"starting a local Dask cluster of {n_workers} worker processes")
-    with local_cluster(n_workers) as cluster, _distributed().Client(cluster) as client:
-        say(f"Dask dashboard: {cluster.dashboard_link}")
-        _run_dask(plan, client, retries, record)
-
-
-def _run_scheduler(plan: Plan, address: str, retries: int, record) -> None:
-    Client = _distributed().Client
-    try:
-        client = Client(address, timeout="20s")
-    except OSError as exc:
-        raise InputError(f"cannot reach the Dask scheduler at {address}: {exc}") from None
-    with client:
-        _run_dask(plan, client, retries, record)
-
-
-def _run_dask(plan: Plan, client, retries: int, record) -> None:
-    """Submit the missing episodes, keeping a bounded window of tasks in flight."""
-    as_completed = _distributed().as_completed
-
-    run_id = uuid.uuid4().hex[:12]
-    threads = sum(client.nthreads().values()) or 1
-    window = max(2 * threads, 8)
-    pending = iter(plan.todo)
-    root = str(plan.root)
-
-    def submit(e: int):
-        return client.submit(episode_task, root, plan.config, e, plan.map_sha256(e), plan.width,
-                             key=f"raytrack-episode-{run_id}-{e}", retries=retries, pure=False)
-
-    futures = {}
-    for e in itertools.islice(pending, window):
-        futures[submit(e)] = e
-    queue = as_completed(list(futures))
-    for fut in queue:
-        e = futures.pop(fut)
-        if fut.status == "finished":
-            record(fut.result(), e, None)
-        elif fut.status == "error":
-            record(None, e, fut.exception())
-        else:
-            record(None, e, RaytrackError(f"task {fut.status}"))
-        fut.release()
-        nxt = next(pending, None)
-        if nxt is not None:
-            new = submit(nxt)
-            futures[new] = nxt
-            queue.add(new)

@@ -7,6 +7,15 @@ generated from the same declarations, so the documentation cannot drift from the
 
 Row order is fixed: ``episodes`` one row; ``anchors`` by anchor; ``truth`` by epoch;
 ``measurements`` and ``cir`` by (epoch, anchor); ``paths`` by (epoch, anchor, delay).
+
+Every top-level string column (identifiers and labels) is an Arrow dictionary
+(``dictionary<int32, string>``: pandas reads a categorical, DuckDB a VARCHAR);
+``anchor_id``'s dictionary is the map's anchor list in sidecar order, the others' the
+episode's one value. The per-interaction ``materials`` list stays ``list<string>``, dictionary-encoded
+in the Parquet pages only: pyarrow cannot read a list of dictionaries back from a file of
+several row groups (``ParquetFile.read`` and ``iter_batches``, which Hugging Face
+``datasets`` uses, raise "Nested data conversions not implemented for chunked array
+outputs", apache/arrow#21526).
 """
 
 from __future__ import annotations
@@ -15,14 +24,21 @@ from dataclasses import dataclass
 
 import pyarrow as pa
 
-SCHEMA_VERSION = 2
-"""Bumped whenever a column is added, removed, renamed or changes meaning (2: missing values are Arrow nulls, 1 wrote NaN)."""
-READABLE_SCHEMA_VERSIONS = (1, 2)
-"""What :func:`~raytrack.datasets.load` reads: the layout of version 1 too."""
+from raytrack.em.interactions import InteractionType
+
+SCHEMA_VERSION = 3
+"""Bumped whenever a column is added, removed, renamed or changes meaning, or the layout changes.
+
+3: interaction codes are Sionna RT's (a transmission is 4, versions 1 and 2 wrote 2),
+string columns are Arrow dictionaries, and files are shards of many episodes
+(:mod:`raytrack.datasets.layout`); 2: missing values are Arrow nulls (1 wrote NaN)."""
+READABLE_SCHEMA_VERSIONS = (1, 2, 3)
+"""What :func:`~raytrack.datasets.load` reads; older versions are brought to the current
+schema on read (:mod:`raytrack.datasets.legacy`)."""
 
 TABLES = ("anchors", "truth", "measurements", "paths", "cir", "episodes")
-"""Every table, in the order an episode's files are moved into place: ``episodes``
-last, so an episode whose ``episodes`` row exists has all its other tables."""
+"""Every table, in the order a shard's files are moved into place: ``episodes`` last, so
+a shard whose ``episodes`` file exists has all its other tables."""
 
 NO_UNIT = "-"
 """Unit of identifiers, labels, counts and flags."""
@@ -42,23 +58,33 @@ class Column:
                         metadata={"unit": self.unit, "description": self.description})
 
 
+LABEL = pa.dictionary(pa.int32(), pa.string())
+"""Type of the top-level string columns: identifiers and labels, few distinct values."""
+
+
 def _list(item: pa.DataType) -> pa.DataType:
     """A list type named as Parquet names list elements, so a file's schema reads back equal."""
     return pa.list_(pa.field("element", item))
 
 
-_EPISODE = Column("episode", pa.int32(), NO_UNIT, "episode number, 0-based; the file's partition")
+_EPISODE = Column("episode", pa.int32(), NO_UNIT, "episode number, 0-based (a shard holds one episode per row group)")
 _EPOCH = Column("epoch", pa.int32(), NO_UNIT, "sample index along the episode's trajectory, 0-based")
 _TIME = Column("time_s", pa.float64(), "s", "time of the epoch since the start of the episode (epoch / rate_hz)")
 _ANCHOR_INDEX = Column("anchor_index", pa.int32(), NO_UNIT, "anchor's position in this episode's anchor list")
-_ANCHOR_ID = Column("anchor_id", pa.string(), NO_UNIT, "anchor identifier (the map's sidecar)")
+_ANCHOR_ID = Column("anchor_id", LABEL, NO_UNIT, "anchor identifier (the map's sidecar)")
+
+_CODES = ", ".join(f"{int(k)} {k.name}" for k in InteractionType if k != InteractionType.NONE)
+INTERACTIONS_DOC = (f"interaction types from anchor to target, NVIDIA Sionna RT's InteractionType codes ({_CODES}): "
+                    f"{int(InteractionType.SPECULAR)} a specular reflection, {int(InteractionType.REFRACTION)} a "
+                    "transmission through a wall (schema versions 1 and 2 wrote 2; raytrack.datasets.load reads "
+                    "them as 4)")
 
 COLUMNS: dict[str, tuple[Column, ...]] = {
     "episodes": (
         _EPISODE,
-        Column("map", pa.string(), NO_UNIT, "map name (bundled name or mesh file stem)"),
-        Column("map_sha256", pa.string(), NO_UNIT, "digest of the map's files (see dataset.json maps)"),
-        Column("trajectory", pa.string(), NO_UNIT,
+        Column("map", LABEL, NO_UNIT, "map name (bundled name or mesh file stem)"),
+        Column("map_sha256", LABEL, NO_UNIT, "digest of the map's files (see dataset.json maps)"),
+        Column("trajectory", LABEL, NO_UNIT,
                "how the truth was drawn: 'random-walk' or 'waypoints:NAME' (a named walk of the map)"),
         Column("reversed", pa.bool_(), NO_UNIT, "waypoints walked in reverse order (false for random walks)"),
         Column("start_waypoint", pa.int32(), NO_UNIT, "first waypoint of a looped walk (-1 for random walks)"),
@@ -131,11 +157,11 @@ COLUMNS: dict[str, tuple[Column, ...]] = {
         Column("aod_phi_rad", pa.float64(), "rad", "azimuth of departure at the anchor"),
         Column("aoa_theta_rad", pa.float64(), "rad", "zenith angle of arrival at the target (pointing back along the ray)"),
         Column("aoa_phi_rad", pa.float64(), "rad", "azimuth of arrival at the target (pointing back along the ray)"),
-        Column("interactions", _list(pa.int8()), NO_UNIT,
-               "interaction types from anchor to target: 1 reflection, 2 transmission"),
+        Column("interactions", _list(pa.int8()), NO_UNIT, INTERACTIONS_DOC),
         Column("surfaces", _list(pa.int32()), NO_UNIT,
                "surface id of each interaction (`raytrack maps show`; dataset.json maps[].surfaces)"),
-        Column("materials", _list(pa.string()), NO_UNIT, "radio material of each interaction"),
+        Column("materials", _list(pa.string()), NO_UNIT,
+               "radio material of each interaction (dataset.json maps[].surfaces[].material)"),
         Column("vertices_x_m", _list(pa.float64()), "m", "x of each interaction point"),
         Column("vertices_y_m", _list(pa.float64()), "m", "y of each interaction point"),
         Column("vertices_z_m", _list(pa.float64()), "m", "z of each interaction point"),

@@ -1,7 +1,9 @@
 """An :class:`~raytrack.datasets.episode.Episode` as Arrow tables, in the fixed row order.
 
 Ragged per-path data (one entry per interaction) becomes Arrow list columns built from
-offsets and flat values, never a Python loop over paths.
+offsets and flat values, never a Python loop over paths. String columns become Arrow
+dictionaries; ``anchor_id``'s is the map's anchor list, so every episode of a map
+carries the same one.
 """
 
 from __future__ import annotations
@@ -13,7 +15,7 @@ from raytrack.channel.cir import band_limited_cir
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.datasets.config import DatasetConfig
 from raytrack.datasets.episode import Episode
-from raytrack.datasets.schema import COLUMNS, schema
+from raytrack.datasets.schema import COLUMNS, LABEL, schema
 from raytrack.tracing.paths import NONE, Paths
 
 CIR_PULSE = "raised_cosine"
@@ -38,19 +40,19 @@ def episode_tables(cfg: DatasetConfig, ep: Episode, map_sha256: str, building) -
     T, M = meas.toa_s.shape
     epoch = np.repeat(np.arange(T, dtype=np.int32), M)  # (epoch, anchor) rows, epoch-major
     anchor = np.tile(np.arange(M, dtype=np.int32), T)
-    ids = np.array(meas.anchor_ids, dtype=object)
-    paths = _paths_columns(meas.paths, meas.anchor_ids, building)
+    ids = _anchor_ids(meas.anchor_ids, building)
+    paths = _paths_columns(meas.paths, ids, building)
     link = paths.pop("_link")
     out = {
         "anchors": _table("anchors", {
             "episode": np.full(M, ep.index, np.int32), "anchor_index": np.arange(M, dtype=np.int32),
-            "anchor_id": list(meas.anchor_ids), "x_m": meas.anchors_m[:, 0], "y_m": meas.anchors_m[:, 1],
+            "anchor_id": ids, "x_m": meas.anchors_m[:, 0], "y_m": meas.anchors_m[:, 1],
             "z_m": meas.anchors_m[:, 2],
         }),
         "truth": _truth(ep),
         "measurements": _table("measurements", {
             "episode": np.full(T * M, ep.index, np.int32), "epoch": epoch, "time_s": meas.time_s[epoch],
-            "anchor_index": anchor, "anchor_id": ids[anchor].tolist(),
+            "anchor_index": anchor, "anchor_id": ids.take(anchor),
             "toa_s": meas.toa_s.ravel(), "rss_dbm": meas.rss_dbm.ravel(),
             "detected": np.isfinite(meas.toa_s).ravel(), "los": meas.los.ravel(),
             "distance_m": meas.distance_m.ravel(), "first_path_excess_delay_s": meas.first_path_excess_delay_s.ravel(),
@@ -63,19 +65,32 @@ def episode_tables(cfg: DatasetConfig, ep: Episode, map_sha256: str, building) -
     n_paths = len(paths["path"])
     out["paths"] = _table("paths", {"episode": np.full(n_paths, ep.index, np.int32), **paths})
     if cfg.with_cir:
-        out["cir"] = _cir(ep, cfg.radio.bandwidth_hz)
+        out["cir"] = _cir(ep, cfg.radio.bandwidth_hz, ids)
     out["episodes"] = _episode_row(cfg, ep, map_sha256, n_paths)
     return out
 
 
 def _table(name: str, columns: dict) -> pa.Table:
     sch = schema(name)
+    arrays = [_array(columns[c.name], c.type) for c in COLUMNS[name]]
+    return pa.Table.from_arrays(arrays, schema=sch)
+
+
+def _array(values, type_: pa.DataType) -> pa.Array:
+    if isinstance(values, pa.Array):
+        return values if values.type == type_ else values.cast(type_)
+    if type_ == LABEL:  # a label of the episode: a dictionary of the values met, in order
+        return pa.array(values, pa.string()).dictionary_encode()
     # from_pandas: a NaN in a float column is a missing value, written as an Arrow null (DuckDB's
     # avg() and polars' mean() skip nulls; a NaN would poison them)
-    arrays = [columns[c.name].cast(c.type) if isinstance(columns[c.name], pa.Array)
-              else pa.array(columns[c.name], type=c.type, from_pandas=pa.types.is_floating(c.type))
-              for c in COLUMNS[name]]
-    return pa.Table.from_arrays(arrays, schema=sch)
+    return pa.array(values, type=type_, from_pandas=pa.types.is_floating(type_))
+
+
+def _anchor_ids(ids: tuple, building) -> pa.DictionaryArray:
+    """The episode's anchor ids, coded against the map's anchor list (sidecar order)."""
+    names = [a.id for a in building.anchors]
+    where = {name: k for k, name in enumerate(names)}
+    return pa.DictionaryArray.from_arrays(pa.array([where[i] for i in ids], pa.int32()), pa.array(names, pa.string()))
 
 
 def _truth(ep: Episode) -> pa.Table:
@@ -111,7 +126,7 @@ def _ragged(values: np.ndarray, mask: np.ndarray, type_: pa.DataType) -> pa.List
     return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), pa.array(values[mask], type=type_))
 
 
-def _paths_columns(per_anchor: tuple, anchor_ids: tuple, building) -> dict:
+def _paths_columns(per_anchor: tuple, anchor_ids: pa.DictionaryArray, building) -> dict:
     """All anchors' paths, concatenated and ordered by (epoch, anchor, delay).
 
     Returns the paths table's columns (but ``episode``) and ``_link`` (epoch × M +
@@ -132,7 +147,7 @@ def _paths_columns(per_anchor: tuple, anchor_ids: tuple, building) -> dict:
     return {
         "_link": link,
         "epoch": cat["epoch"].astype(np.int32), "anchor_index": cat["anchor_index"].astype(np.int32),
-        "anchor_id": np.array(anchor_ids, dtype=object)[cat["anchor_index"]].tolist(),
+        "anchor_id": anchor_ids.take(pa.array(cat["anchor_index"])),
         "path": (np.arange(len(link)) - first).astype(np.int32),
         "delay_s": cat["delay_s"], "excess_delay_s": cat["excess_delay_s"], "length_m": cat["length_m"],
         "gain_re": gain.real, "gain_im": gain.imag, "power_db": power_db,
@@ -168,7 +183,7 @@ def _flat(p: Paths, anchor_index: int, width: int) -> dict:
     }
 
 
-def _cir(ep: Episode, bandwidth_hz: float) -> pa.Table:
+def _cir(ep: Episode, bandwidth_hz: float, anchor_ids: pa.DictionaryArray) -> pa.Table:
     """Noise-free band-limited CIR per (epoch, anchor), trimmed to its non-zero samples."""
     meas = ep.measurements
     T, M = meas.toa_s.shape
@@ -199,7 +214,7 @@ def _cir(ep: Episode, bandwidth_hz: float) -> pa.Table:
     anchor = np.tile(np.arange(M, dtype=np.int32), T)
     return _table("cir", {
         "episode": np.full(T * M, ep.index, np.int32), "epoch": epoch, "anchor_index": anchor,
-        "anchor_id": np.array(meas.anchor_ids, dtype=object)[anchor].tolist(),
+        "anchor_id": anchor_ids.take(anchor),
         "start_s": np.stack(starts, axis=1).ravel(), "sample_rate_hz": np.stack(rates, axis=1).ravel(),
         "h_re": pa.ListArray.from_arrays(pa.array(offsets), pa.array(flat_re, pa.float32())),
         "h_im": pa.ListArray.from_arrays(pa.array(offsets), pa.array(flat_im, pa.float32())),

@@ -1,17 +1,17 @@
-"""Episode files: written atomically, found again on resume.
+"""Dataset files: episodes staged, then committed into shards, each file whole or absent.
 
-Layout of a dataset folder ``DIR``::
-
-    DIR/dataset.json                      manifest (raytrack.datasets.manifest)
-    DIR/README.md                         dataset card
-    DIR/TABLE/episode-NNNNN.parquet       one file per table and episode
-    DIR/.tmp/                             work in progress (absent after a finished run)
-
-An episode's files are first written into a private folder under ``DIR/.tmp`` and then
-moved into place with ``os.replace`` (atomic within one file system), the ``episodes``
-file last. A killed run therefore leaves every ``TABLE/episode-*.parquet`` whole, and an
-episode counts as done only when all its tables are there. Writing the same episode
-twice (a retried task whose first try finished) replaces a file by identical bytes.
+The folder layout is :mod:`raytrack.datasets.layout`'s. A worker computes one episode
+and *stages* it: its tables are written as Parquet files into a private folder under
+``DIR/.tmp``, fsynced, and the folder is renamed to ``DIR/.parts/episode-NNNNN`` (one
+rename: an episode is staged whole or not at all). When every episode of a shard is
+staged, the shard is *committed*: per table, in :data:`~raytrack.datasets.schema.TABLES`
+order (``episodes`` last), its episodes' tables go into one file, one row group per
+episode, written by :func:`raytrack.atomic.atomic_file` with ``durable=True`` (a
+temporary file beside it, fsync, rename, fsync of the folder); then the staged episodes
+are removed. A killed run therefore leaves only whole files: staged episodes, and the
+shards of some tables; a shard counts only when all its tables are there and pass
+:mod:`raytrack.datasets.integrity`. Committing a shard twice (a retried task) replaces
+each file by identical bytes.
 
 Parquet bytes are reproducible: fixed row order, no timestamps, fixed compression; the
 writer's ``created_by`` names the pyarrow version (recorded in the manifest).
@@ -30,24 +30,30 @@ from pathlib import Path
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from raytrack.atomic import fsync_folder
+from raytrack.atomic import atomic_file, fsync_folder
+from raytrack.datasets.layout import LEGACY_NAME, SHARD_NAME, Shard
+from raytrack.datasets.schema import schema
 from raytrack.errors import InputError
 
 TEMP_DIR = ".tmp"
-_NAME = re.compile(r"^episode-(\d+)\.parquet$")
+PARTS_DIR = ".parts"
+_PART = re.compile(r"^episode-(\d+)$")
+_ATOMIC_LEFTOVER = re.compile(r"^\..+\.tmp$")  # what atomic_file leaves when its process is killed
 
 WRITE_OPTIONS = {"compression": "zstd", "compression_level": 3, "use_dictionary": True, "write_statistics": True,
-                 "store_schema": True, "version": "2.6", "data_page_version": "1.0"}
-"""Fixed Parquet options (the same options write the same bytes)."""
+                 "store_schema": True, "version": "2.6", "data_page_version": "1.0", "write_page_checksum": True}
+"""Fixed Parquet options (the same options write the same bytes); every page carries a CRC-32."""
 
 
-def partition_path(root: Path, table: str, episode: int, width: int) -> Path:
-    """``root/table/episode-NNNNN.parquet``."""
-    return Path(root) / table / f"episode-{episode:0{width}d}.parquet"
+def part_folder(root: Path, episode: int, width: int) -> Path:
+    """``root/.parts/episode-NNNNN``: the staged tables of one episode."""
+    return Path(root) / PARTS_DIR / f"episode-{episode:0{width}d}"
 
 
-def write_episode(root: Path, episode: int, tables: dict[str, pa.Table], order: tuple[str, ...], width: int) -> None:
-    """Write one episode's ``tables`` atomically (see module doc), in ``order``.
+def stage_episode(root: Path, episode: int, tables: dict[str, pa.Table], order: tuple[str, ...], width: int) -> None:
+    """Write one episode's ``tables`` (those in ``order``) into its part folder, atomically.
+
+    An episode staged already (a retried task) is left as it is: it holds the same bytes.
 
     Raises
     ------
@@ -56,81 +62,135 @@ def write_episode(root: Path, episode: int, tables: dict[str, pa.Table], order: 
     """
     root = Path(root)
     work = root / TEMP_DIR / f"episode-{episode:0{width}d}-{uuid.uuid4().hex}"
+    final = part_folder(root, episode, width)
     try:
         work.mkdir(parents=True)
-        staged = []
         for table in order:
             tmp = work / f"{table}.parquet"
             pq.write_table(tables[table], tmp, **WRITE_OPTIONS)
             with open(tmp, "rb+") as fh:  # the dataset is the product: durable before it is visible
                 os.fsync(fh.fileno())
-            staged.append((tmp, partition_path(root, table, episode, width)))
-        for tmp, final in staged:
-            final.parent.mkdir(exist_ok=True)
-            os.replace(tmp, final)
-        for folder in {final.parent for _, final in staged}:
-            fsync_folder(folder)
+        fsync_folder(work)
+        final.parent.mkdir(exist_ok=True)
+        if not final.exists():
+            try:
+                os.replace(work, final)
+            except OSError:
+                if not final.is_dir():  # not a concurrent retry that got there first
+                    raise
+            fsync_folder(final.parent)
     except OSError as exc:
         raise InputError(f"cannot write episode {episode} into {root}: {exc.strerror or exc}") from None
     finally:
         shutil.rmtree(work, ignore_errors=True)
 
 
-def complete_episodes(root: Path, tables: tuple[str, ...], episodes: int) -> set[int]:
-    """Episodes below ``episodes`` whose every table file exists."""
-    done: set[int] | None = None
-    for table in tables:
-        here = set()
-        folder = Path(root) / table
-        if folder.is_dir():
-            with os.scandir(folder) as it:
-                for entry in it:
-                    m = _NAME.match(entry.name)
-                    if m and int(m.group(1)) < episodes:
-                        here.add(int(m.group(1)))
-        done = here if done is None else done & here
-    return done or set()
-
-
-def episode_files(root: Path, table: str) -> dict[int, Path]:
-    """``{episode: file}`` of one table, whatever its number width."""
-    folder = Path(root) / table
+def staged_episodes(root: Path) -> dict[int, Path]:
+    """``{episode: part folder}`` of the episodes staged and not yet committed."""
+    folder = Path(root) / PARTS_DIR
     out = {}
     if folder.is_dir():
-        for path in folder.iterdir():
-            m = _NAME.match(path.name)
-            if m:
-                out[int(m.group(1))] = path
+        with os.scandir(folder) as it:
+            for entry in it:
+                m = _PART.match(entry.name)
+                if m and entry.is_dir():
+                    out[int(m.group(1))] = Path(entry.path)
     return out
 
 
-def is_complete(root: Path, tables: tuple[str, ...], episode: int, width: int) -> bool:
-    return all(partition_path(root, t, episode, width).is_file() for t in tables)
+def remove_parts(root: Path, episodes) -> None:
+    """Delete the staged tables of ``episodes`` (committed, or found broken)."""
+    staged = staged_episodes(root)
+    for e in episodes:
+        if e in staged:
+            shutil.rmtree(staged[e], ignore_errors=True)
+    if staged:
+        fsync_folder(Path(root) / PARTS_DIR)
 
 
-def clear_temp(root: Path) -> None:
-    """Remove what killed runs left in ``root/.tmp`` (call only while no run writes)."""
-    shutil.rmtree(Path(root) / TEMP_DIR, ignore_errors=True)
+def commit_shard(root: Path, shard: Shard, order: tuple[str, ...], width: int) -> dict[str, int]:
+    """Write ``shard``'s files from its staged episodes (see the module doc); rows written per table.
 
-
-def remove_dataset(root: Path, tables: tuple[str, ...]) -> None:
-    """Delete a dataset's own files (tables, manifest, card, work folder); nothing else."""
-    from raytrack.datasets.schema import TABLES
-
+    Raises
+    ------
+    InputError
+        A staged episode is missing or unreadable, or the folder cannot be written.
+    """
     root = Path(root)
-    for table in set(tables) | set(TABLES):
+    rows = {}
+    try:
+        for table in order:
+            rows[table] = 0
+            with atomic_file(shard.path(root, table), "wb", durable=True) as fh:
+                writer = pq.ParquetWriter(fh, schema(table), **WRITE_OPTIONS)
+                for e in shard.episodes:
+                    part = pq.read_table(part_folder(root, e, width) / f"{table}.parquet").combine_chunks()
+                    writer.write_table(part, row_group_size=max(1, part.num_rows))  # one row group per episode
+                    rows[table] += part.num_rows
+                writer.close()
+    except (OSError, ValueError, pa.ArrowException) as exc:
+        raise InputError(f"cannot write shard {shard.name} into {root}: {getattr(exc, 'strerror', None) or exc}"
+                         ) from None
+    remove_parts(root, shard.episodes)
+    return rows
+
+
+def shard_present(root: Path, shard: Shard, order: tuple[str, ...]) -> bool:
+    """Every table of ``shard`` has its file (whole or not: see :mod:`~raytrack.datasets.integrity`)."""
+    return all(shard.path(root, t).is_file() for t in order)
+
+
+def remove_shard(root: Path, shard: Shard, tables) -> None:
+    """Delete whatever files of ``shard`` exist (a shard that is not whole is redone)."""
+    for t in tables:
+        shard.path(root, t).unlink(missing_ok=True)
+
+
+def clear_temp(root: Path, tables=()) -> None:
+    """Remove what killed runs left: ``root/.tmp`` and atomic writes cut short in the table folders.
+
+    Call only while no run writes (under :func:`dataset_lock`).
+    """
+    root = Path(root)
+    shutil.rmtree(root / TEMP_DIR, ignore_errors=True)
+    for table in tables:
         folder = root / table
         if folder.is_dir():
             for path in folder.iterdir():
-                if _NAME.match(path.name):
+                if _ATOMIC_LEFTOVER.match(path.name):
+                    path.unlink(missing_ok=True)
+
+
+def remove_dataset(root: Path, tables: tuple[str, ...]) -> None:
+    """Delete a dataset's own files (tables, staged episodes, manifest, card, work folder); nothing else."""
+    from raytrack.datasets.schema import TABLES
+
+    root = Path(root)
+    every = set(tables) | set(TABLES)
+    clear_temp(root, every)
+    for table in every:
+        folder = root / table
+        if folder.is_dir():
+            for path in folder.iterdir():
+                if SHARD_NAME.match(path.name) or LEGACY_NAME.match(path.name):
                     path.unlink()
             try:
                 folder.rmdir()
             except OSError:
                 pass  # something else lives there: leave it
+    shutil.rmtree(root / PARTS_DIR, ignore_errors=True)
     for name in ("dataset.json", "README.md"):
         (root / name).unlink(missing_ok=True)
+
+
+def finish(root: Path) -> None:
+    """After a run that failed nowhere: drop the (empty) staging folders."""
+    root = Path(root)
     clear_temp(root)
+    try:
+        (root / PARTS_DIR).rmdir()
+    except OSError:
+        pass  # absent, or staged episodes of a shard not yet written remain
 
 
 LOCK_FILE = ".lock"
@@ -183,22 +243,3 @@ def dataset_lock(root: Path) -> Iterator[None]:
                     root.rmdir()
                 except OSError:
                     pass  # the run wrote something there: keep it
-
-
-def broken_episodes(root: Path, tables: tuple[str, ...], episodes: set[int]) -> set[int]:
-    """Episodes among ``episodes`` with a table file that is missing or not a whole Parquet file (footer, row groups)."""
-    files = {t: episode_files(root, t) for t in tables}
-    broken = set()
-    for e in sorted(episodes):
-        for t in tables:
-            path = files[t].get(e)
-            try:
-                if path is None:
-                    raise OSError("missing")
-                meta = pq.read_metadata(path)
-                if meta.num_rows < 0 or meta.num_row_groups < 1:
-                    raise ValueError("no row groups")
-            except (OSError, ValueError, pa.ArrowException):
-                broken.add(e)
-                break
-    return broken

@@ -1,0 +1,58 @@
+"""Tables of schema versions 1 and 2, read as the current schema.
+
+What changed since, and what :func:`upgrade` does about it:
+
+* 3: interaction codes are NVIDIA Sionna RT's. Versions 1 and 2 wrote 2 for a
+  transmission, now 4 (``REFRACTION``); 1 (a specular reflection) is unchanged. Code 2
+  is ``DIFFUSE`` now, which raytrack never produced, so every 2 of an old file is a
+  transmission (a version 2 dataset written after the codes changed already holds 4,
+  and is read unchanged).
+* 3: string columns are Arrow dictionaries (cast; the dictionary is the values met).
+* 2: a missing value is an Arrow null; version 1 wrote NaN, read as null here (list
+  columns keep NaN padding, as version 2 does).
+
+The layout (one file per table and episode) is :mod:`raytrack.datasets.layout`'s business.
+"""
+
+from __future__ import annotations
+
+import pyarrow as pa
+import pyarrow.compute as pc
+
+from raytrack.datasets.schema import SCHEMA_VERSION, schema
+from raytrack.em.interactions import InteractionType
+
+OLD_TRANSMISSION = 2
+"""The code versions 1 and 2 wrote for a transmission."""
+
+
+def upgrade(table_name: str, table: pa.Table, version: int) -> pa.Table:
+    """``table`` (of ``table_name``, schema ``version``) with the current schema's types, codes and nulls.
+
+    Columns not in the current schema are dropped; the field metadata (unit,
+    description) is the current schema's.
+    """
+    if version >= SCHEMA_VERSION:
+        return table
+    current = schema(table_name)
+    names = [n for n in table.column_names if n in current.names]
+    columns = []
+    for name in names:
+        col = table.column(name)
+        field = current.field(name)
+        if name == "interactions":
+            col = pa.chunked_array([_recode(chunk) for chunk in col.chunks], type=col.type)
+        if version < 2 and pa.types.is_floating(field.type):
+            col = pc.if_else(pc.is_nan(col), pa.scalar(None, field.type), col)
+        columns.append(col if col.type == field.type else col.cast(field.type))
+    return pa.Table.from_arrays(columns, schema=pa.schema([current.field(n) for n in names],
+                                                          metadata=current.metadata))
+
+
+def _recode(chunk: pa.ListArray) -> pa.ListArray:
+    """Old interaction codes → Sionna RT's (2 → 4), offsets and nulls kept."""
+    values = chunk.values
+    new = pc.if_else(pc.equal(values, OLD_TRANSMISSION), pa.scalar(int(InteractionType.REFRACTION), values.type),
+                     values)
+    mask = chunk.is_null() if chunk.null_count else None
+    return pa.ListArray.from_arrays(chunk.offsets, new, type=chunk.type, mask=mask)

@@ -1,0 +1,106 @@
+"""Datasets of schema versions 1 and 2 (one file per table and episode) still load, as the current schema."""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+
+import pyarrow as pa
+import pyarrow.compute as pc
+import pyarrow.parquet as pq
+import pytest
+
+from raytrack.datasets import DatasetConfig, load, run_dataset
+from raytrack.datasets.schema import LABEL, schema
+from raytrack.errors import InputError
+from raytrack.tracing import TRANSMISSION
+
+CFG = DatasetConfig(maps=("office",), episodes=2, seconds=2.0, seed=4, with_cir=True)
+
+
+@pytest.fixture(scope="module")
+def current(tmp_path_factory) -> Path:
+    root = tmp_path_factory.mktemp("legacy") / "v3"
+    run_dataset(CFG, root, workers=1)
+    return root
+
+
+def _old_file(table: pa.Table, name: str, version: int, old_codes: bool) -> pa.Table:
+    """``table`` as the writer of schema ``version`` wrote it: plain strings, code 2 for a transmission, NaN (v1)."""
+    columns, fields = [], []
+    for f in table.schema:
+        col = table.column(f.name)
+        if f.type == LABEL:
+            col = col.cast(pa.string())
+        if f.name == "interactions" and old_codes:
+            arr = col.combine_chunks()
+            values = pc.if_else(pc.equal(arr.values, int(TRANSMISSION)), pa.scalar(2, pa.int8()), arr.values)
+            col = pa.ListArray.from_arrays(arr.offsets, values, type=f.type)
+        if version == 1 and pa.types.is_floating(f.type):
+            col = col.fill_null(float("nan"))
+        columns.append(col)
+        fields.append(f.with_type(col.type))
+    meta = {b"raytrack.table": name.encode(), b"raytrack.schema_version": str(version).encode()}
+    return pa.Table.from_arrays(columns, schema=pa.schema(fields, metadata=meta))
+
+
+def _write_old(current: Path, out: Path, version: int, old_codes: bool) -> None:
+    """The dataset in ``current`` in the layout and encoding of schema ``version``."""
+    ds = load(current)
+    manifest = json.loads((current / "dataset.json").read_text())
+    manifest["schema_version"] = version
+    manifest["layout"] = "TABLE/episode-NNNNN.parquet (one file per table and episode; the episode column inside)"
+    del manifest["shards"]
+    for key in ("episodes_per_shard", "license"):
+        del manifest["config"][key]
+    for entry in manifest["episodes"]:
+        del entry["split"]
+    out.mkdir()
+    (out / "dataset.json").write_text(json.dumps(manifest))
+    for name in ds.tables:
+        (out / name).mkdir()
+        for e in ds.episodes:
+            old = _old_file(ds.table(name, [e]).combine_chunks(), name, version, old_codes)
+            pq.write_table(old, out / name / f"episode-{e:05d}.parquet")
+
+
+def _decoded(table: pa.Table) -> pa.Table:
+    """Dictionary columns as plain strings, to compare values whatever the dictionaries."""
+    return pa.table({n: (c.cast(pa.string()) if c.type == LABEL else c) for n, c in zip(table.column_names,
+                                                                                       table.columns)})
+
+
+@pytest.mark.parametrize(("version", "old_codes"), [(2, True), (2, False), (1, True)],
+                         ids=["v2, transmission 2", "v2 written after the codes changed, 4", "v1, NaN for missing"])
+def test_an_old_dataset_loads_as_the_current_schema(current, tmp_path, version, old_codes):
+    old_root = tmp_path / f"v{version}"
+    _write_old(current, old_root, version, old_codes)
+    stored = pq.read_table(old_root / "paths" / "episode-00000.parquet")
+    codes = set(pc.list_flatten(stored.column("interactions")).to_pylist())
+    assert (2 in codes) == old_codes and (4 in codes) != old_codes, f"fixture codes {codes}"
+    if version == 1:
+        assert pc.sum(pc.is_nan(pq.read_table(old_root / "measurements" / "episode-00000.parquet")
+                                .column("toa_s"))).as_py() > 0, "the v1 fixture writes NaN for a missing TOA"
+    old, new = load(old_root), load(current)
+    assert old.episodes == new.episodes == (0, 1) and old.schema_version == version
+    for name in new.tables:
+        got, want = old.table(name), new.table(name)
+        assert got.schema.equals(schema(name), check_metadata=True), f"{name}: not read as the current schema"
+        assert _decoded(got).equals(_decoded(want)), f"{name}: values differ from the current dataset's"
+    kinds = set(pc.list_flatten(old.table("paths").column("interactions")).to_pylist())
+    assert int(TRANSMISSION) in kinds and 2 not in kinds, f"codes read back: {sorted(kinds)}"
+    assert old.split("train") == (0, 1) and old.split("test") == ()
+
+
+def test_an_old_partial_dataset_and_an_unknown_version(current, tmp_path):
+    root = tmp_path / "v2"
+    _write_old(current, root, 2, True)
+    (root / "episodes" / "episode-00001.parquet").unlink()  # killed before episode 1's episodes file
+    with pytest.raises(InputError, match="1 of 2 episodes missing"):
+        load(root)
+    assert load(root, allow_partial=True).episodes == (0,)
+    manifest = json.loads((root / "dataset.json").read_text())
+    manifest["schema_version"] = 99
+    (root / "dataset.json").write_text(json.dumps(manifest))
+    with pytest.raises(InputError, match="schema version 99"):
+        load(root)
