@@ -212,19 +212,21 @@ def noise_level_log_likelihood(
     rss_dbm: np.ndarray | None,
     arrivals_s: np.ndarray | None,
     state: AdaptiveState,
+    current: np.ndarray,
 ) -> np.ndarray:
     """``(3,)`` predictive log-likelihood ``log mean_i p(z | x_i, level)`` at the noise level − 1, itself and + 1.
 
-    ``states`` are equally weighted draws from the prior; the same draws score every
-    level. −inf beyond the model's bounds.
+    ``states`` are equally weighted draws from the prior and ``current`` their
+    :func:`measurement_log_weights` at ``state``'s own level (the filter has them already);
+    the same draws score the neighbours. −inf beyond the model's bounds.
     """
     noise = model.noise
     assert noise is not None
     out = np.full(3, -np.inf)
     for j, level in enumerate(range(state.noise_level - 1, state.noise_level + 2)):
         if noise.min_level <= level <= noise.max_level:
-            lw = measurement_terms(model, constraints, states, toa_s, rss_dbm, arrivals_s, None,
-                                   replace(state, noise_level=level))[0]
+            lw = current if j == 1 else measurement_terms(model, constraints, states, toa_s, rss_dbm, arrivals_s,
+                                                          None, replace(state, noise_level=level))[0]
             top = float(np.max(lw))
             if np.isfinite(top):
                 out[j] = top + float(np.log(np.mean(np.exp(lw - top))))
@@ -458,14 +460,14 @@ class ParticleFilter:
         lw[np.isnan(lw)] = -np.inf
         log_prior_norm = normalise_log_weights(lw)[1] if np.isfinite(lw).any() else -np.inf
         level_ll = None
-        if self.model.noise is not None and likelihood is None and num_used and np.isfinite(log_prior_norm):
-            pick = self._resample(normalise_log_weights(lw)[0], self.rng, min(self.model.noise.subsample, len(lw)))
-            level_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa, rss,
-                                                  arrivals, self._adaptive)
         terms = None
         if num_used or self.model.missed is not None:
             lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
                                                likelihood, self._adaptive)
+            if self.model.noise is not None and likelihood is None and num_used and np.isfinite(log_prior_norm):
+                pick = self._resample(normalise_log_weights(lw)[0], self.rng, min(self.model.noise.subsample, len(lw)))
+                level_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa, rss,
+                                                      arrivals, self._adaptive, lw_meas[pick])
             lw = lw + lw_meas
             lw[np.isnan(lw)] = -np.inf
         self.particles, self.log_weights = states, lw

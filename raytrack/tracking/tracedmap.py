@@ -27,7 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from raytrack.errors import InputError
-from raytrack.tracking.noise import ToaModel, gaussian_logpdf, mixture_logpdf
+from raytrack.tracking.noise import ToaModel, mixture_logpdf
 
 SCALED_TABLES = 4
 """Re-tabulated noise scales a map keeps (each as large as the map's own table)."""
@@ -179,19 +179,28 @@ class TracedBiasMap:
 def _kde_log_density(samples: np.ndarray, grid: np.ndarray, sigma: float, eps: float, fallback: ToaModel) -> np.ndarray:
     """Eq. (1) on ``grid`` for ``(C, J)`` samples (NaN = none): ``(C, G)`` float32.
 
-    Summed in the log domain: far from every sample (a rare false alarm stretches the
-    grid) both terms underflow in linear form.
+    Summed relative to the nearest sample's kernel (a log-sum-exp per grid point): far
+    from every sample (a rare false alarm stretches the grid) the kernels underflow in
+    linear form. Rows without samples hold ``log ε + log p_free``.
     """
-    n = np.sum(np.isfinite(samples), axis=1)
-    log_acc = np.full((len(samples), len(grid)), -np.inf)
-    for j in range(samples.shape[1]):  # J is a handful: one (C, G) pass per sample slot
-        b = samples[:, j]
-        ok = np.isfinite(b)
-        log_acc[ok] = np.logaddexp(log_acc[ok], gaussian_logpdf(grid[None, :] - b[ok, None], sigma))
-    with np.errstate(divide="ignore"):
-        log_acc -= np.log(np.maximum(n, 1))[:, None]
     free = mixture_logpdf(grid, sigma, fallback.p_los, fallback.nlos_bias_mean_s, fallback.nlos_shape)
-    return np.logaddexp(np.log1p(-eps) + log_acc, np.log(eps) + free[None, :]).astype(np.float32)
+    out = np.empty((len(samples), len(grid)), dtype=np.float32)
+    out[:] = (np.log(eps) + free)[None, :]
+    n = np.sum(np.isfinite(samples), axis=1)
+    rows = np.flatnonzero(n > 0)
+    if not len(rows):
+        return out
+    b = np.where(np.isfinite(samples[rows]), samples[rows], np.inf)  # no sample: an infinitely far kernel
+    half_inv_var = 0.5 / sigma**2
+    near = np.full((len(rows), len(grid)), np.inf)
+    for k in range(b.shape[1]):  # J is a handful: a few (C, G) passes per sample slot
+        np.minimum(near, np.square(grid[None, :] - b[:, k, None]), out=near)
+    acc = np.zeros_like(near)
+    for k in range(b.shape[1]):
+        acc += np.exp((near - np.square(grid[None, :] - b[:, k, None])) * half_inv_var)
+    log_kde = np.log(acc) - near * half_inv_var - np.log(sigma * np.sqrt(2 * np.pi)) - np.log(n[rows])[:, None]
+    out[rows] = np.logaddexp(np.log1p(-eps) + log_kde, np.log(eps) + free[None, :])
+    return out
 
 
 def check_kernel(kernel_sigma_s: float, eps: float) -> None:
