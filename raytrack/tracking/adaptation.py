@@ -79,7 +79,7 @@ def adapt_noise_level(model: MeasurementModel, state: AdaptiveState, level_log_l
     """
     noise = model.noise
     ll = np.asarray(level_log_likelihood, dtype=np.float64).reshape(3)
-    if noise is None or not np.all(np.isfinite(ll[1:2])):
+    if noise is None or not np.isfinite(ll[1]):
         return state
     a = noise.forgetting
     scores = (1 - a) * state.noise_scores + a * ll  # −inf stays −inf: a bound is never crossed

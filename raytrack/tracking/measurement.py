@@ -140,13 +140,17 @@ class MeasurementModel:
             return self.toa_likelihood
         return MixtureLikelihood(self.toa, self.los_prior)
 
+    def noise_scale(self, level: int) -> float:
+        """The timing-noise scale at ``level`` of :class:`NoiseScaleModel` (1 without one)."""
+        return 1.0 if self.noise is None else self.noise.scale(level)
+
     def density_at(self, level: int) -> ToaLikelihood:
         """The TOA density at noise level ``level`` (:class:`NoiseScaleModel`; level 0 or no model: as is)."""
         density = self.toa_density
         if self.noise is None or level == 0:
             return density
         assert isinstance(density, ScalableToaLikelihood)  # checked at construction
-        return density.at_noise_scale(self.noise.scale(level))
+        return density.at_noise_scale(self.noise_scale(level))
 
     def initial_state(self) -> AdaptiveState:
         """The adaptive weights before any data."""

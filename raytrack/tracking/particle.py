@@ -182,7 +182,7 @@ def measurement_terms(
     d = model.ranges_m(xy)
     state = model.initial_state() if state is None else state
     # the slack is in units of the timing noise in force: a noisier receiver's early lobes are further out
-    scale = 1.0 if model.noise is None or likelihood is not None else model.noise.scale(state.noise_level)
+    scale = 1.0 if likelihood is not None else model.noise_scale(state.noise_level)
     slack = cs.sol_slack_sigma * model.toa.sigma_m * scale
     measured = np.flatnonzero(np.isfinite(toa))
     v_sol = None
@@ -458,14 +458,14 @@ class ParticleFilter:
             self._jitter = None
             lw = self.log_weights + lw_move
         lw[np.isnan(lw)] = -np.inf
-        log_prior_norm = normalise_log_weights(lw)[1] if np.isfinite(lw).any() else -np.inf
+        w_prior, log_prior_norm = normalise_log_weights(lw) if np.isfinite(lw).any() else (None, -np.inf)
         level_ll = None
         terms = None
         if num_used or self.model.missed is not None:
             lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
                                                likelihood, self._adaptive)
-            if self.model.noise is not None and likelihood is None and num_used and np.isfinite(log_prior_norm):
-                pick = self._resample(normalise_log_weights(lw)[0], self.rng, min(self.model.noise.subsample, len(lw)))
+            if self.model.noise is not None and likelihood is None and num_used and w_prior is not None:
+                pick = self._resample(w_prior, self.rng, min(self.model.noise.subsample, len(lw)))
                 level_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa, rss,
                                                       arrivals, self._adaptive, lw_meas[pick])
             lw = lw + lw_meas
