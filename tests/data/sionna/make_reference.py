@@ -3,11 +3,11 @@
 This script documents how the reference fixtures were made. It needs Sionna RT, which is
 *not* a dependency of raytrack and is never imported by the test-suite. To regenerate::
 
-    python3 -m venv /work/sionna-venv && /work/sionna-venv/bin/pip install sionna-rt
+    python3 -m venv /tmp/sionna-venv && /tmp/sionna-venv/bin/pip install 'sionna-rt==2.2.*'
     apt-get install -y libllvm19   # Dr.Jit's LLVM backend; LLVM 15 aborts on "fmaximum"
     export DRJIT_LIBLLVM_PATH=/usr/lib/x86_64-linux-gnu/libLLVM-19.so
     python tests/data/sionna/make_scenes.py            # the XML + PLY scenes (numpy only)
-    /work/sionna-venv/bin/python tests/data/sionna/make_reference.py
+    /tmp/sionna-venv/bin/python tests/data/sionna/make_reference.py [SCENE ...]
 
 What is computed: for every scene, ``PathSolver(deterministic=True)`` runs once per
 ``max_depth`` in 0..D with line of sight and specular reflection only (no refraction, diffuse
@@ -17,14 +17,19 @@ validity range (concrete, plasterboard, metal: 1–100 GHz; glass: 0.1–100 GHz
 ``max_depth = D`` is stored path by path; the path counts of every run are stored in the header,
 together with a check that each shallower run found the same paths as the deepest one.
 
-For the shoebox the closed-form image lattice (order = |n_x| + |n_y| + |n_z|) gives every
-specular path independently; the script records which of them Sionna missed, if any.
+For the closed boxes (``shoebox``, Sionna's ``box``) the closed-form image lattice
+(order = |n_x| + |n_y| + |n_z|) gives every specular path independently; the script records
+which of them Sionna missed, if any.
+
+``box``, ``simple_reflector``, ``floor_wall`` and ``simple_wedge`` are Sionna RT's own bundled
+scenes (``sionna/rt/scenes/<name>`` in the ``sionna-rt`` 2.2 wheel, Apache-2.0), copied
+unchanged into this folder.
 
 JSON layout
 -----------
 ``header``: versions, variant, frequency, wavelength, speed of light, solver settings, antennas,
 materials as Sionna evaluated them (ε_r', σ, thickness), ``tx_positions_m``, ``rx_positions_m``,
-``counts_by_max_depth`` {max_depth: {order: n}}, ``lattice_check`` (shoebox only).
+``counts_by_max_depth`` {max_depth: {order: n}}, ``lattice_check`` (closed boxes only).
 ``paths``: one entry per valid path of the deepest run::
 
     tx, rx          indices into tx_positions_m / rx_positions_m
@@ -84,8 +89,39 @@ SCENES = {
         "rx": [(2.0, 1.0, 1.2), (4.5, 0.8, 2.0), (1.0, -1.5, 0.7), (3.0, 6.0, 1.5),
                (-2.0, 0.5, 1.5)],
     },
+    # The scenes below are Sionna RT 2.2's own (sionna/rt/scenes/<name>, Apache-2.0), copied
+    # unchanged. Margins of every reflection point and plane crossing from an edge: >= 2 cm
+    # in box (a closed metal shell, 10 x 10 x 5 m, thickness 1 m), >= 15 cm for
+    # simple_reflector, >= 7 cm for floor_wall, >= 33 cm for simple_wedge.
+    "box": {
+        "max_depth": 3,
+        "tx": [(1.3, -2.1, 1.7), (-3.2, 2.6, 3.4)],
+        "rx": [(3.6, 2.7, 1.1), (-1.9, -3.4, 2.3), (0.8, 1.7, 3.9)],
+    },
+    "simple_reflector": {
+        "max_depth": 1,
+        # The metal plate is z = 0, x, y in [-0.5, 0.5]; tx1 below it; rx2's specular point is
+        # off the plate for tx0, rx0/rx1 are behind the plate for tx1.
+        "tx": [(0.2, -0.1, 1.0), (-0.3, 0.25, -0.8)],
+        "rx": [(-0.3, 0.2, 0.6), (0.5, 0.6, 2.0), (2.5, 1.0, 1.0), (0.1, -0.3, -1.2)],
+    },
+    "floor_wall": {
+        "max_depth": 2,
+        # Concrete floor z = 0, x, y in [-2, 2]; brick wall x = 0, y in [-1.75, 1.75],
+        # z in [0.9, 2.9]; rx2 is behind the wall.
+        "tx": [(1.2, -0.6, 1.5), (0.8, 1.1, 2.2)],
+        "rx": [(1.6, 0.9, 1.1), (0.5, 1.3, 2.0), (-1.2, 0.4, 1.6), (2.6, -0.4, 0.7)],
+    },
+    "simple_wedge": {
+        "max_depth": 2,
+        # Concrete faces x = 0 (y in [-30, 0]) and y = 0 (x in [0, 30]), z in [-15, 15],
+        # meeting at the z axis; every TX outside the 90-degree wedge, rx4 inside it.
+        "tx": [(-4.0, 3.0, 1.0), (3.0, 6.0, -2.0)],
+        "rx": [(-6.0, -8.0, 2.0), (5.0, 6.0, -1.0), (-2.0, 10.0, 0.5), (10.0, 2.0, 3.0), (8.0, -5.0, 0.0)],
+    },
 }
-SHOEBOX_SIZE_M = (10.0, 8.0, 3.0)
+BOXES_M = {"shoebox": ((0.0, 0.0, 0.0), (10.0, 8.0, 3.0)), "box": ((-5.0, -5.0, 0.0), (10.0, 10.0, 5.0))}
+"""Closed convex rooms, ``(lower corner, size)``: their paths are checked against the image lattice."""
 
 
 def sig(x: float, digits: int = 9) -> float:
@@ -153,20 +189,22 @@ def path_key(p: dict) -> tuple:
     return (p["tx"], p["rx"], tuple(p["objects"]))
 
 
-def lattice_check(paths: list[dict], tx_m, rx_m, max_order: int) -> dict:
-    """Compare Sionna's shoebox paths with the closed-form image lattice of the box.
+def lattice_check(paths: list[dict], tx_m, rx_m, max_order: int, corner_m, size_m) -> dict:
+    """Compare Sionna's paths in a closed box with the closed-form image lattice of the box.
 
-    Along an axis of length L the image of index n is ``n·L + t`` for even n and
-    ``(n + 1)·L − t`` for odd n, reached after |n| reflections; in a convex box every lattice
-    image with |n_x| + |n_y| + |n_z| ≤ max_order is a valid specular path.
+    Along an axis of length L (coordinates from the box's lower corner) the image of index
+    n is ``n·L + t`` for even n and ``(n + 1)·L − t`` for odd n, reached after |n|
+    reflections; in a convex box every lattice image with |n_x| + |n_y| + |n_z| ≤ max_order
+    is a valid specular path.
     """
-    size = np.asarray(SHOEBOX_SIZE_M)
+    size = np.asarray(size_m, dtype=np.float64)
+    corner = np.asarray(corner_m, dtype=np.float64)
     span = range(-max_order, max_order + 1)
     lattice = np.array([n for n in itertools.product(span, repeat=3)
                         if sum(map(abs, n)) <= max_order])           # (M, 3)
     missing, errors = [], []
     for ti, ri in itertools.product(range(len(tx_m)), range(len(rx_m))):
-        t, r = np.asarray(tx_m[ti]), np.asarray(rx_m[ri])
+        t, r = np.asarray(tx_m[ti]) - corner, np.asarray(rx_m[ri]) - corner
         images = np.where(lattice % 2 == 0, lattice * size + t, (lattice + 1) * size - t)
         expected = np.linalg.norm(images - r, axis=1)
         got = np.array(sorted(p["length_m"] for p in paths if (p["tx"], p["rx"]) == (ti, ri)))
@@ -237,9 +275,9 @@ def run_scene(name: str) -> dict:
         "counts_by_max_depth": counts,
         "shallower_runs_match_deepest": bool(nested),
     }
-    if name == "shoebox":
+    if name in BOXES_M:
         header["lattice_check"] = lattice_check(deepest, spec["tx"], spec["rx"],
-                                                spec["max_depth"])
+                                                spec["max_depth"], *BOXES_M[name])
     return {"header": header, "paths": deepest}
 
 
