@@ -70,6 +70,7 @@ print(f"median 95 % ellipse area: EKF {np.median(area['ekf']):.3f} m^2, PF {np.m
 
 # %% Record: the same entity tree as `raytrack simulate --rrd`
 if args.save:
-    with viz.open_recording(args.save, blueprint=viz.default_blueprint(list(meas.anchor_ids))) as rec:
+    layout = viz.default_blueprint(list(meas.anchor_ids), trails=list(result.runs))
+    with viz.open_recording(args.save, blueprint=layout) as rec:
         record_scenario(rec, result, paths_every=5)
     print(f"recording: {args.save}")

@@ -154,8 +154,12 @@ def test_kalman_vs_particle(tmp_path):
     particles = printed_int(stdout, r"(\d+) particles")
     require(s, ["world/building/concrete", "world/anchors", "floorplan/walls"])
     check_epochs(s, [f"{root}/{e}" for root in ("world/estimates", "floorplan/estimates")
-                     for e in ("ekf", "ekf/ellipse", "ekf/trail", "pf", "pf/ellipse", "pf/trail")]
+                     for e in ("ekf", "ekf/ellipse", "pf", "pf/ellipse")]
                  + ["world/truth", "world/particles/pf", "plots/error/ekf", "plots/error/pf", "plots/ess/pf"], epochs)
+    for root in ("world/estimates", "floorplan/estimates"):  # one segment per epoch after the first
+        for name in ("ekf", "pf"):
+            trail = s[f"{root}/{name}/trail"]
+            assert trail["temporal_rows"] == epochs - 1 and trail["ranges"]["step"] == [1, epochs - 1], trail
     p = s["world/particles/pf"]
     assert p["min_instances"] == p["max_instances"] == particles, f"particles per epoch {p}, expected {particles}"
     assert re.search(r"^pf\s+\d", stdout, flags=re.M) and re.search(r"^ekf\s+\d", stdout, flags=re.M), stdout

@@ -91,7 +91,7 @@ def test_cli_writes_a_complete_recording_and_report(tmp_path, capsys):
     missing = [e for e in expected if e not in stats]
     assert not missing, f"missing entities {missing}; have {sorted(stats)}"
     assert any(e.startswith("world/building/") for e in stats)
-    assert stats["world/truth"]["rows"] == EPOCHS and "step" in stats["world/truth"]["timelines"]
+    assert stats["world/truth"]["temporal_rows"] == EPOCHS and "step" in stats["world/truth"]["timelines"]
     assert stats["world/particles/pf"]["min_instances"] == stats["world/particles/pf"]["max_instances"] == PARTICLES
     assert stats["world/particles/pf"]["rows"] == EPOCHS
     for name in ("trajectories.png", "error_time.png", "error_cdf.png", "metrics.md", "metrics.json"):
@@ -121,7 +121,7 @@ def test_cli_records_by_default_and_not_with_no_rrd(tmp_path, monkeypatch):
     assert list(tmp_path.iterdir()) == []
     assert main(args) == 0
     assert [p.name for p in tmp_path.iterdir()] == ["shoebox.rrd"]
-    assert summarize_rrd(tmp_path / "shoebox.rrd")["world/truth"]["rows"] == 5
+    assert summarize_rrd(tmp_path / "shoebox.rrd")["world/truth"]["temporal_rows"] == 5
 
 
 def test_progress_outside_a_terminal_is_periodic_lines():

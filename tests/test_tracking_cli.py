@@ -157,7 +157,9 @@ def test_rrd_records_the_track(files, tmp_path):
     _, data = _read_est(out)
     stats = summarize_rrd(rrd)
     assert "world/anchors" in stats and "world/estimates/ekf/ellipse" in stats
-    assert stats["world/estimates/ekf"]["rows"] == len(data), "one estimate per epoch"
+    assert stats["world/estimates/ekf"]["temporal_rows"] == len(data), "one estimate per epoch"
+    assert stats["world/estimates/ekf"]["static_rows"] == 1, "the style once"
+    assert stats["world/estimates/ekf/trail"]["temporal_rows"] == len(data) - 1, "one trail segment per epoch"
 
 
 def test_help_reads_like_a_manual(capsys):

@@ -7,12 +7,17 @@ import pytest
 
 from raytrack.errors import InputError
 from raytrack.viz import (
+    blueprint_time_ranges,
     component_rows,
+    default_blueprint,
     ellipse_xy,
     log_estimate,
+    log_estimate_style,
     log_particles,
     log_scalars,
+    log_trail_segment,
     log_truth,
+    log_truth_style,
     normalized_weights,
     open_recording,
     send_series,
@@ -85,6 +90,43 @@ def test_trail_grows_and_ellipse_is_the_95_percent_contour(run):
     maha = d[:, 0] ** 2 / 0.04 + d[:, 1] ** 2 / 0.01
     np.testing.assert_allclose(maha, CHI2_95_2DOF, rtol=1e-4, err_msg="ellipse points off the χ² = 5.991 contour")
     np.testing.assert_allclose(ring[:, 2], truth[-1, 2] + 0.1, atol=1e-6)
+
+
+def test_styles_once_and_the_trail_as_one_segment_per_epoch(tmp_path):
+    """Static styles are stored once; each epoch adds positions only and one trail segment,
+    which the blueprint shows over a window of the last ``trail_steps`` epochs."""
+    path = tmp_path / "styled.rrd"
+    track = np.column_stack([np.linspace(1, 5, EPOCHS), np.linspace(2, 3, EPOCHS), np.full(EPOCHS, 1.2)])
+    track[2] = np.nan  # an epoch without an estimate leaves a gap in the trail
+    with open_recording(path, blueprint=default_blueprint(trails=["pf"], trail_steps=7)) as rec:
+        log_truth_style(rec)
+        log_estimate_style(rec, "pf")
+        for k in range(EPOCHS):
+            set_epoch(rec, k, DT_S * k)
+            log_truth(rec, track[1] if k == 2 else track[k], styled=False)
+            if np.isfinite(track[k]).all():
+                log_estimate(rec, "pf", track[k], np.diag([0.04, 0.01]), styled=False)
+            if k > 0:
+                log_trail_segment(rec, "pf", track[k - 1], track[k])
+    s = summarize_rrd(path)
+    for entity, kind in (("world/estimates/pf", "Points3D"), ("floorplan/estimates/pf", "Points2D"),
+                         ("world/estimates/pf/trail", "LineStrips3D"), ("world/estimates/pf/ellipse", "LineStrips3D"),
+                         ("world/truth", "Points3D")):
+        colors = component_rows(path, entity, f"{kind}:colors")
+        assert len(colors) == 1 and s[entity]["static_rows"] == 1, f"{entity}: style logged {len(colors)} times"
+    assert component_rows(path, "world/estimates/pf", "Points3D:labels") == [["pf"]]
+    assert len(component_rows(path, "world/estimates/pf", "Points3D:positions")) == EPOCHS - 1
+    segments = component_rows(path, "world/estimates/pf/trail", "LineStrips3D:strips")
+    good = [k for k in range(1, EPOCHS) if np.isfinite(track[k - 1]).all() and np.isfinite(track[k]).all()]
+    assert len(segments) == len(good) == EPOCHS - 3
+    for seg, k in zip(segments, good):
+        np.testing.assert_allclose(seg[0], track[k - 1:k + 1], atol=1e-5)
+    windows = blueprint_time_ranges(path)
+    assert windows == {"world/estimates/pf/trail": [("step", -7, 0)], "floorplan/estimates/pf/trail": [("step", -7, 0)]}
+    with pytest.raises(InputError, match="trail_steps"):
+        default_blueprint(trails=["pf"], trail_steps=0)
+    with pytest.raises(InputError, match="3 numbers"):
+        log_trail_segment(None, "pf", [0, 0], [1, 1, 1])
 
 
 def test_ellipse_rotated_covariance(rng):
@@ -192,4 +234,7 @@ def test_scenario_recording_clears_a_cir_when_the_link_loses_its_paths(tmp_path)
     assert (len(bars), len(clears)) == (int(has_paths.sum()), int((~has_paths).sum())), (len(bars), len(clears))
     s = summarize_rrd(path)
     assert s["plots/error/ekf"]["temporal_rows"] == meas.num_epochs  # one column, every epoch
+    assert s["world/estimates/ekf"]["static_rows"] == 1 and s["world/truth"]["static_rows"] == 1  # styles once
+    assert s["world/estimates/ekf/trail"]["temporal_rows"] == meas.num_epochs - 1  # one segment per epoch
+    assert s["world/estimates/ekf/trail"]["max_instances"] == 1
     assert s["plots/error/ekf"]["timelines"] == ["step", "time"]

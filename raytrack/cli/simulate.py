@@ -116,7 +116,8 @@ def run(args: argparse.Namespace) -> int:
             advance(int(round(85 + 15 * fraction)), "recording")
 
         with open_recording(args.rrd, recording_id=f"raytrack-{building.name}-{args.seed}",
-                            blueprint=default_blueprint(list(result.measurements.anchor_ids))) as rec:
+                            blueprint=default_blueprint(list(result.measurements.anchor_ids),
+                                                        trails=list(result.runs))) as rec:
             record_scenario(rec, result, progress=rec_progress,
                             max_particles=None if args.all_particles else MAX_PARTICLES)
     if bar is not None:

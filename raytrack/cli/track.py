@@ -353,14 +353,28 @@ def _track(args: argparse.Namespace, v_max: float, a_max: float, q: float, radio
 
 def _record(path, name: str, result, ids, anchors, building, wall_map, height: float) -> None:
     """The map (if any), the anchors and the estimated track with its 95 % ellipses."""
-    from raytrack.viz import log_anchors, log_building, log_estimate, log_floor_plan, open_recording, set_epoch
+    from raytrack.viz import (
+        log_anchors,
+        log_building,
+        log_estimate,
+        log_estimate_style,
+        log_floor_plan,
+        log_trail_segment,
+        open_recording,
+        set_epoch,
+    )
+    from raytrack.viz.blueprint import default_blueprint
 
-    with open_recording(path, recording_id=f"raytrack-track-{name}") as rec:
+    with open_recording(path, recording_id=f"raytrack-track-{name}",
+                        blueprint=default_blueprint(trails=[name])) as rec:
         if building is not None:
             log_building(rec, building)
             log_floor_plan(rec, wall_map)
         log_anchors(rec, list(ids), anchors)
-        trail = np.column_stack([result.states[:, :2], np.full(len(result), height)])
+        log_estimate_style(rec, name)
+        track = np.column_stack([result.states[:, :2], np.full(len(result), height)])
         for k in range(len(result)):
             set_epoch(rec, k, float(result.times_s[k]))
-            log_estimate(rec, name, trail[k], result.covariances[k, :2, :2], trail[max(0, k - 50):k + 1])
+            log_estimate(rec, name, track[k], result.covariances[k, :2, :2], styled=False)
+            if k > 0:
+                log_trail_segment(rec, name, track[k - 1], track[k])

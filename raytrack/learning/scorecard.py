@@ -84,7 +84,7 @@ class ScorecardConfig:
 
     @classmethod
     def quick(cls, **overrides) -> ScorecardConfig:
-        """A small run (about 30 s): two maps, short walks, few points."""
+        """A small run (about a minute on 2 cores): two maps, short walks, few points."""
         base = dict(maps=("shoebox", "office"), seconds=10.0, train_points=300, particles=800, pinn_iterations=250,
                     efficiency_sizes=(30, 100, 300))
         base.update(overrides)
@@ -127,8 +127,13 @@ def _seeds(seed: int, key: str) -> np.random.SeedSequence:
     return np.random.SeedSequence([seed, *key.encode()])
 
 
-def make_case(name: str, cfg: ScorecardConfig) -> MapCase:
-    """Load a map, trace its training points and its walk (seeded by ``cfg.seed`` and the map name)."""
+def _quiet(message: str) -> None:
+    pass
+
+
+def make_case(name: str, cfg: ScorecardConfig, say=_quiet) -> MapCase:
+    """Load a map, trace its training points and its walk (seeded by ``cfg.seed`` and the map name);
+    ``say(message)`` before each part."""
     import raytrack.io
 
     building = raytrack.io.load_building(name)
@@ -137,10 +142,13 @@ def make_case(name: str, cfg: ScorecardConfig) -> MapCase:
     r_train, r_truth, r_meas, r_feat, r_map = (np.random.default_rng(s) for s in _seeds(cfg.seed, name).spawn(5))
     tcfg = TraceConfig(max_order=radio.max_order, frequency_hz=radio.frequency_hz, transmission=radio.transmission)
     tracers = {a.id: Tracer(building, tcfg) for a in building.anchors}
+    say(f"{name}: tracing {cfg.train_points} training points")
     train = simulate_samples(building, plan, cfg.train_points, r_train, radio=radio, tracers=tracers)
+    say(f"{name}: tracing the {cfg.seconds:g} s walk")
     truth = make_truth(building, plan, ScenarioConfig(seconds=cfg.seconds, limits=PEDESTRIAN), r_truth)
     meas = simulate_measurements(building, truth.time_s, truth.position_m, r_meas, radio=radio, tracers=tracers)
     test = from_measurements(meas, truth.position_m, r_feat, radio=radio, map_name=name)
+    say(f"{name}: tracing the LOS/bias map")
     bias_map = traced_bias_map(building, plan, r_map, radio=radio, cell_m=0.5, kernel_sigma_s=_TOA_SIGMA_S,
                                tracers=tracers)
     return MapCase(name, building, plan, train, test, truth, bias_map, radio)
@@ -189,27 +197,33 @@ def _pf(case: MapCase, cfg: ScorecardConfig, key: str, density: TracedBiasMap | 
                         constraints=constraints)
 
 
-def run_physics(case: MapCase, cfg: ScorecardConfig) -> dict:
+def run_physics(case: MapCase, cfg: ScorecardConfig, say=_quiet) -> dict:
     """``{"ekf": (states, cov), "pf": (states, cov)}`` — the methods that need no training."""
     t, toa = case.test.time_s, case.test.toa_s
+    say(f"{case.name}: ekf")
     ekf = run_filter(make_tracker("ekf", _model(case)), t, toa)
+    say(f"{case.name}: pf ({cfg.particles} particles)")
     pf = run_filter(_pf(case, cfg, "pf", case.bias_map), t, toa)
     return {"ekf": (ekf.states, ekf.covariances), "pf": (pf.states, pf.covariances)}
 
 
-def run_learned(case: MapCase, train: list[SampleSet], cfg: ScorecardConfig, methods=TRAINED) -> dict:
-    """The trained methods on ``case``'s walk, trained on ``train``; ``{method: (states, cov or None)}``."""
+def run_learned(case: MapCase, train: list[SampleSet], cfg: ScorecardConfig, methods=TRAINED, say=_quiet) -> dict:
+    """The trained methods on ``case``'s walk, trained on ``train``; ``{method: (states, cov or None)}``;
+    ``say(message)`` before each method."""
     out: dict = {}
     test = case.test
+    say(f"{case.name}: pure-ml (fitting)")
     slots = max(8, max(s.num_anchors for s in train), test.num_anchors)
     ml = fit_baseline(train, kind="boosting", num_slots=slots, cir=False, seed=cfg.seed)
     ml_xy = ml.predict(test)
     if "pure-ml" in methods:
         vel = np.gradient(ml_xy, test.time_s, axis=0)
         out["pure-ml"] = (np.column_stack([ml_xy, vel]), None)
+    say(f"{case.name}: learned likelihood (fitting)")
     lik = fit_likelihood(train, sigma_floor_s=_TOA_SIGMA_S, seed=cfg.seed)
     feats = test.link_features()
     if "pf+ml" in methods:
+        say(f"{case.name}: pf+ml ({cfg.particles} particles)")
         res = run_with_likelihood(_pf(case, cfg, "pf+ml"), lik, test.time_s, test.toa_s, feats, prior=case.bias_map)
         out["pf+ml"] = (res.states, res.covariances)
     if "pinn" in methods:
@@ -217,6 +231,7 @@ def run_learned(case: MapCase, train: list[SampleSet], cfg: ScorecardConfig, met
             from raytrack.learning import pinn
         except ModuleNotFoundError:
             return out
+        say(f"{case.name}: pinn ({cfg.pinn_iterations} iterations)")
         w = lik.p_los(feats.reshape(-1, feats.shape[-1])).reshape(feats.shape[:2])
         toa = test.toa_s - lik.offset_s  # the detector's LOS offset, learned
         fixes = pinn.los_fixes(toa, _model(case), w, plan=case.plan)
@@ -229,9 +244,10 @@ def run_learned(case: MapCase, train: list[SampleSet], cfg: ScorecardConfig, met
 
 
 def run_scorecard(cfg: ScorecardConfig | None = None, *, progress=None) -> Scorecard:
-    """Measure everything (see the module doc); ``progress(message)`` is called between stages."""
+    """Measure everything (see the module doc); ``progress(message)`` is called before every stage
+    and every method inside it (never more than a few seconds of silence on the quick run)."""
     cfg = cfg or ScorecardConfig()
-    say = progress or (lambda msg: None)
+    say = progress or _quiet
     t_start = time.perf_counter()
     card = Scorecard(cfg)
     try:
@@ -239,18 +255,16 @@ def run_scorecard(cfg: ScorecardConfig | None = None, *, progress=None) -> Score
     except ModuleNotFoundError:
         card.notes.append("pinn skipped: torch is not installed (pip install 'raytrack[pinn]')")
     for name in cfg.maps:
-        say(f"{name}: tracing training points, the walk and the LOS map")
-        card.cases[name] = make_case(name, cfg)
+        card.cases[name] = make_case(name, cfg, say)
     for name, case in card.cases.items():
-        say(f"{name}: tracking")
-        runs = {**run_physics(case, cfg), **run_learned(case, [case.train], cfg)}
+        runs = {**run_physics(case, cfg, say), **run_learned(case, [case.train], cfg, say=say)}
         for method, (states, cov) in runs.items():
             card.rows[(name, method)] = score_track(case, states, cov)
             card.tracks[(name, method)] = states[:, :2]
         if len(card.cases) > 1:
-            say(f"{name}: trained on the other maps")
             others = [c.train for n, c in card.cases.items() if n != name]
-            for method, (states, _) in run_learned(case, others, cfg).items():
+            tagged = lambda msg: say(f"{msg}, trained on the other maps")  # noqa: E731
+            for method, (states, _) in run_learned(case, others, cfg, say=tagged).items():
                 card.cross[(name, method)] = score_track(case, states, None)["rmse_m"]
     eff = cfg.efficiency_map or ("office" if "office" in card.cases else next(iter(card.cases)))
     if eff not in card.cases:

@@ -53,15 +53,18 @@ Names with spaces or slashes are escaped as single path parts.
 
 from raytrack.viz.blueprint import default_blueprint
 from raytrack.viz.channel import cir_bars, log_cir
-from raytrack.viz.inspect import blueprint_views, component_rows, summarize_rrd
+from raytrack.viz.inspect import blueprint_time_ranges, blueprint_views, component_rows, summarize_rrd
 from raytrack.viz.recording import entity_path, log_frames, open_recording
 from raytrack.viz.scene import log_anchors, log_building, log_floor_plan, log_paths, material_color
 from raytrack.viz.tracking import (
     ellipse_xy,
     log_estimate,
+    log_estimate_style,
     log_particles,
     log_scalars,
+    log_trail_segment,
     log_truth,
+    log_truth_style,
     normalized_weights,
     send_series,
     set_epoch,
@@ -70,8 +73,9 @@ from raytrack.viz.tracking import (
 __all__ = [
     "open_recording", "log_frames", "entity_path", "default_blueprint",
     "log_building", "log_floor_plan", "log_anchors", "log_paths", "material_color",
-    "set_epoch", "log_truth", "log_estimate", "log_particles", "log_scalars", "send_series",
+    "set_epoch", "log_truth", "log_truth_style", "log_estimate", "log_estimate_style", "log_trail_segment",
+    "log_particles", "log_scalars", "send_series",
     "ellipse_xy", "normalized_weights",
     "log_cir", "cir_bars",
-    "summarize_rrd", "blueprint_views", "component_rows",
+    "summarize_rrd", "blueprint_views", "blueprint_time_ranges", "component_rows",
 ]

@@ -2,7 +2,9 @@
 
 Left: the 3-D scene (``world``) above the floor plan (``floorplan``). Right: the time
 series (``plots/error``, ``plots/ess``, ``plots/nees`` and any other ``plots/...`` in a
-fourth tab) above the channel impulse responses (``plots/cir``).
+fourth tab) above the channel impulse responses (``plots/cir``). Estimator trails logged
+as one segment per epoch (:func:`~raytrack.viz.tracking.log_trail_segment`) are shown over
+a sliding window of the last ``trail_steps`` epochs (a per-entity visible time range).
 """
 
 from __future__ import annotations
@@ -11,13 +13,27 @@ from collections.abc import Sequence
 
 import rerun.blueprint as rrb
 
+from raytrack.errors import InputError
 from raytrack.viz.recording import entity_path
+from raytrack.viz.tracking import estimate_entities
+
+TRAIL_STEPS = 50
+"""Epochs of estimate trail a view shows by default."""
 
 SERIES = (("error", "position error (m)"), ("ess", "effective sample size"), ("nees", "NEES"))
 """``plots/{key}`` families with a tab of their own, and the tab titles."""
 
 
-def default_blueprint(anchor_ids: Sequence[str] = ()) -> rrb.Blueprint:
+def trail_window(steps: int) -> rrb.VisibleTimeRanges:
+    """The visible time range of a trail: the last ``steps`` epochs up to the time cursor (``step`` timeline)."""
+    if int(steps) < 1:
+        raise InputError(f"trail_steps must be >= 1, got {steps}")
+    return rrb.VisibleTimeRanges(timeline="step", start=rrb.TimeRangeBoundary.cursor_relative(seq=-int(steps)),
+                                 end=rrb.TimeRangeBoundary.cursor_relative(seq=0))
+
+
+def default_blueprint(anchor_ids: Sequence[str] = (), *, trails: Sequence[str] = (),
+                      trail_steps: int = TRAIL_STEPS) -> rrb.Blueprint:
     """The layout :func:`~raytrack.viz.recording.open_recording` sends.
 
     Parameters
@@ -25,6 +41,10 @@ def default_blueprint(anchor_ids: Sequence[str] = ()) -> rrb.Blueprint:
     anchor_ids : sequence of str
         Anchors whose CIR (``plots/cir/{anchor}``) gets a tab each; with none, one bar
         chart view shows everything under ``plots/cir``.
+    trails : sequence of str
+        Estimators whose ``.../trail`` entity holds one segment per epoch: the 3-D and
+        floor-plan views show those segments over the last ``trail_steps`` epochs.
+    trail_steps : int
 
     Returns
     -------
@@ -41,11 +61,14 @@ def default_blueprint(anchor_ids: Sequence[str] = ()) -> rrb.Blueprint:
         )
     else:
         cir = rrb.BarChartView(name=cir_title, origin="plots/cir")
+    window = trail_window(trail_steps)
+    world = {f"{estimate_entities(n)[0]}/trail": window for n in trails}
+    plan = {f"{estimate_entities(n)[1]}/trail": window for n in trails}
     return rrb.Blueprint(
         rrb.Horizontal(
             rrb.Vertical(
-                rrb.Spatial3DView(name="building", origin="world"),
-                rrb.Spatial2DView(name="floor plan", origin="floorplan"),
+                rrb.Spatial3DView(name="building", origin="world", overrides=world or None),
+                rrb.Spatial2DView(name="floor plan", origin="floorplan", overrides=plan or None),
                 row_shares=[3, 2],
             ),
             rrb.Vertical(rrb.Tabs(*series, active_tab=0), cir, row_shares=[1, 1]),

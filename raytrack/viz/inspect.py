@@ -163,6 +163,28 @@ def blueprint_views(path: str | os.PathLike[str]) -> list[dict[str, str]]:
     return sorted(views, key=lambda v: (v["origin"], v["kind"], v["name"]))
 
 
+def blueprint_time_ranges(path: str | os.PathLike[str]) -> dict[str, list[tuple[str, int, int]]]:
+    """Per-entity visible time ranges the file's blueprint sets (trail windows, ...).
+
+    Returns ``{entity: [(timeline, start, end), ...]}``, one entry per view that overrides
+    the entity (``start``/``end`` relative to the time cursor as Rerun stores them: steps
+    on a sequence timeline, nanoseconds on a duration one).
+    """
+    marker, out = "/ViewContents/overrides/", {}
+    for chunk in _chunks(path, blueprint=True):
+        where = chunk.entity_path
+        if marker not in where or not where.endswith("/visualizers"):
+            continue
+        batch = chunk.to_record_batch()
+        if "VisibleTimeRanges:ranges" not in batch.schema.names:
+            continue
+        entity = where.split(marker, 1)[1][: -len("/visualizers")]
+        for row in batch.column("VisibleTimeRanges:ranges").to_pylist():
+            for r in row or []:
+                out.setdefault(entity, []).append((r["timeline"], int(r["range"]["start"]), int(r["range"]["end"])))
+    return dict(sorted(out.items()))
+
+
 def _to_numpy(values: pa.Array):
     """A component list's items: an array for numbers and fixed-size vectors, a list of
     arrays for nested lists (line strips), Python objects otherwise."""

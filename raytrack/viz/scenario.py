@@ -1,7 +1,9 @@
 """Record a whole simulation run (``raytrack simulate --rrd``) through the viz functions.
 
-The static scene (building, floor plan, anchors) is logged once; each epoch gets the
-truth, every tracker's estimate, trail and ellipse, a particle cloud (a strided subset of
+The static scene (building, floor plan, anchors) and every style (colours, radii,
+labels of truth and estimates) are logged once; each epoch gets the truth, every
+tracker's estimate and ellipse, the newest segment of its trail (the blueprint shows the
+last ``trail_length`` of them: pass ``default_blueprint(trails=result.runs)``), a particle cloud (a strided subset of
 at most ``max_particles``, coloured by weight: the full clouds are most of a file), the
 traced paths of each anchor to the target and its power-delay profile (cleared when the
 link has no path, so no stale chart stays on screen). The error/ESS/NEES series go as
@@ -16,13 +18,22 @@ import rerun as rr
 from raytrack.viz.channel import log_cir
 from raytrack.viz.recording import entity_path
 from raytrack.viz.scene import log_anchors, log_building, log_floor_plan, log_paths
-from raytrack.viz.tracking import log_estimate, log_particles, log_truth, send_series, set_epoch
+from raytrack.viz.tracking import (
+    log_estimate,
+    log_estimate_style,
+    log_particles,
+    log_trail_segment,
+    log_truth,
+    log_truth_style,
+    send_series,
+    set_epoch,
+)
 
 MAX_PARTICLES = 500
 """Particles drawn per cloud and epoch by default (a strided subset; None: all)."""
 
 
-def record_scenario(recording: rr.RecordingStream, result, *, paths_every: int = 1, trail_length: int = 50,
+def record_scenario(recording: rr.RecordingStream, result, *, paths_every: int = 1,
                     max_particles: int | None = MAX_PARTICLES, progress=None) -> None:
     """Log a :class:`~raytrack.simulation.scenario.ScenarioResult`.
 
@@ -32,8 +43,6 @@ def record_scenario(recording: rr.RecordingStream, result, *, paths_every: int =
     result : ScenarioResult
     paths_every : int
         Log traced paths and CIRs every this many epochs (they dominate the file size).
-    trail_length : int
-        Epochs of estimate trail shown.
     max_particles : int or None
         Particles logged per cloud and epoch (every ``N // max_particles``-th, with its
         weight); None logs the whole cloud.
@@ -53,15 +62,18 @@ def record_scenario(recording: rr.RecordingStream, result, *, paths_every: int =
     def scalar(key: str, k: int, value: float) -> None:
         series.setdefault(key, np.full(T, np.nan))[k] = value
 
+    log_truth_style(recording)
+    for name in result.runs:
+        log_estimate_style(recording, name)
     for k in range(T):
         set_epoch(recording, k, float(meas.time_s[k]))
-        log_truth(recording, truth.position_m[k])
+        log_truth(recording, truth.position_m[k], styled=False)
         for name, run in result.runs.items():
             r = run.result
             pos = np.array([r.states[k, 0], r.states[k, 1], h])
-            lo = max(0, k - trail_length)
-            trail = np.column_stack([r.states[lo:k + 1, :2], np.full(k + 1 - lo, h)])
-            log_estimate(recording, name, pos, r.covariances[k, :2, :2], trail)
+            log_estimate(recording, name, pos, r.covariances[k, :2, :2], styled=False)
+            if k > 0:
+                log_trail_segment(recording, name, np.array([r.states[k - 1, 0], r.states[k - 1, 1], h]), pos)
             if run.particles_xy is not None:
                 xy, lw = run.particles_xy[k], run.particle_log_weights[k]
                 if max_particles is not None and len(xy) > max_particles:

@@ -62,16 +62,29 @@ def _point(position_m: np.ndarray, what: str) -> np.ndarray:
     return p
 
 
-def log_truth(recording: rr.RecordingStream, position_m: np.ndarray) -> None:
+def log_truth_style(recording: rr.RecordingStream) -> None:
+    """Log the truth's colour and radius once, as static data (positions then go alone)."""
+    recording.log("world/truth", rr.Points3D.from_fields(colors=TRUTH_COLOR, radii=0.1), static=True)
+    recording.log("floorplan/truth", rr.Points2D.from_fields(colors=TRUTH_COLOR, radii=0.12), static=True)
+
+
+def log_truth(recording: rr.RecordingStream, position_m: np.ndarray, *, styled: bool = True) -> None:
     """Log the true position: ``world/truth`` and ``floorplan/truth``.
 
     Parameters
     ----------
     position_m : (3,) float64
+    styled : bool
+        Also log colour and radius; False after :func:`log_truth_style` (a recording then
+        holds the style once instead of once per epoch).
     """
     p = _point(position_m, "truth")
-    recording.log("world/truth", rr.Points3D(p[None], colors=TRUTH_COLOR, radii=0.1))
-    recording.log("floorplan/truth", rr.Points2D(p[None, :2], colors=TRUTH_COLOR, radii=0.12))
+    if styled:
+        recording.log("world/truth", rr.Points3D(p[None], colors=TRUTH_COLOR, radii=0.1))
+        recording.log("floorplan/truth", rr.Points2D(p[None, :2], colors=TRUTH_COLOR, radii=0.12))
+    else:
+        recording.log("world/truth", rr.Points3D.from_fields(positions=p[None]))
+        recording.log("floorplan/truth", rr.Points2D.from_fields(positions=p[None, :2]))
 
 
 def ellipse_xy(mean_xy: np.ndarray, covariance_xy: np.ndarray, *, chi2: float = CHI2_95_2DOF,
@@ -100,8 +113,41 @@ def ellipse_xy(mean_xy: np.ndarray, covariance_xy: np.ndarray, *, chi2: float = 
     return np.asarray(mean_xy, dtype=np.float64)[:2] + (unit * np.sqrt(chi2 * np.clip(lam, 0.0, None))) @ vec.T
 
 
+def estimate_entities(name: str) -> tuple[str, str]:
+    """``(world, floorplan)`` entity paths of estimator ``name``'s point (``/trail``, ``/ellipse`` below)."""
+    return entity_path("world", "estimates", name), entity_path("floorplan", "estimates", name)
+
+
+def log_estimate_style(recording: rr.RecordingStream, name: str) -> None:
+    """Log an estimator's colour, radii and label once, as static data, for its point, trail and ellipse.
+
+    After this, :func:`log_estimate` with ``styled=False`` and :func:`log_trail_segment`
+    log geometry only: a recording then carries each style once, not once per epoch.
+    """
+    color = estimator_color(name)
+    world, plan = estimate_entities(name)
+    recording.log(world, rr.Points3D.from_fields(colors=color, radii=0.1, labels=[name]), static=True)
+    recording.log(plan, rr.Points2D.from_fields(colors=color, radii=0.12, labels=[name]), static=True)
+    for suffix, r3, r2 in (("trail", 0.02, 0.03), ("ellipse", 0.015, 0.025)):
+        recording.log(f"{world}/{suffix}", rr.LineStrips3D.from_fields(colors=color, radii=r3), static=True)
+        recording.log(f"{plan}/{suffix}", rr.LineStrips2D.from_fields(colors=color, radii=r2), static=True)
+
+
+def _strips(recording: rr.RecordingStream, entity: str, strip: np.ndarray, styled: bool, name: str,
+            radius_3d: float, radius_2d: float) -> None:
+    world, plan = estimate_entities(name)
+    if styled:
+        color = estimator_color(name)
+        recording.log(f"{world}/{entity}", rr.LineStrips3D([strip], colors=color, radii=radius_3d))
+        recording.log(f"{plan}/{entity}", rr.LineStrips2D([strip[:, :2]], colors=color, radii=radius_2d))
+    else:
+        recording.log(f"{world}/{entity}", rr.LineStrips3D.from_fields(strips=[strip]))
+        recording.log(f"{plan}/{entity}", rr.LineStrips2D.from_fields(strips=[strip[:, :2]]))
+
+
 def log_estimate(recording: rr.RecordingStream, name: str, position_m: np.ndarray,
-                 covariance_xy: np.ndarray | None = None, trail_m: np.ndarray | None = None) -> None:
+                 covariance_xy: np.ndarray | None = None, trail_m: np.ndarray | None = None, *,
+                 styled: bool = True) -> None:
     """Log an estimator's position, trail and 95 % ellipse, in 3-D and on the floor plan.
 
     Entities ``world/estimates/{name}`` (point), ``.../trail`` and ``.../ellipse`` (line
@@ -117,13 +163,21 @@ def log_estimate(recording: rr.RecordingStream, name: str, position_m: np.ndarra
     covariance_xy : (2, 2) float64, optional
         Horizontal position covariance, m²; no ellipse when None.
     trail_m : (n, 3) float64, optional
-        Past estimates, oldest first (typically ending at ``position_m``); no trail when None.
+        Past estimates, oldest first (typically ending at ``position_m``), logged as one
+        strip; no trail when None. A long run logs :func:`log_trail_segment` per epoch
+        instead, shown over a time window by the blueprint (``default_blueprint(trails=...)``).
+    styled : bool
+        Also log colours, radii and the label; False after :func:`log_estimate_style`.
     """
     p = _point(position_m, f"estimate {name!r}")
-    color = estimator_color(name)
-    world, plan = entity_path("world", "estimates", name), entity_path("floorplan", "estimates", name)
-    recording.log(world, rr.Points3D(p[None], colors=color, radii=0.1, labels=[name]))
-    recording.log(plan, rr.Points2D(p[None, :2], colors=color, radii=0.12, labels=[name]))
+    world, plan = estimate_entities(name)
+    if styled:
+        color = estimator_color(name)
+        recording.log(world, rr.Points3D(p[None], colors=color, radii=0.1, labels=[name]))
+        recording.log(plan, rr.Points2D(p[None, :2], colors=color, radii=0.12, labels=[name]))
+    else:
+        recording.log(world, rr.Points3D.from_fields(positions=p[None]))
+        recording.log(plan, rr.Points2D.from_fields(positions=p[None, :2]))
     if trail_m is not None:
         trail = np.asarray(trail_m, dtype=np.float64)
         if trail.size == 0:
@@ -133,13 +187,29 @@ def log_estimate(recording: rr.RecordingStream, name: str, position_m: np.ndarra
         if trail.shape[1] == 2:
             trail = np.column_stack([trail, np.full(len(trail), p[2])])
         trail = trail[np.all(np.isfinite(trail), axis=1)]  # epochs without an estimate leave no vertex
-        recording.log(f"{world}/trail", rr.LineStrips3D([trail], colors=color, radii=0.02))
-        recording.log(f"{plan}/trail", rr.LineStrips2D([trail[:, :2]], colors=color, radii=0.03))
+        _strips(recording, "trail", trail, styled, name, 0.02, 0.03)
     if covariance_xy is not None:
         ring = ellipse_xy(p[:2], covariance_xy)
-        recording.log(f"{world}/ellipse",
-                      rr.LineStrips3D([np.column_stack([ring, np.full(len(ring), p[2])])], colors=color, radii=0.015))
-        recording.log(f"{plan}/ellipse", rr.LineStrips2D([ring], colors=color, radii=0.025))
+        _strips(recording, "ellipse", np.column_stack([ring, np.full(len(ring), p[2])]), styled, name, 0.015, 0.025)
+
+
+def log_trail_segment(recording: rr.RecordingStream, name: str, from_m: np.ndarray, to_m: np.ndarray) -> None:
+    """Log the newest piece of an estimator's trail, ``from_m → to_m`` (3-D), at the current epoch.
+
+    One two-point strip per epoch at ``world/estimates/{name}/trail`` (and the floor
+    plan's): the viewer draws the trail as the segments inside the view's time window
+    (:func:`~raytrack.viz.blueprint.default_blueprint` sets it per trail entity), so a run
+    of T epochs logs T segments rather than T growing trails. Nothing is logged when either
+    end is not finite (an epoch without an estimate leaves a gap).
+    """
+    a = np.asarray(from_m, dtype=np.float64).reshape(-1)
+    b = np.asarray(to_m, dtype=np.float64).reshape(-1)
+    if a.shape != (3,) or b.shape != (3,):
+        raise InputError(f"trail {name!r}: from_m and to_m must be 3 numbers each, got {a.shape} and {b.shape}")
+    if np.all(np.isfinite(a)) and np.all(np.isfinite(b)):
+        world, plan = estimate_entities(name)
+        recording.log(f"{world}/trail", rr.LineStrips3D.from_fields(strips=[np.stack([a, b])]))
+        recording.log(f"{plan}/trail", rr.LineStrips2D.from_fields(strips=[np.stack([a[:2], b[:2]])]))
 
 
 def normalized_weights(log_weights: np.ndarray) -> np.ndarray:
