@@ -50,3 +50,8 @@ __all__ = [
     "received_power", "rms_delay_spread_s", "rss_dbm", "save_png", "subcarrier_frequencies", "taps",
     "toa_labels", "total_power",
 ]
+
+# Multipath components (raytrack.channel.mpc): extraction from CIRs and MPC files.
+from raytrack.channel.mpc import MpcTable, MultipathComponents, delay_crlb_s, extract_mpc, read_mpc  # noqa: E402
+
+__all__ += ["MpcTable", "MultipathComponents", "delay_crlb_s", "extract_mpc", "read_mpc"]
