@@ -72,7 +72,8 @@ def save_obj(building: Building, path: str | Path) -> Path:
     """Wavefront OBJ with ``o PART`` / ``usemtl MATERIAL`` per part, and ``NAME.mtl`` beside it."""
     p = Path(path)
     mtl = p.with_suffix(".mtl")
-    lines = [f"# {building.name}: {len(building.mesh.faces)} triangles, {len(building.part_names)} parts",
+    n_parts = len(building.part_names)
+    lines = [f"# {building.name}: {len(building.mesh.faces)} triangles, {n_parts} part{'' if n_parts == 1 else 's'}",
              f"mtllib {mtl.name}"]
     offset = 1
     names = []

@@ -21,7 +21,7 @@ from raytrack.errors import InputError
 from raytrack.geometry.building import Building
 from raytrack.simulation.measurements import RadioConfig
 from raytrack.tracing import Tracer, TraceConfig
-from raytrack.tracking.tracedmap import TracedBiasMap, check_kernel, tabulate_traced_map
+from raytrack.tracking.tracedmap import NEIGHBOUR_STEPS, TracedBiasMap, check_kernel, tabulate_traced_map
 
 __all__ = ["TracedBiasMap", "traced_bias_map"]
 
@@ -43,6 +43,7 @@ def traced_bias_map(
     snr_db: float | None = None,
     anchors_m: np.ndarray | None = None,
     progress=None,
+    spatial_weight: float = 0.25,
 ) -> TracedBiasMap:
     """Trace and detect ``samples_per_cell`` points per raster cell for every anchor.
 
@@ -76,6 +77,9 @@ def traced_bias_map(
         Anchor positions (a log's own); default the building's anchors.
     progress : callable, optional
         ``progress(done, total)`` after each anchor.
+    spatial_weight : float
+        β of the neighbour blending, eq. (2) of :mod:`raytrack.tracking.tracedmap` (cells
+        that a wall separates are not blended); 0 turns it off.
     """
     if not cell_m > 0:
         raise InputError(f"cell_m must be > 0, got {cell_m}")
@@ -131,4 +135,28 @@ def traced_bias_map(
     attempts = tried.reshape(M, C, J).sum(axis=2)
     return tabulate_traced_map(np.array([minx, miny]), float(cell_m), bias.reshape(M, C, J),
                                (los_frac > 0.5).reshape(M, nx, ny), attempts.reshape(M, nx, ny),
-                               kernel_sigma_s, outlier_weight, min_samples=min_samples)
+                               kernel_sigma_s, outlier_weight, min_samples=min_samples,
+                               connected=neighbour_links(floor_plan, xy.reshape(C, J, 2), valid, nx, ny),
+                               spatial_weight=spatial_weight)
+
+
+def neighbour_links(floor_plan, xy: np.ndarray, valid: np.ndarray, nx: int, ny: int) -> np.ndarray:
+    """``(4, nx, ny)`` bool: no wall between the free-space centroid of a cell and that of each
+    neighbour in :data:`~raytrack.tracking.tracedmap.NEIGHBOUR_STEPS` (False where either has no
+    free sample)."""
+    w = valid.astype(np.float64)
+    count = w.sum(axis=1)
+    centroid = np.where(count[:, None] > 0, (xy * w[..., None]).sum(axis=1) / np.maximum(count, 1)[:, None], np.nan)
+    centroid = centroid.reshape(nx, ny, 2)
+    links = np.zeros((4, nx, ny), dtype=bool)
+    for k, (dx, dy) in enumerate(NEIGHBOUR_STEPS):
+        i0, i1 = 0, nx - dx
+        j0, j1 = max(-dy, 0), ny - max(dy, 0)
+        a = centroid[i0:i1, j0:j1].reshape(-1, 2)
+        b = centroid[i0 + dx:i1 + dx, j0 + dy:j1 + dy].reshape(-1, 2)
+        both = np.all(np.isfinite(a), axis=1) & np.all(np.isfinite(b), axis=1)
+        ok = np.zeros(len(a), dtype=bool)
+        if both.any():
+            ok[both] = ~np.asarray(floor_plan.crosses_wall(a[both], b[both]), dtype=bool)
+        links[k, i0:i1, j0:j1] = ok.reshape(i1 - i0, j1 - j0)
+    return links

@@ -37,7 +37,7 @@ from raytrack.simulation.biasmap import traced_bias_map
 from raytrack.simulation.measurements import RadioConfig
 from raytrack.tracking.tracedmap import TracedBiasMap, tabulate_traced_map
 
-CACHE_FORMAT = 1
+CACHE_FORMAT = 2
 """Version of the ``.npz`` layout; part of the key."""
 
 
@@ -59,6 +59,8 @@ class TracedMapSpec:
         An AGC receiver's SNR relative to the strongest path instead of the link budget.
     seed : int
         Sample positions and receiver noise of the trace.
+    spatial_weight : float
+        β of the neighbour blending (eq. 2 of :mod:`raytrack.tracking.tracedmap`).
     """
 
     radio: RadioConfig = field(default_factory=RadioConfig)
@@ -68,6 +70,7 @@ class TracedMapSpec:
     outlier_weight: float = 0.03
     snr_db: float | None = None
     seed: int = 0
+    spatial_weight: float = 0.25
 
 
 def default_cache_dir() -> Path:
@@ -101,7 +104,8 @@ def _read(path: Path, key: str) -> TracedBiasMap:
             raise ValueError("written for another map, receiver or raytrack version")
         return tabulate_traced_map(z["origin_xy_m"], float(z["cell_m"]), z["bias_samples_s"], z["los"], z["attempts"],
                                    float(z["kernel_sigma_s"]), float(z["outlier_weight"]),
-                                   min_samples=int(z["min_samples"]))
+                                   min_samples=int(z["min_samples"]), connected=z["connected"],
+                                   spatial_weight=float(z["spatial_weight"]))
 
 
 def _write(path: Path, key: str, tm: TracedBiasMap) -> None:
@@ -111,7 +115,8 @@ def _write(path: Path, key: str, tm: TracedBiasMap) -> None:
             fh, format=np.int64(CACHE_FORMAT), key=np.str_(key), origin_xy_m=tm.origin_xy_m, cell_m=np.float64(tm.cell_m),
             bias_samples_s=tm.bias_samples_s.astype(np.float64), los=tm.los, attempts=tm.attempts,
             kernel_sigma_s=np.float64(tm.fallback.sigma_s), outlier_weight=np.float64(tm.outlier_weight),
-            min_samples=np.int64(tm.min_samples),
+            min_samples=np.int64(tm.min_samples), spatial_weight=np.float64(tm.spatial_weight),
+            connected=tm.connected if tm.connected is not None else np.ones((4, *tm.known.shape[1:]), dtype=bool),
         )
 
 
@@ -159,7 +164,8 @@ def load_or_build(
         return traced_bias_map(building, floor_plan, np.random.default_rng(spec.seed), radio=spec.radio,
                                cell_m=spec.cell_m, samples_per_cell=spec.samples_per_cell,
                                kernel_sigma_s=spec.kernel_sigma_s, height_m=h, outlier_weight=spec.outlier_weight,
-                               snr_db=spec.snr_db, anchors_m=anchors, progress=progress)
+                               snr_db=spec.snr_db, anchors_m=anchors, progress=progress,
+                               spatial_weight=spec.spatial_weight)
 
     if not use_cache:
         return build(), "uncached"

@@ -10,6 +10,18 @@ those samples into the map the particle filter weighs hypotheses with:
 a Gaussian kernel density of the detected biases (σ_k: the timing noise the simulation
 does not model) with ``p_free``, the map-free LOS/NLOS mixture, as a floor for what the map
 misses. Tabulated on a residual grid, eq. (1) costs one gather per particle and anchor.
+
+The bias changes inside a cell faster than a 0.5 m raster resolves (a reflection a pulse
+length behind the direct path moves the detected peak; a shadow edge crosses the cell), and
+a handful of samples per cell under-represents that spread. Each cell's density is therefore
+blended with its neighbours' (a kernel over position as well as over the residual):
+
+    p̃(r | c) = [p(r | c) + β Σ_{c' ~ c} w_{cc'} p(r | c')] / (1 + β Σ_{c' ~ c} w_{cc'})   (2)
+
+over the 8 neighbours with a density of their own that no wall separates from the cell
+(``connected``), ``w`` = 1 for an edge neighbour and 1/2 for a corner one. Still a proper
+density; on the lcorridor, with the map exact, β = 0.25 took the PF's 95 % coverage from
+0.82 to 0.91 and its RMSE from 0.24 to 0.22 m (``benchmarks/bench_mismatch.py``).
 :class:`TracedBiasMap` implements the three protocols of
 :mod:`~raytrack.tracking.likelihood`: the TOA density (:meth:`TracedBiasMap.log_pdf`), the LOS
 prior (majority LOS state and median bias per cell) and the detection prior (share of a
@@ -66,6 +78,11 @@ class TracedBiasMap:
         Detected samples a cell needed to be ``known``.
     min_bias_s : float
         Floor on the NLOS mean :meth:`los_and_bias` reports.
+    connected : (4, nx, ny) bool or None
+        Whether cell ``(i, j)`` and its neighbour ``(i+1, j)``, ``(i, j+1)``, ``(i+1, j+1)``,
+        ``(i+1, j−1)`` see each other without a wall between them (None: all do).
+    spatial_weight : float
+        β of eq. (2) (0: each cell alone).
     """
 
     origin_xy_m: np.ndarray
@@ -85,6 +102,8 @@ class TracedBiasMap:
     p_los_clear: float = 0.95
     p_los_blocked: float = 0.05
     min_bias_s: float = 0.3e-9
+    connected: np.ndarray | None = None
+    spatial_weight: float = 0.0
     _scaled: dict = field(default_factory=dict, init=False, repr=False, compare=False)
 
     @property
@@ -96,7 +115,8 @@ class TracedBiasMap:
         eps = self.outlier_weight if outlier_weight is None else float(outlier_weight)
         check_kernel(kernel_sigma_s, eps)
         return tabulate_traced_map(self.origin_xy_m, self.cell_m, self.bias_samples_s, self.los, self.attempts,
-                                   kernel_sigma_s, eps, min_samples=self.min_samples)
+                                   kernel_sigma_s, eps, min_samples=self.min_samples, connected=self.connected,
+                                   spatial_weight=self.spatial_weight)
 
     def at_noise_scale(self, scale: float) -> "TracedBiasMap":
         """Eq. (1) with the kernel σ_k × ``scale`` (the same samples, no tracing); cached per scale."""
@@ -203,6 +223,43 @@ def _kde_log_density(samples: np.ndarray, grid: np.ndarray, sigma: float, eps: f
     return out
 
 
+NEIGHBOUR_STEPS = ((1, 0), (0, 1), (1, 1), (1, -1))
+"""The four neighbour offsets of ``connected`` (the other four are their mirrors)."""
+
+
+def _shifted(a: np.ndarray, dx: int, dy: int, fill) -> np.ndarray:
+    """``out[i, j] = a[i + dx, j + dy]`` over the first two axes, ``fill`` beyond the raster."""
+    nx, ny = a.shape[:2]
+    out = np.full_like(a, fill)
+    out[max(-dx, 0):nx - max(dx, 0), max(-dy, 0):ny - max(dy, 0)] = \
+        a[max(dx, 0):nx - max(-dx, 0), max(dy, 0):ny - max(-dy, 0)]
+    return out
+
+
+def blend_neighbours(log_density: np.ndarray, known: np.ndarray, connected: np.ndarray | None,
+                     weight: float) -> np.ndarray:
+    """Eq. (2): ``(C, G)`` log-densities of one anchor's ``(nx, ny)`` raster blended with their neighbours'.
+
+    Only cells with a density of their own (``known``) give or take; a wall between two
+    cells (``connected`` False) keeps them apart.
+    """
+    nx, ny = known.shape
+    L = log_density.reshape(nx, ny, -1)
+    acc = L.astype(np.float64)
+    total = np.ones((nx, ny))
+    links = np.ones((4, nx, ny), dtype=bool) if connected is None else connected
+    for k, (dx, dy) in enumerate(NEIGHBOUR_STEPS):
+        w = weight * (1.0 if dx == 0 or dy == 0 else 0.5)
+        for sign in (1, -1):  # the neighbour at +offset, then the one at −offset (its link is stored there)
+            link = links[k] if sign == 1 else _shifted(links[k], -dx, -dy, False)
+            ok = known & _shifted(known, sign * dx, sign * dy, False) & link
+            if ok.any():
+                other = _shifted(L, sign * dx, sign * dy, -np.inf)
+                acc = np.where(ok[..., None], np.logaddexp(acc, np.log(w) + other), acc)
+                total += w * ok
+    return (acc - np.log(total)[..., None]).reshape(log_density.shape).astype(np.float32)
+
+
 def check_kernel(kernel_sigma_s: float, eps: float) -> None:
     if not (kernel_sigma_s > 0 and np.isfinite(kernel_sigma_s)):
         raise InputError(f"kernel_sigma_s must be finite and > 0, got {kernel_sigma_s}")
@@ -220,8 +277,10 @@ def tabulate_traced_map(
     outlier_weight: float,
     *,
     min_samples: int = 2,
+    connected: np.ndarray | None = None,
+    spatial_weight: float = 0.0,
 ) -> TracedBiasMap:
-    """Eq. (1) tabulated from traced samples on a residual grid spanning them ± 6 kernels.
+    """Eq. (1), blended by eq. (2), tabulated from traced samples on a residual grid spanning them ± 6 kernels.
 
     Parameters
     ----------
@@ -238,8 +297,14 @@ def tabulate_traced_map(
         σ_k and ε of eq. (1).
     min_samples : int
         Detected samples a cell needs for a density of its own.
+    connected : (4, nx, ny) bool, optional
+        Neighbour links of eq. (2) (see :class:`TracedBiasMap`); None: no wall anywhere.
+    spatial_weight : float
+        β of eq. (2), >= 0 (0: no blending).
     """
     check_kernel(kernel_sigma_s, outlier_weight)
+    if not (np.isfinite(spatial_weight) and spatial_weight >= 0):
+        raise InputError(f"spatial_weight must be finite and >= 0, got {spatial_weight}")
     bias = np.asarray(bias_samples_s, dtype=np.float64)
     M, _, nx, ny = (*bias.shape[:2], *np.shape(los)[1:])
     eps = float(outlier_weight)
@@ -262,10 +327,19 @@ def tabulate_traced_map(
     log_density = np.stack([_kde_log_density(b, grid, kernel_sigma_s, eps, fallback) for b in bias])
     free = mixture_logpdf(grid, kernel_sigma_s, fallback.p_los, fallback.nlos_bias_mean_s, fallback.nlos_shape)
     log_density[~known.reshape(len(bias), -1)] = free.astype(np.float32)  # no density of its own: p_free alone
+    links = None
+    if connected is not None:
+        links = np.asarray(connected, dtype=bool)
+        if links.shape != (4, nx, ny):
+            raise InputError(f"connected must be (4, {nx}, {ny}), got {links.shape}")
+    if spatial_weight > 0:
+        log_density = np.stack([blend_neighbours(ld, kn, links, float(spatial_weight))
+                                for ld, kn in zip(log_density, known.reshape(M, nx, ny))])
     return TracedBiasMap(
         origin_xy_m=np.asarray(origin_xy_m, dtype=np.float64), cell_m=float(cell_m), bias_s=median.reshape(M, nx, ny),
         los=np.asarray(los, dtype=bool), grid_start_s=float(lo), grid_step_s=float(step), log_density=log_density,
         known=known.reshape(M, nx, ny), fallback=fallback, outlier_weight=eps,
         samples=count.reshape(M, nx, ny).astype(np.int64), bias_samples_s=bias,
         attempts=np.asarray(attempts, dtype=np.int64).reshape(M, nx, ny), min_samples=int(min_samples),
+        connected=links, spatial_weight=float(spatial_weight),
     )
