@@ -1,0 +1,299 @@
+"""First-order edge diffraction: TX → diffraction point on a wedge → RX, as :class:`Paths`.
+
+Stages, each vectorised over (wedge, receiver) pairs:
+
+1. *Keller's cone.* On the line of a straight edge the diffraction point Q is where the
+   incident and diffracted rays make equal angles with the edge. Unfolding the two rays
+   about the edge into one plane makes them one straight line, so with t the position
+   along the edge and ρ the distance from it,
+
+       (t_Q − t_TX) / ρ_TX = (t_RX − t_Q) / ρ_RX   ⇒   t_Q = (t_TX ρ_RX + t_RX ρ_TX) / (ρ_TX + ρ_RX),
+
+   exact, no iteration. Q is kept only on the edge segment.
+2. *Visibility.* TX and RX must both lie in the wedge's exterior (air) angle,
+   0 < φ', φ < nπ, away from the edge by ``min_segment_m``.
+3. *Occlusion.* Both legs TX → Q and Q → RX must be clear, by the specular stage's
+   :func:`~raytrack.tracing.occlusion.segments_clear`. Q lies on the planes of both wedge
+   faces: a straight leg leaving it cannot meet either plane again, so both are passed as
+   the leg's own surfaces (hits on them are round-off).
+4. *Field.* :func:`raytrack.em.utd.diffraction_transfer` (UTD with Luebbers' lossy faces)
+   and the antenna patterns, in the conventions of the specular paths.
+
+Only the diffraction point Q is an interaction (``DIFFRACTION``, surface and material of
+the 0-face); walls are opaque to these paths.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+
+import numpy as np
+
+from raytrack.constants import SPEED_OF_LIGHT_M_S
+from raytrack.em.antenna import direction_to_angles, get_pattern
+from raytrack.em.interactions import InteractionType
+from raytrack.em.jones import path_gain
+from raytrack.em.utd import diffraction_transfer
+from raytrack.errors import InputError
+from raytrack.geometry.building import Building
+from raytrack.materials import material_table
+from raytrack.tracing.occlusion import segments_clear
+from raytrack.tracing.paths import Paths
+from raytrack.tracing.scene import TraceScene, build_trace_scene
+from raytrack.tracing.tracer import TraceConfig
+from raytrack.tracing.wedges import Wedges, wedges_of
+
+_ANGLE_TOL_RAD = 1e-9  # a point within this of a face's plane (φ = 0 or nπ) is on the face: no diffraction
+
+
+@dataclass(frozen=True, slots=True)
+class DiffractionPoints:
+    """Geometry of first-order diffracted paths (before the field stage).
+
+    Attributes
+    ----------
+    wedge : (N,) int64
+        Index into the :class:`~raytrack.tracing.wedges.Wedges` searched.
+    rx_index : (N,) int64
+    point_m : (N, 3) float64
+        Diffraction point Q on the edge.
+    s_prime_m, s_m : (N,) float64
+        |Q − TX| and |RX − Q|.
+    """
+
+    wedge: np.ndarray
+    rx_index: np.ndarray
+    point_m: np.ndarray
+    s_prime_m: np.ndarray
+    s_m: np.ndarray
+
+    def __len__(self) -> int:
+        return int(len(self.wedge))
+
+
+def keller_points(wedges: Wedges, tx_m: np.ndarray, rx_m: np.ndarray, wedge: np.ndarray,
+                  rx_index: np.ndarray) -> tuple[np.ndarray, ...]:
+    """Diffraction points of (wedge, receiver) pairs on the wedges' infinite edge lines.
+
+    Parameters
+    ----------
+    wedges : Wedges
+    tx_m : (3,) float64
+    rx_m : (R, 3) float64
+    wedge, rx_index : (m,) int64
+        The pairs.
+
+    Returns
+    -------
+    t_m : (m,) float64
+        Position of Q along the edge from ``origin_m`` (on the segment iff 0 ≤ t ≤ length).
+    rho_tx_m, rho_rx_m : (m,) float64
+        Distances of TX and RX from the edge line.
+    phi_tx_rad, phi_rx_rad : (m,) float64 in [0, 2π)
+        Their angles about the edge from the 0-face (the exterior is 0 < φ < nπ).
+    """
+    sub = wedges.select(wedge)
+    t_a, rho_a, phi_a = (v[0] for v in _cylindrical_pairs(sub, np.broadcast_to(tx_m, (len(wedge), 3))))
+    t_b, rho_b, phi_b = (v[0] for v in _cylindrical_pairs(sub, rx_m[rx_index]))
+    total = rho_a + rho_b
+    t_q = (t_a * rho_b + t_b * rho_a) / np.where(total > 0.0, total, 1.0)  # unfolded straight line
+    return t_q, rho_a, rho_b, phi_a, phi_b
+
+
+def _cylindrical_pairs(wedges: Wedges, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(1, m)`` position, distance and angle of point i about wedge i."""
+    d = points_m - wedges.origin_m
+    x = np.einsum("ij,ij->i", d, wedges.tangent0)
+    y = np.einsum("ij,ij->i", d, wedges.normal0)
+    phi = np.arctan2(y, x)
+    return (np.einsum("ij,ij->i", d, wedges.edge)[None], np.hypot(x, y)[None],
+            np.where(phi < 0.0, phi + 2.0 * np.pi, phi)[None])
+
+
+def find_diffraction_points(scene: TraceScene, wedges: Wedges, tx_m: np.ndarray, rx_m: np.ndarray,
+                            min_segment_m: float = 1e-3, chunk: int = 1_000_000) -> DiffractionPoints:
+    """Every valid first-order diffraction point of every (wedge, receiver) pair.
+
+    Parameters
+    ----------
+    scene : TraceScene
+    wedges : Wedges
+        Usually :func:`~raytrack.tracing.wedges.wedges_of` ``(scene)``.
+    tx_m : (3,) float64
+    rx_m : (R, 3) float64
+    min_segment_m : float
+        Legs shorter than this, and TX/RX closer than this to the edge, are degenerate.
+    chunk : int
+        (wedge, receiver) pairs per batch.
+
+    Returns
+    -------
+    DiffractionPoints, receiver-major (then wedge) order.
+    """
+    tx = np.asarray(tx_m, dtype=np.float64).reshape(3)
+    rx = np.asarray(rx_m, dtype=np.float64).reshape(-1, 3)
+    E, R = len(wedges), len(rx)
+    parts: list[tuple[np.ndarray, ...]] = []
+    if E and R:
+        # The TX side is per wedge: wedges that TX cannot see are dropped before any receiver.
+        t_a, rho_a, phi_a = _cylindrical(wedges, tx[None])
+        n_pi = wedges.n * np.pi
+        seen = np.flatnonzero((rho_a[0] >= min_segment_m) & (phi_a[0] > _ANGLE_TOL_RAD)
+                              & (phi_a[0] < n_pi - _ANGLE_TOL_RAD))
+        sub = wedges.select(seen)
+        step = max(1, chunk // max(len(seen), 1))
+        for lo in range(0, R, step):
+            parts.append(_candidates(scene, sub, seen, tx, rx, lo, min(lo + step, R), t_a[0, seen], rho_a[0, seen],
+                                     min_segment_m))
+    if not parts:
+        z = np.zeros(0, dtype=np.int64)
+        return DiffractionPoints(wedge=z, rx_index=z, point_m=np.zeros((0, 3)), s_prime_m=np.zeros(0),
+                                 s_m=np.zeros(0))
+    cols = [np.concatenate(c) for c in zip(*parts)]
+    return DiffractionPoints(wedge=cols[0], rx_index=cols[1], point_m=cols[2], s_prime_m=cols[3], s_m=cols[4])
+
+
+def _cylindrical(wedges: Wedges, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """``(P, E)`` position along each edge, distance from it and angle φ ∈ [0, 2π) of each point.
+
+    Three matrix products (the edge frames are orthonormal), not a (P, E, 3) temporary.
+    """
+    o = wedges.origin_m
+    t = points_m @ wedges.edge.T - np.einsum("ij,ij->i", o, wedges.edge)[None, :]
+    x = points_m @ wedges.tangent0.T - np.einsum("ij,ij->i", o, wedges.tangent0)[None, :]
+    y = points_m @ wedges.normal0.T - np.einsum("ij,ij->i", o, wedges.normal0)[None, :]
+    phi = np.arctan2(y, x)
+    return t, np.hypot(x, y), np.where(phi < 0.0, phi + 2.0 * np.pi, phi)
+
+
+def _candidates(scene: TraceScene, wedges: Wedges, wedge_id: np.ndarray, tx: np.ndarray, rx: np.ndarray, lo: int,
+                hi: int, t_a: np.ndarray, rho_a: np.ndarray, min_segment_m: float) -> tuple[np.ndarray, ...]:
+    """Keller point, segment, visibility and occlusion tests for receivers ``lo:hi`` × ``wedges``."""
+    t_b, rho_b, phi_b = _cylindrical(wedges, rx[lo:hi])
+    t_q = (t_a * rho_b + t_b * rho_a) / (rho_a + rho_b)  # unfolded straight line (ρ_TX > 0 here)
+    tol = 1e-9 * scene.scale_m
+    n_pi = wedges.n * np.pi
+    ok = ((rho_b >= min_segment_m) & (phi_b > _ANGLE_TOL_RAD) & (phi_b < n_pi - _ANGLE_TOL_RAD)
+          & (t_q >= -tol) & (t_q <= wedges.length_m + tol))
+    r, w = np.nonzero(ok)  # receiver-major
+    rxi = r + lo
+    q = wedges.origin_m[w] + np.clip(t_q[r, w], 0.0, wedges.length_m[w])[:, None] * wedges.edge[w]
+    s_prime = np.linalg.norm(q - tx, axis=1)
+    s = np.linalg.norm(rx[rxi] - q, axis=1)
+    long_enough = (s_prime >= min_segment_m) & (s >= min_segment_m)
+    w, rxi, q, s_prime, s = w[long_enough], rxi[long_enough], q[long_enough], s_prime[long_enough], s[long_enough]
+    s0, sn = wedges.surface0[w], wedges.surfacen[w]
+    # The receiver leg first (it fails most often), then the transmitter leg of the survivors.
+    keep = np.flatnonzero(segments_clear(scene, q, rx[rxi], s0, sn))
+    keep = keep[segments_clear(scene, np.broadcast_to(tx, (len(keep), 3)), q[keep], s0[keep], sn[keep])]
+    return wedge_id[w[keep]], rxi[keep], q[keep], s_prime[keep], s[keep]
+
+
+def diffraction_paths(scene: TraceScene, wedges: Wedges, points: DiffractionPoints, tx_m: np.ndarray,
+                      rx_m: np.ndarray, frequency_hz: float, config: TraceConfig) -> Paths:
+    """:class:`Paths` (width 1, sorted by receiver then delay) of diffraction points.
+
+    ``order`` is 1 (one interaction; a direct path is the only order 0), ``virtual_tx_m``
+    the TX unfolded about the edge onto the line of the last leg (so ``length_m ==
+    |rx − virtual_tx_m|`` and the delay gradient is the last leg's direction over c, Q
+    being stationary), and ``reflection_residual_rad`` the law-of-edge-diffraction
+    residual |β₀' − β₀| (zero by construction).
+    """
+    tx = np.asarray(tx_m, dtype=np.float64).reshape(3)
+    rx = np.asarray(rx_m, dtype=np.float64).reshape(-1, 3)
+    n = len(points)
+    if n == 0:
+        return Paths.empty(tx, rx, frequency_hz, 1)
+    b = scene.building
+    table = material_table(b.materials, frequency_hz)  # raises on out-of-range materials
+    w, q = points.wedge, points.point_m
+    s_in = (q - tx) / points.s_prime_m[:, None]
+    s_out = (rx[points.rx_index] - q) / points.s_m[:, None]
+    m0, mn = wedges.material0[w], wedges.materialn[w]
+    thick = b.surfaces.thickness_m
+    transfer = diffraction_transfer(
+        s_in, s_out, points.s_prime_m, points.s_m, wedges.edge[w], wedges.tangent0[w], wedges.normal0[w],
+        wedges.normaln[w], wedges.n[w], (table["eta"][m0], table["eta"][mn]),
+        (thick[wedges.surface0[w]], thick[wedges.surfacen[w]]), frequency_hz, slab=config.slab,
+    )
+    gain = path_gain(transfer, s_in, s_out, get_pattern(config.tx_antenna, config.tx_polarization),
+                     get_pattern(config.rx_antenna, config.rx_polarization))
+    length = points.s_prime_m + points.s_m
+    th_d, ph_d = direction_to_angles(s_in)
+    th_a, ph_a = direction_to_angles(-s_out)
+    e = wedges.edge[w]
+    residual = np.abs(np.arccos(np.clip(np.einsum("ij,ij->i", s_in, e), -1, 1))
+                      - np.arccos(np.clip(np.einsum("ij,ij->i", s_out, e), -1, 1)))
+    virtual = rx[points.rx_index] - length[:, None] * s_out
+    z = np.zeros(n)
+    paths = Paths(
+        tx_m=tx, rx_m=rx, frequency_hz=float(frequency_hz), rx_index=points.rx_index.astype(np.int64),
+        order=np.ones(n, dtype=np.int64), interaction=np.full((n, 1), int(InteractionType.DIFFRACTION), np.int8),
+        surface=wedges.surface0[w][:, None].astype(np.int64), material=m0[:, None].astype(np.int64),
+        vertices_m=q[:, None, :].copy(), length_m=length, delay_s=length / SPEED_OF_LIGHT_M_S, excess_delay_s=z,
+        gain=gain, transfer=transfer, aod_theta_rad=th_d, aod_phi_rad=ph_d, aoa_theta_rad=th_a, aoa_phi_rad=ph_a,
+        los=np.zeros(n, dtype=bool), num_transmissions=np.zeros(n, dtype=np.int64), virtual_tx_m=virtual,
+        delay_gradient_s_m=s_out / SPEED_OF_LIGHT_M_S, reflection_residual_rad=residual,
+    )
+    return paths.sorted()
+
+
+def trace_diffraction(
+    scene_or_building: TraceScene | Building,
+    tx_m: np.ndarray,
+    rx_m: np.ndarray,
+    frequency_hz: float | None = None,
+    config: TraceConfig | None = None,
+) -> Paths:
+    """All first-order edge-diffracted paths from ``tx_m`` to each receiver.
+
+    Parameters
+    ----------
+    scene_or_building : TraceScene or Building
+        A :class:`TraceScene` (e.g. ``Tracer(building).scene``) is reused with its cached
+        wedges; a :class:`Building` is prepared for this call only.
+    tx_m : (3,) float64
+    rx_m : (R, 3) or (3,) float64
+    frequency_hz : float, optional
+        Carrier; by default the config's, else the building's.
+    config : TraceConfig, optional
+        Antennas, polarisations, ``slab`` and ``min_segment_m`` are used (defaults as the
+        specular tracer's).
+
+    Returns
+    -------
+    Paths
+        Width 1, interaction ``DIFFRACTION``; combine with the specular paths by
+        :func:`raytrack.tracing.paths.concatenate`.
+
+    Raises
+    ------
+    InputError
+        Malformed or non-finite positions, or a receiver at the transmitter.
+    """
+    if isinstance(scene_or_building, TraceScene):
+        scene = scene_or_building
+    elif isinstance(scene_or_building, Building):
+        scene = build_trace_scene(scene_or_building)
+    else:
+        raise InputError(f"trace_diffraction takes a TraceScene or a Building, got {type(scene_or_building).__name__}")
+    cfg = config or TraceConfig()
+    if frequency_hz is not None:
+        cfg = replace(cfg, frequency_hz=float(frequency_hz))
+    f = float(cfg.frequency_hz or scene.building.frequency_hz)
+    tx = np.asarray(tx_m, dtype=np.float64).reshape(-1)
+    if tx.shape != (3,) or not np.all(np.isfinite(tx)):
+        raise InputError(f"tx_m must be 3 finite numbers, got {tx_m!r}")
+    rx = np.asarray(rx_m, dtype=np.float64)
+    rx = rx.reshape(1, -1) if rx.ndim == 1 else rx
+    if rx.ndim != 2 or rx.shape[1] != 3:
+        raise InputError(f"rx_m must be (R, 3), got shape {np.shape(rx_m)}")
+    bad = np.flatnonzero(~np.all(np.isfinite(rx), axis=1))
+    if len(bad):
+        raise InputError(f"rx {int(bad[0])} is not finite: {rx[bad[0]]}")
+    near = np.flatnonzero(np.linalg.norm(rx - tx, axis=1) < cfg.min_segment_m)
+    if len(near):
+        raise InputError(f"rx {int(near[0])} coincides with the transmitter at {tx.tolist()} m")
+    wedges = wedges_of(scene)
+    points = find_diffraction_points(scene, wedges, tx, rx, cfg.min_segment_m, cfg.chunk)
+    return diffraction_paths(scene, wedges, points, tx, rx, f, cfg)
