@@ -33,12 +33,19 @@ REFLECTION = InteractionType.SPECULAR
 """raytrack's name for a specular reflection (the same member)."""
 TRANSMISSION = InteractionType.REFRACTION
 """raytrack's name for a transmission through a wall (the same member)."""
+DIFFRACTION = InteractionType.DIFFRACTION
+"""An edge diffraction (:mod:`raytrack.tracing.diffraction`, UTD)."""
 
 TRACED = (InteractionType.SPECULAR, InteractionType.REFRACTION)
 """The kinds raytrack traces and computes fields for."""
 
 INTERACTION_NAMES = {NONE: "none", REFLECTION: "reflection", TRANSMISSION: "transmission"}
 """Code → the name text outputs use."""
+
+ALL_INTERACTION_NAMES = {**INTERACTION_NAMES, DIFFRACTION: "diffraction"}
+"""Code → name of every kind raytrack computes, edge diffraction included. The specular
+tracer's outputs use :data:`INTERACTION_NAMES`; diffracted paths come from
+:func:`raytrack.tracing.diffraction.trace_diffraction`, outside the main trace so far."""
 
 CODES_HELP = "codes are 0 (NONE, padding), 1 (SPECULAR: reflection), 4 (REFRACTION: transmission)"
 

@@ -13,6 +13,7 @@ channel functions (``raytrack.channel``) apply ``exp(-j 2π f τ)``.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass
 
 import numpy as np
@@ -20,7 +21,7 @@ import numpy as np
 # The codes of ``Paths.interaction`` (Sionna RT's InteractionType), re-exported here.
 from raytrack.em.interactions import INTERACTION_NAMES, NONE, REFLECTION, TRANSMISSION, InteractionType
 
-__all__ = ["INTERACTION_NAMES", "NONE", "REFLECTION", "TRANSMISSION", "InteractionType", "Paths"]
+__all__ = ["INTERACTION_NAMES", "NONE", "REFLECTION", "TRANSMISSION", "InteractionType", "Paths", "concatenate"]
 
 
 @dataclass(frozen=True, slots=True)
@@ -38,11 +39,13 @@ class Paths:
     rx_index : (N,) int64
         Receiver of each path.
     order : (N,) int64
-        Number of specular reflections (0 for a direct path, through walls or not).
+        Number of specular reflections (0 for a direct path, through walls or not); a
+        first-order diffracted path (:mod:`raytrack.tracing.diffraction`) has order 1.
     interaction : (N, W) int8
         Per-interaction type along the path from TX to RX, as Sionna RT codes it
         (:class:`~raytrack.em.interactions.InteractionType`): ``SPECULAR`` (1, a
-        reflection), ``REFRACTION`` (4, a transmission) or ``NONE`` (0, padding).
+        reflection), ``REFRACTION`` (4, a transmission), ``DIFFRACTION`` (8, an edge
+        diffraction; its point on the edge in ``vertices_m``) or ``NONE`` (0, padding).
     surface : (N, W) int64
         Surface index of each interaction (``-1`` padding).
     material : (N, W) int64
@@ -175,3 +178,40 @@ class Paths:
             aoa_theta_rad=z, aoa_phi_rad=z, los=np.zeros(0, bool), num_transmissions=np.zeros(0, np.int64),
             virtual_tx_m=np.zeros((0, 3)), delay_gradient_s_m=np.zeros((0, 3)), reflection_residual_rad=z,
         )
+
+
+def concatenate(parts: Sequence[Paths]) -> Paths:
+    """One :class:`Paths` of several traces of the same TX, receivers and carrier.
+
+    E.g. the specular paths of :func:`raytrack.tracing.trace` and the diffracted paths of
+    :func:`raytrack.tracing.diffraction.trace_diffraction`. Interaction columns are padded
+    to the widest part; the result is :meth:`Paths.sorted` (by receiver, then delay).
+
+    Raises
+    ------
+    ValueError
+        No parts, or parts of different transmitters, receivers or carriers.
+    """
+    parts = list(parts)
+    if not parts:
+        raise ValueError("concatenate needs at least one Paths")
+    first = parts[0]
+    for i, p in enumerate(parts[1:], start=1):
+        if not (np.array_equal(p.tx_m, first.tx_m) and np.array_equal(p.rx_m, first.rx_m)
+                and p.frequency_hz == first.frequency_hz):
+            raise ValueError(f"concatenate: part {i} has another tx_m, rx_m or frequency_hz than part 0")
+    w = max(p.width for p in parts)
+    pad = {"interaction": 0, "surface": -1, "material": -1, "vertices_m": np.nan}
+    fields = {}
+    for name in first.__dataclass_fields__:
+        if name in ("tx_m", "rx_m", "frequency_hz"):
+            continue
+        cols = []
+        for p in parts:
+            v = getattr(p, name)
+            if name in pad and p.width < w:
+                shape = (len(p), w - p.width) + v.shape[2:]
+                v = np.concatenate([v, np.full(shape, pad[name], dtype=v.dtype)], axis=1)
+            cols.append(v)
+        fields[name] = np.concatenate(cols)
+    return Paths(tx_m=first.tx_m, rx_m=first.rx_m, frequency_hz=first.frequency_hz, **fields).sorted()
