@@ -244,8 +244,11 @@ def blend_neighbours(log_density: np.ndarray, known: np.ndarray, connected: np.n
     cells (``connected`` False) keeps them apart.
     """
     nx, ny = known.shape
-    L = log_density.reshape(nx, ny, -1)
-    acc = L.astype(np.float64)
+    L = log_density.reshape(nx, ny, -1).astype(np.float64)
+    # linear sums relative to each cell's own peak: neighbours' peaks differ by a few nepers at most
+    top = np.where(known, L.max(axis=2), 0.0)
+    P = np.exp(L - top[..., None])
+    acc = P.copy()
     total = np.ones((nx, ny))
     links = np.ones((4, nx, ny), dtype=bool) if connected is None else connected
     for k, (dx, dy) in enumerate(NEIGHBOUR_STEPS):
@@ -254,10 +257,11 @@ def blend_neighbours(log_density: np.ndarray, known: np.ndarray, connected: np.n
             link = links[k] if sign == 1 else _shifted(links[k], -dx, -dy, False)
             ok = known & _shifted(known, sign * dx, sign * dy, False) & link
             if ok.any():
-                other = _shifted(L, sign * dx, sign * dy, -np.inf)
-                acc = np.where(ok[..., None], np.logaddexp(acc, np.log(w) + other), acc)
+                gain = np.where(ok, w * np.exp(_shifted(top, sign * dx, sign * dy, 0.0) - top), 0.0)
+                acc += gain[..., None] * _shifted(P, sign * dx, sign * dy, 0.0)
                 total += w * ok
-    return (acc - np.log(total)[..., None]).reshape(log_density.shape).astype(np.float32)
+    out = np.log(acc) + (top - np.log(total))[..., None]
+    return out.reshape(log_density.shape).astype(np.float32)
 
 
 def check_kernel(kernel_sigma_s: float, eps: float) -> None:
