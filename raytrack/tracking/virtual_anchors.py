@@ -83,6 +83,22 @@ class VirtualAnchors:
     def __len__(self) -> int:
         return len(self.order)
 
+    def select(self, index: np.ndarray) -> "VirtualAnchors":
+        """The virtual anchors ``index`` (ints, e.g. those of one anchor), tables included."""
+        cols = np.asarray(index, dtype=np.int64).reshape(-1)
+        start, ev, ok, hit, side, bin_start, first = self._table
+        take_e = np.concatenate([np.arange(start[c], start[c + 1]) for c in cols] + [np.zeros(0, np.int64)])
+        take_b = np.concatenate([np.arange(bin_start[c], bin_start[c + 1]) for c in cols] + [np.zeros(0, np.int64)])
+        return VirtualAnchors(
+            anchor_m=self.anchor_m, position_m=self.position_m[cols], anchor_index=self.anchor_index[cols],
+            order=self.order[cols], reflector=self.reflector[cols], wall_id=self.wall_id[cols],
+            images_m=self.images_m[cols],
+            _table=(np.concatenate([[0], np.cumsum(start[cols + 1] - start[cols])]).astype(np.int64), ev[take_e],
+                    ok[take_e], hit[take_e], side[cols],
+                    np.concatenate([[0], np.cumsum(bin_start[cols + 1] - bin_start[cols])]).astype(np.int64),
+                    first[take_b]),
+        )
+
 
 @dataclass(frozen=True, slots=True)
 class VirtualAnchorView:
