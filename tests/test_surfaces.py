@@ -221,7 +221,9 @@ def test_many_boxes_scale():
     meshes = []
     for _ in range(n):
         lo = rng.uniform(0, 60, 3)
-        meshes.append((box(lo, lo + rng.uniform(0.1, 3.0, 3)), CONCRETE))
+        size = rng.uniform(0.1, 3.0, 3)
+        size[rng.integers(3)] = rng.uniform(0.1, 1.9)  # thinner than a room one way: a solid block
+        meshes.append((box(lo, lo + size), CONCRETE))
     b = building({f"box_{i}": m for i, m in enumerate(meshes)})
     s = b.surfaces
     assert len(s) == 6 * n and len(np.unique(s.wall_index)) == n and b.wall_model == "solid"

@@ -96,3 +96,22 @@ def map_inputs(map_arg: str | None) -> list[tuple[str, Path]]:
         return [("an input of the map", f) for f in map_files(resolve_map(map_arg))]
     except RaytrackError:
         return []  # loading the map reports it
+
+
+WALL_MODEL_HELP = ("how closed bodies are read: auto (default: the sidecar's, else per body: a closed body is a "
+                   "solid unless it is a room shell at least 2 m deep from every face), thin (every surface a "
+                   "two-sided sheet of its material's thickness, as Sionna RT), solid (every body closed and solid); "
+                   "overrides the sidecar's wall_model and [wall_models]")
+
+
+def add_wall_model(parser: argparse.ArgumentParser) -> None:
+    """``--wall-model auto|thin|solid``: ``load_building(..., wall_model=...)`` (None: the sidecar's)."""
+    parser.add_argument("--wall-model", choices=("auto", "thin", "solid"), default=None, help=WALL_MODEL_HELP)
+
+
+def add_allow_outside(parser: argparse.ArgumentParser) -> None:
+    """``--allow-outside``: ``TraceConfig(allow_outside=True)``, for open scenes."""
+    parser.add_argument("--allow-outside", action="store_true",
+                        help="accept a TX/RX outside the map's bounding box (an open scene: a reflector, a floor "
+                             "and a wall, a wedge, a street); a map's sidecar may say allow_outside = true")
+

@@ -6,6 +6,7 @@ import argparse
 import json
 from pathlib import Path
 
+from raytrack.cli.arguments import add_wall_model
 from raytrack.cli.plural import plural
 
 HELP = "list, show and check building maps"
@@ -34,7 +35,7 @@ examples:
 SHOW_DESCRIPTION = """\
 Load a map (bundled name or mesh file with its sidecar) and print what raytrack sees:
 triangle and surface counts, the wall model detected (solid bodies, thin sheets or a
-mix), bounds, surfaces per material, anchors and trajectories. --json prints the same as
+mix; --wall-model reads it as trace would with that flag), bounds, surfaces per material, anchors and trajectories. --json prints the same as
 one JSON object (Building.summary()).
 """
 CHECK_DESCRIPTION = """\
@@ -68,6 +69,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     q.add_argument("map", metavar="NAME_OR_PATH", help="bundled map name or mesh file")
     q.add_argument("--frequency-hz", type=float, default=None, metavar="F",
                    help="carrier to validate the materials at (default: the map's)")
+    add_wall_model(q)
     q.add_argument("--json", action="store_true", help="print one JSON object")
     q.set_defaults(func=run_show)
 
@@ -108,7 +110,7 @@ SHOW_SURFACES = 200
 def run_show(args: argparse.Namespace) -> int:
     from raytrack.io import load_building
 
-    b = load_building(args.map, frequency_hz=args.frequency_hz)
+    b = load_building(args.map, frequency_hz=args.frequency_hz, wall_model=args.wall_model)
     s = b.summary()
     if args.json:
         print(json.dumps(s, indent=2))
@@ -117,7 +119,7 @@ def run_show(args: argparse.Namespace) -> int:
     lines = [
         f"{s['name']}  ({s['source']})",
         f"  triangles {s['triangles']}, vertices {s['vertices']}, surfaces {s['surfaces']}, walls {s['walls']}, "
-        f"wall model {s['wall_model']}",
+        f"wall model {s['wall_model']}" + (", open scene (allow_outside)" if s["allow_outside"] else ""),
         "  bounds    x [{:.3g}, {:.3g}]  y [{:.3g}, {:.3g}]  z [{:.3g}, {:.3g}] m".format(
             lo[0], hi[0], lo[1], hi[1], lo[2], hi[2]),
         f"  carrier   {s['frequency_hz'] / 1e9:g} GHz; floor at z = {s['floor_height_m']:g} m, "

@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from raytrack.cli.arguments import check_output, map_inputs
+from raytrack.cli.arguments import add_allow_outside, add_wall_model, check_output, map_inputs
 from raytrack.cli.plural import plural
 from raytrack.errors import InputError
 
@@ -18,6 +18,11 @@ Trace every specular path (up to --max-order reflections) from the transmitter t
 receiver with the exact image-source method, plus the direct path through walls
 (attenuated by the ITU-R P.2040 slab of each wall). Coordinates are metres in the map's
 frame (see `raytrack maps show MAP` for its bounds).
+
+A closed body is a solid (a wall, a pillar) unless it is a room shell at least 2 m deep
+from every face; --wall-model thin reads every surface as a two-sided sheet, as Sionna RT
+does. A TX/RX outside the map's bounding box is refused unless --allow-outside (or the
+sidecar's allow_outside = true) says the scene is open.
 
 Without --format/--json/--out a table per receiver is printed. Otherwise the paths are
 written to stdout, or with --out FILE to that file: atomically (a reader sees the old
@@ -55,6 +60,8 @@ paths) is null.
 EPILOG = """\
 examples:
   raytrack trace shoebox --tx 2 3 1.5 --rx 7 5 1.2
+  raytrack trace box.xml --wall-model thin --tx 1 -2 1.7 --rx 3 2 1.1 --max-order 3
+  raytrack trace floor_wall.xml --allow-outside --tx 1.2 -0.6 1.5 --rx 1.6 0.9 1.1
   raytrack trace office --tx 2 2 2.5 --rx 10 6 1.2 --rx 15 3 1.2 --max-order 3 --json
   raytrack trace office --tx 2 2 2.5 --rx 10 6 1.2 --out paths.parquet
 """
@@ -76,6 +83,8 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also report the first-path TOA a receiver of this bandwidth measures (noise-free)")
     p.add_argument("--transmission", choices=("direct", "all", "none"), default="direct",
                    help="which segments may pass through walls (default: direct path only)")
+    add_wall_model(p)
+    add_allow_outside(p)
     fmt = p.add_mutually_exclusive_group()
     fmt.add_argument("--format", choices=("json", "ndjson", "parquet"), default=None,
                      help="write the paths in this layout instead of printing a table (see above)")
@@ -97,8 +106,9 @@ def run(args: argparse.Namespace) -> int:
     from raytrack.io.trace_output import receiver_columns, receiver_records
     from raytrack.tracing import Tracer, TraceConfig
 
-    building = load_building(args.map, frequency_hz=args.frequency_hz)
-    cfg = TraceConfig(max_order=args.max_order, frequency_hz=args.frequency_hz, transmission=args.transmission)
+    building = load_building(args.map, frequency_hz=args.frequency_hz, wall_model=args.wall_model)
+    cfg = TraceConfig(max_order=args.max_order, frequency_hz=args.frequency_hz, transmission=args.transmission,
+                      allow_outside=args.allow_outside)
     paths = Tracer(building, cfg).trace(np.array(args.tx), np.array(args.rx))
     receivers = receiver_columns(paths, args.bandwidth_hz)
     if args.rrd:

@@ -180,6 +180,9 @@ class Building:
         What the loader detected (or the sidecar forced).
     source : Path or None
         File the building was loaded from.
+    allow_outside : bool
+        An open scene (a reflector, a floor and a wall, a street): transmitters and
+        receivers outside the mesh's bounding box are meant, not a unit mistake.
     """
 
     name: str
@@ -198,6 +201,7 @@ class Building:
     frequency_hz: float = 6.5e9
     wall_model: str = "thin"
     source: Path | None = None
+    allow_outside: bool = False
 
     def __post_init__(self) -> None:
         f = len(self.mesh.faces)
@@ -250,6 +254,7 @@ class Building:
             "surfaces": int(len(s)),
             "walls": int(len(np.unique(s.wall_index))) if len(s) else 0,
             "wall_model": self.wall_model,
+            "allow_outside": self.allow_outside,
             "bounds_m": self.bounds_m.tolist(),
             "parts": list(self.part_names),
             "materials": {m.name: m.to_dict() for m in self.materials},
@@ -273,6 +278,9 @@ def make_building(
     *,
     name: str,
     wall_model: WallModel = "auto",
+    part_wall_models: Sequence[WallModel | None] | None = None,
+    declared_thickness_m: Sequence[float] | None = None,
+    allow_outside: bool = False,
     anchors: Sequence[Anchor] = (),
     trajectories: Mapping[str, Trajectory] | None = None,
     default_trajectory: str | None = None,
@@ -292,9 +300,18 @@ def make_building(
     part_names : sequence of str, length P
     part_materials : sequence of Material, length P
     wall_model : {"auto", "thin", "solid"}
-        ``"auto"`` detects closed bodies (solid walls) per connected part. Unless
-        ``"thin"``, a closed body wound inward is flipped first, with a warning naming
-        its part, so it is the same solid as when wound outward.
+        ``"auto"`` detects closed bodies (solid walls) per connected part; a closed body
+        at least :data:`~raytrack.geometry.shells.ROOM_DEPTH_M` deep from every face is a
+        room shell, thin (:mod:`raytrack.geometry.shells`). A solid body wound inward is
+        flipped first, with a warning naming its part, so it is the same solid as when
+        wound outward.
+    part_wall_models : sequence of {"auto", "thin", "solid"} or None, optional
+        Per part, overriding ``wall_model`` where not None (a sidecar's ``[wall_models]``).
+    declared_thickness_m : (P,) float, optional
+        Per part, the wall thickness the scene declares, NaN where none: solid surfaces
+        take it for their slab instead of the depth measured through the body.
+    allow_outside : bool
+        See :attr:`Building.allow_outside`.
 
     Raises
     ------
@@ -352,10 +369,15 @@ def make_building(
         mesh.remove_unreferenced_vertices()
         face_part = face_part[keep]
         face_material = face_material[keep]
-    if wall_model != "thin":  # two-sided sheets do not care how they are wound
-        mesh = _wind_outward(mesh, face_part, part_names, str(source) if source else name)
+    models = [wall_model] * len(part_names) if part_wall_models is None else \
+        [m or wall_model for m in part_wall_models]
+    if len(models) != len(part_names):
+        raise MapError(f"{name}: {len(part_names)} parts but {len(models)} part wall models")
+    if any(m != "thin" for m in models):  # two-sided sheets do not care how they are wound
+        mesh = _wind_outward(mesh, face_part, part_names, str(source) if source else name, models)
     face_surface, surfaces, detected = merge_surfaces(
-        mesh, face_material, face_part, tuple(materials), wall_model=wall_model, part_names=tuple(part_names)
+        mesh, face_material, face_part, tuple(materials), wall_model=wall_model, part_wall_models=models,
+        part_names=tuple(part_names), declared_thickness_m=declared_thickness_m,
     )
     if len(surfaces) and not all(isinstance(p, shapely.Polygon) for p in surfaces.polygons):
         raise MapError(f"{name}: surface polygons must be shapely Polygons")
@@ -376,22 +398,25 @@ def make_building(
         frequency_hz=float(frequency_hz),
         wall_model=detected,
         source=source,
+        allow_outside=bool(allow_outside),
     )
 
 
 def _wind_outward(mesh: trimesh.Trimesh, face_part: np.ndarray, part_names: Sequence[str],
-                  where: str) -> trimesh.Trimesh:
-    """Flip the closed bodies wound inward (a solid exported with reversed normals), warning per part."""
+                  where: str, part_wall_models: Sequence[str]) -> trimesh.Trimesh:
+    """Flip the solid bodies wound inward (a solid exported with reversed normals), warning per part."""
+    from raytrack.geometry.shells import ROOM_DEPTH_M
     from raytrack.geometry.surfaces import inward_faces
 
-    flip = inward_faces(mesh.vertices, mesh.faces, face_part)
+    flip = inward_faces(mesh.vertices, mesh.faces, face_part, part_wall_models)
     if not flip.any():
         return mesh
     for part in np.unique(face_part[flip]):
         n = int(np.count_nonzero(flip & (face_part == part)))
         warnings.warn(f"{where}: part {part_names[int(part)]!r} is a closed body wound inward (normals into the "
                       f"material): repaired, its {n} faces flipped so it is a solid as if wound outward "
-                      "(a room shell needs wall_model 'thin')", RaytrackWarning, stacklevel=3)
+                      f"(a room shell less than {ROOM_DEPTH_M:g} m deep needs wall_model 'thin')", RaytrackWarning,
+                      stacklevel=3)
     faces = np.asarray(mesh.faces).copy()
     faces[flip] = faces[flip][:, ::-1]
     return trimesh.Trimesh(vertices=mesh.vertices, faces=faces, process=False, validate=False)

@@ -17,7 +17,8 @@ Checks (code — severity — meaning):
   direction (one of them is wound the other way round);
 * ``wound-inward`` — warning — a closed body whose normals all point into it; the
   loader flips it (unless the wall model is ``"thin"``), so it is the solid it is when
-  wound outward;
+  wound outward. A room shell (:mod:`raytrack.geometry.shells`) is not reported: its
+  winding is no defect;
 * ``two-faced-wall`` — warning — overlapping coplanar faces with opposite normals
   within 1 mm (a zero-thickness double wall a tracer meets twice); a solid (closed)
   body resting against another body is not reported: its one-sided face is met only
@@ -39,6 +40,7 @@ from scipy.spatial import cKDTree
 
 from raytrack.errors import FrequencyRangeError
 from raytrack.geometry.building import Building
+from raytrack.geometry.shells import ROOM_DEPTH_M
 from raytrack.geometry.surfaces import (
     degenerate_faces, duplicate_faces, face_bodies, face_geometry, inward_faces, part_vertex_ids, signed_volume,
     volume_tolerance_m3,
@@ -248,7 +250,8 @@ def repair_parts(vertices: np.ndarray, faces: np.ndarray, face_part: np.ndarray,
         part = trimesh.Trimesh(mesh.vertices[used], inv.reshape(-1, 3), process=False, validate=False)
         flipped += _fix_winding(part)
         pfaces = np.asarray(part.faces).copy()
-        inward = inward_faces(part.vertices, pfaces, np.zeros(len(pfaces), dtype=np.int64))
+        # every closed body wound inward, room shells too (thin either way: turning them costs nothing)
+        inward = inward_faces(part.vertices, pfaces, np.zeros(len(pfaces), dtype=np.int64), ["solid"])
         if inward.any():
             pfaces[inward] = pfaces[inward][:, ::-1]
             turned.append(f"{name!r} ({int(inward.sum())} faces)")
@@ -310,7 +313,7 @@ def _winding_issues(mv, mf, mp, idx, names, edges) -> list[Issue]:
 
 
 def _inward_issues(mv, mf, mp, idx, names) -> list[Issue]:
-    """Closed bodies wound inward, one warning per part."""
+    """Solid bodies wound inward, one warning per part (a room shell's winding is no defect)."""
     inward = inward_faces(mv, mf, mp)
     out = []
     for part in np.unique(mp[inward]):
@@ -318,7 +321,7 @@ def _inward_issues(mv, mf, mp, idx, names) -> list[Issue]:
         vol = -float(signed_volume(mv, mf[sel], np.zeros(len(sel), dtype=np.int64), 1)[0])
         out.append(Issue("warning", "wound-inward", f"a closed body of {vol:.3g} m³ is wound inward (normals into "
                          "the material): repaired on load, its faces flipped so it is a solid as if wound outward "
-                         "(a room shell needs wall_model 'thin')", len(sel), face=int(idx[sel[0]]),
+                         f"(a room shell less than {ROOM_DEPTH_M:g} m deep needs wall_model 'thin')", len(sel), face=int(idx[sel[0]]),
                          part=names[part], point_m=_pt(mv[mf[sel]].mean(axis=(0, 1)))))
     return out
 

@@ -4,12 +4,15 @@ A **surface** is a maximal set of edge-adjacent, coplanar triangles with one mat
 and one part. A **body** is a vertex-connected piece of one part. A body that is closed
 (every directed edge matched by its reverse) with a positive signed volume is **solid**:
 its faces point out of the material, reflect on their normal side only, and their
-thickness is measured through the body. Every other body (open, or closed with inward
-normals) is **thin**: two-sided sheets of the material's nominal thickness. Winding is no
-sign of intent, so :func:`~raytrack.geometry.building.make_building` first flips a closed
-body wound inward (:func:`inward_faces`) unless the wall model is ``"thin"``: inward and
-outward winding of one closed part give one building. A room modelled as a closed shell
-therefore needs ``wall_model = "thin"``.
+thickness is measured through the body — unless it is a **room shell**, a closed body at
+least :data:`~raytrack.geometry.shells.ROOM_DEPTH_M` deep from every face
+(:mod:`raytrack.geometry.shells`), which in ``"auto"`` is thin. Every other body (open,
+or closed with inward normals) is **thin**: two-sided sheets of the material's nominal
+thickness. Winding is no sign of intent, so
+:func:`~raytrack.geometry.building.make_building` first flips a solid body wound inward
+(:func:`inward_faces`) unless the wall model is ``"thin"``: inward and outward winding of
+one closed part give one building. A part may take its own wall model
+(``part_wall_models``, the sidecar's ``[wall_models]``).
 
 ``wall_index`` of solid surfaces (see :class:`~raytrack.geometry.building.Surfaces`):
 
@@ -25,7 +28,9 @@ therefore needs ``wall_model = "thin"``.
   L-shaped wall is two walls, a ring of outer walls one wall per side.
 
 Thickness of a solid surface is the length of that back-ray inside the body; a surface
-whose back-ray finds nothing (numerically grazing) keeps its material's thickness.
+whose back-ray finds nothing (numerically grazing) keeps its material's thickness. Where
+the scene declares a part's thickness and asks for it (``declared_thickness_m``, the
+sidecar's ``solid_thickness = "declared"``) its solid surfaces take the declared one.
 """
 
 from __future__ import annotations
@@ -41,6 +46,7 @@ from scipy.spatial import ConvexHull, QhullError
 
 from raytrack.errors import MapError
 from raytrack.geometry.building import Surfaces
+from raytrack.geometry.shells import room_shell_bodies
 from raytrack.materials import Material
 
 ANGLE_TOL_RAD = 1e-5
@@ -187,14 +193,42 @@ def volume_tolerance_m3(vertices: np.ndarray) -> float:
     return 1e-12 * scale**3
 
 
-def inward_faces(vertices: np.ndarray, faces: np.ndarray, face_part: np.ndarray) -> np.ndarray:
-    """``(F,)`` bool: the faces of closed bodies wound inward (negative signed volume).
+def inward_faces(vertices: np.ndarray, faces: np.ndarray, face_part: np.ndarray,
+                 part_wall_models: Sequence[str] | None = None) -> np.ndarray:
+    """``(F,)`` bool: the faces of solid bodies wound inward (closed, negative signed volume).
 
     Such a body is a solid with every face reversed: flipping these faces makes it one.
+    A room shell (:mod:`raytrack.geometry.shells`) of an ``"auto"`` part is no solid and is
+    left out, as is every body of a ``"thin"`` part; a ``"solid"`` part's are all in.
+
+    Parameters
+    ----------
+    part_wall_models : sequence of {"auto", "thin", "solid"}, optional
+        Per part (default: all ``"auto"``).
     """
     body, closed, _ = face_bodies(faces, face_part)
     volume = signed_volume(vertices, faces, body, len(closed))
-    return (closed & (volume < -volume_tolerance_m3(vertices)))[body]
+    inward = closed & (volume < -volume_tolerance_m3(vertices))
+    mode = _body_models(face_part, body, len(closed), part_wall_models)
+    inward &= mode != "thin"
+    auto = inward & (mode == "auto")
+    if auto.any():
+        inward &= ~room_shell_bodies(vertices, faces, body, closed, volume, auto)
+    return inward[body]
+
+
+def _body_models(face_part: np.ndarray, body: np.ndarray, n_body: int,
+                 part_wall_models: Sequence[str] | None) -> np.ndarray:
+    """``(B,)`` wall model of each body: its part's (a body lies in one part)."""
+    if part_wall_models is None:
+        return np.full(n_body, "auto", dtype=object)
+    models = np.asarray(list(part_wall_models), dtype=object)
+    bad = [m for m in models if m not in ("auto", "thin", "solid")]
+    if bad:
+        raise MapError(f"wall_model must be 'auto', 'thin' or 'solid', got {bad[0]!r}")
+    first = np.full(n_body, len(face_part), dtype=np.int64)
+    np.minimum.at(first, body, np.arange(len(face_part)))
+    return models[np.asarray(face_part, dtype=np.int64)[first]]
 
 
 def merge_surfaces(
@@ -204,7 +238,9 @@ def merge_surfaces(
     materials: Sequence[Material],
     *,
     wall_model: str = "auto",
+    part_wall_models: Sequence[str | None] | None = None,
     part_names: Sequence[str] | None = None,
+    declared_thickness_m: Sequence[float] | None = None,
     angle_tol_rad: float = ANGLE_TOL_RAD,
 ) -> tuple[np.ndarray, Surfaces, str]:
     """Group a mesh's triangles into planar surfaces and decide the wall model.
@@ -218,10 +254,17 @@ def merge_surfaces(
     materials : sequence of Material
         Indexed by ``face_material``; gives thin surfaces their thickness.
     wall_model : {"auto", "thin", "solid"}
-        ``"auto"`` decides per body; ``"solid"`` requires every body to be closed with
-        outward normals.
+        ``"auto"`` decides per body (closed and outward: solid, unless a room shell,
+        :mod:`raytrack.geometry.shells`); ``"solid"`` requires every body to be closed
+        with outward normals.
+    part_wall_models : sequence of {"auto", "thin", "solid"} or None, optional
+        Per part, overriding ``wall_model`` where not None.
     part_names : sequence of str, optional
         For error messages.
+    declared_thickness_m : (P,) float, optional
+        Per part, the wall thickness the scene declares (a sidecar's ``thickness_m``, a
+        Mitsuba bsdf's ``thickness``), NaN where it declares none. A solid surface's slab
+        takes it instead of the depth measured through the body.
     angle_tol_rad : float
         Coplanarity tolerance between adjacent triangles.
 
@@ -276,11 +319,17 @@ def merge_surfaces(
     body_s = body[first_face]
 
     # --- wall model per body ---
-    body_solid = closed & (volume > volume_tolerance_m3(vertices))
-    if wall_model == "thin":
-        body_solid[:] = False
-    elif wall_model == "solid" and not body_solid.all():
-        k = int(np.flatnonzero(~body_solid)[0])
+    models = None if part_wall_models is None else [m or wall_model for m in part_wall_models]
+    if models is None and wall_model != "auto":
+        models = [wall_model] * (int(face_part.max()) + 1)
+    mode = _body_models(face_part, body, n_body, models)
+    body_solid = closed & (volume > volume_tolerance_m3(vertices)) & (mode != "thin")
+    auto = body_solid & (mode == "auto")
+    if auto.any():
+        body_solid &= ~room_shell_bodies(vertices, faces, body, closed, volume, auto)
+    forced = mode == "solid"
+    if (forced & ~body_solid).any():
+        k = int(np.flatnonzero(forced & ~body_solid)[0])
         part = int(face_part[np.flatnonzero(body == k)[0]])
         pname = names[part] if names else f"#{part}"
         why = ("is not closed (it has boundary or inconsistently wound edges)" if not closed[k]
@@ -293,6 +342,9 @@ def merge_surfaces(
         thick_solid, wall = _solid_walls(mesh, vertices, faces, body, body_solid, volume, label, edges, normal,
                                          origin, u_axis, v_axis, polygons, solid_s, body_s, scale)
         thickness = np.where(np.isnan(thick_solid), thickness, thick_solid)
+        if declared_thickness_m is not None:  # what the scene says the wall is beats what the mesh measures
+            declared = np.asarray(declared_thickness_m, dtype=np.float64)[part_s]
+            thickness = np.where(solid_s & np.isfinite(declared), declared, thickness)
     detected = "solid" if solid_s.all() else ("thin" if not solid_s.any() else "mixed")
     surfaces = Surfaces(
         normal=normal, offset_m=np.einsum("ij,ij->i", normal, origin), origin_m=origin,

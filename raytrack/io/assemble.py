@@ -118,6 +118,30 @@ def sidecar_for(path: Path, sidecar: str | Path | Sidecar | None = None, *,
     return read_sidecar(beside, max_file_bytes=max_file_bytes) if beside.is_file() else Sidecar()
 
 
+def declared_thicknesses_m(raw: RawMesh, sidecar: Sidecar) -> np.ndarray:
+    """``(P,)`` the wall thickness the scene declares per part, NaN where none.
+
+    Declared is a sidecar rule's ``thickness_m`` (``[materials]``, else ``default_material``
+    for the parts it names) or a Mitsuba bsdf's ``thickness``; an ITU name alone declares none.
+
+    With the sidecar's ``solid_thickness = "declared"`` a solid part's slab takes it
+    instead of the depth measured through the body. (Measured stays the default: for a
+    wall's two faces both agree, and a door jamb or the top of a wall is backed by the
+    wall's whole length, which the measured depth says and a declared slab does not.)
+    """
+    out = np.full(len(raw.part_names), np.nan)
+    for i, (name, hint) in enumerate(zip(raw.part_names, raw.part_hints)):
+        rule = sidecar.rule_for(name)
+        if rule is not None and rule.thickness_given:
+            out[i] = rule.material.thickness_m
+        elif isinstance(hint, Material):  # a Mitsuba bsdf: the file's own slab
+            out[i] = hint.thickness_m
+        elif rule is None and not (isinstance(hint, str) and is_itu_material(hint)) \
+                and sidecar.default_material is not None and sidecar.default_material.thickness_given:
+            out[i] = sidecar.default_material.material.thickness_m
+    return out
+
+
 def part_materials(raw: RawMesh, sidecar: Sidecar) -> list[Material]:
     """The radio material of each part of ``raw`` (see the module docstring for the order)."""
     out = []
@@ -143,7 +167,9 @@ def assemble(raw: RawMesh, sidecar: Sidecar | None = None, *, frequency_hz: floa
              wall_model: str | None = None) -> Building:
     """Resolve materials, check the carrier and build the surfaces of a raw mesh.
 
-    Zero-area and duplicate triangles are dropped first.
+    Zero-area and duplicate triangles are dropped first. ``wall_model``, when given,
+    applies to every part; otherwise a part takes its sidecar ``[wall_models]`` entry, else
+    the sidecar's ``wall_model``, else ``"auto"``.
     """
     side = sidecar if sidecar is not None else Sidecar()
     src = raw.source
@@ -175,6 +201,9 @@ def assemble(raw: RawMesh, sidecar: Sidecar | None = None, *, frequency_hz: floa
         return make_building(
             vertices, faces, face_part, raw.part_names, materials,
             name=side.name or src.stem, wall_model=wall_model or side.wall_model or "auto",
+            part_wall_models=None if wall_model else [side.wall_model_for(n) for n in raw.part_names],
+            declared_thickness_m=declared_thicknesses_m(raw, side) if side.solid_thickness == "declared" else None,
+            allow_outside=bool(side.allow_outside),
             anchors=side.anchors, trajectories=trajectories, default_trajectory=default_traj,
             floor_height_m=side.floor_height_m if side.floor_height_m is not None else 0.0,
             tracking_height_m=(side.tracking_height_m if side.tracking_height_m is not None

@@ -5,6 +5,8 @@ Schema (every key optional)::
     name = "office"                 # display name (default: the file stem)
     frequency_hz = 6.5e9            # default carrier of the map
     wall_model = "auto"             # auto | thin | solid
+    allow_outside = false           # an open scene: TX/RX outside the mesh's bounds are meant
+    solid_thickness = "measured"    # a solid's slab: measured through the body | the declared thickness_m
     default_material = "concrete"   # for parts nothing else names
     floor_height_m = 0.0
     tracking_height_m = 1.2
@@ -13,6 +15,9 @@ Schema (every key optional)::
     "outer*" = "concrete"
     "partition*" = { itu = "plasterboard", thickness_m = 0.1 }
     "door*" = { name = "door_wood", relative_permittivity = 2.0, conductivity_s_m = 0.01, thickness_m = 0.04 }
+    [wall_models]                   # part-name glob (case-insensitive) -> auto | thin | solid
+    "room*" = "thin"                # a closed shell around air
+    "block*" = "solid"
     [[anchors]]
     id = "A1"
     position_m = [1.0, 1.0, 2.5]
@@ -22,7 +27,8 @@ Schema (every key optional)::
     loop = true
 
 A part takes the rule whose pattern equals its name (case-insensitively), else the first
-glob that matches it in file order. Unknown keys are errors, so a typo cannot pass
+glob that matches it in file order; so do ``[wall_models]``, over the map's ``wall_model``
+(an explicit ``load_building(..., wall_model=...)`` or ``--wall-model`` overrides both). Unknown keys are errors, so a typo cannot pass
 silently; so is a number that is not finite or too large for a float (``1e999``, an
 integer of 400 digits).
 """
@@ -49,8 +55,10 @@ from raytrack.geometry.building import Anchor, Trajectory
 from raytrack.io.safepath import MAX_FILE_BYTES, read_capped
 from raytrack.materials import Material, custom_material, is_itu_material, itu_material
 
-TOP_KEYS = ("name", "frequency_hz", "wall_model", "default_material", "floor_height_m", "tracking_height_m",
-            "default_trajectory", "materials", "anchors", "trajectories")
+TOP_KEYS = ("name", "frequency_hz", "wall_model", "allow_outside", "solid_thickness", "default_material",
+            "floor_height_m", "tracking_height_m", "default_trajectory", "materials", "wall_models", "anchors",
+            "trajectories")
+SOLID_THICKNESSES = ("measured", "declared")
 MATERIAL_KEYS = ("itu", "name", "relative_permittivity", "conductivity_s_m", "thickness_m", "frequency_range_hz")
 ANCHOR_KEYS = ("id", "position_m")
 TRAJECTORY_KEYS = ("waypoints_m", "speed_m_s", "loop")
@@ -94,17 +102,33 @@ class Sidecar:
     materials: tuple[MaterialRule, ...] = ()
     anchors: tuple[Anchor, ...] = ()
     trajectories: Mapping[str, Trajectory] = field(default_factory=dict)
+    allow_outside: bool | None = None
+    solid_thickness: str | None = None
+    """``"declared"``: a solid surface's slab is its part's declared ``thickness_m``, not the body's depth."""
+    wall_models: tuple[tuple[str, str], ...] = ()
+    """``[wall_models]``: (part-name glob, model) in file order."""
 
     def rule_for(self, part: str) -> MaterialRule | None:
         """The ``[materials]`` rule of a part: an exact name first, then the first matching glob."""
-        key = part.casefold()
-        for rule in self.materials:
-            if rule.pattern.casefold() == key:
-                return rule
-        for rule in self.materials:
-            if fnmatch.fnmatchcase(key, rule.pattern.casefold()):
-                return rule
-        return None
+        i = _match(part, [r.pattern for r in self.materials])
+        return None if i is None else self.materials[i]
+
+    def wall_model_for(self, part: str) -> str | None:
+        """The ``[wall_models]`` entry of a part (matched as :meth:`rule_for`), None if none."""
+        i = _match(part, [p for p, _ in self.wall_models])
+        return None if i is None else self.wall_models[i][1]
+
+
+def _match(part: str, patterns: list[str]) -> int | None:
+    """Index of the pattern equal to ``part`` (case-insensitively), else of the first glob matching it."""
+    key = part.casefold()
+    for i, pattern in enumerate(patterns):
+        if pattern.casefold() == key:
+            return i
+    for i, pattern in enumerate(patterns):
+        if fnmatch.fnmatchcase(key, pattern.casefold()):
+            return i
+    return None
 
 
 def sidecar_path(mesh_path: str | Path) -> Path:
@@ -153,6 +177,27 @@ def parse_sidecar(data: Mapping, source: str | Path | None = None) -> Sidecar:
         wall = _string(data["wall_model"], src, "wall_model")
         if wall not in WALL_MODELS:
             raise MapError(f"{src}: wall_model must be one of {', '.join(WALL_MODELS)}, got {_shown(wall)}")
+    outside = None
+    if "allow_outside" in data:
+        outside = data["allow_outside"]
+        if not isinstance(outside, bool):
+            raise MapError(f"{src}: allow_outside must be true or false, got {_shown(outside)}")
+    solid_thickness = None
+    if "solid_thickness" in data:
+        solid_thickness = _string(data["solid_thickness"], src, "solid_thickness")
+        if solid_thickness not in SOLID_THICKNESSES:
+            raise MapError(f"{src}: solid_thickness must be one of {', '.join(SOLID_THICKNESSES)}, "
+                           f"got {_shown(solid_thickness)}")
+    wall_models: list[tuple[str, str]] = []
+    if "wall_models" in data:
+        table = data["wall_models"]
+        if not isinstance(table, Mapping):
+            raise MapError(f"{src}: wall_models must be a table of part-name pattern = wall model, got {_kind(table)}")
+        for pattern, model in table.items():
+            where = f"wall_models.{_key_shown(pattern)}"
+            if not isinstance(model, str) or model not in WALL_MODELS:
+                raise MapError(f"{src}: {where} must be one of {', '.join(WALL_MODELS)}, got {_shown(model)}")
+            wall_models.append((str(pattern), model))
     default = _material(data["default_material"], src, "default_material", "*") if "default_material" in data else None
     floor = _number(data["floor_height_m"], src, "floor_height_m") if "floor_height_m" in data else None
     track = _number(data["tracking_height_m"], src, "tracking_height_m") if "tracking_height_m" in data else None
@@ -195,7 +240,8 @@ def parse_sidecar(data: Mapping, source: str | Path | None = None) -> Sidecar:
     return Sidecar(
         source=Path(source) if source is not None else None, name=name, frequency_hz=freq, wall_model=wall,
         default_material=default, floor_height_m=floor, tracking_height_m=track, default_trajectory=default_traj,
-        materials=tuple(rules), anchors=tuple(anchors), trajectories=trajectories,
+        materials=tuple(rules), anchors=tuple(anchors), trajectories=trajectories, allow_outside=outside,
+        solid_thickness=solid_thickness, wall_models=tuple(wall_models),
     )
 
 
@@ -229,8 +275,9 @@ def dump_sidecar(sidecar: Sidecar, comment: str | None = None) -> str:
     """
     lines: list[str] = [f"# {c}".rstrip() for c in comment.splitlines()] + [""] if comment else []
     scalars = (("name", sidecar.name), ("frequency_hz", sidecar.frequency_hz), ("wall_model", sidecar.wall_model),
-               ("floor_height_m", sidecar.floor_height_m), ("tracking_height_m", sidecar.tracking_height_m),
-               ("default_trajectory", sidecar.default_trajectory))
+               ("allow_outside", sidecar.allow_outside), ("solid_thickness", sidecar.solid_thickness),
+               ("floor_height_m", sidecar.floor_height_m),
+               ("tracking_height_m", sidecar.tracking_height_m), ("default_trajectory", sidecar.default_trajectory))
     for key, value in scalars:
         if value is not None:
             lines.append(f"{key} = {_toml(value)}")
@@ -241,6 +288,9 @@ def dump_sidecar(sidecar: Sidecar, comment: str | None = None) -> str:
         lines += ["", "[materials]"]
         for rule in sidecar.materials:
             lines.append(f"{_toml(rule.pattern)} = {_toml(material_spec(rule.material, rule.thickness_given))}")
+    if sidecar.wall_models:
+        lines += ["", "[wall_models]"]
+        lines += [f"{_toml(pattern)} = {_toml(model)}" for pattern, model in sidecar.wall_models]
     for anchor in sidecar.anchors:
         lines += ["", "[[anchors]]", f"id = {_toml(anchor.id)}", f"position_m = {_toml(anchor.position_m.tolist())}"]
     for tname, traj in sidecar.trajectories.items():

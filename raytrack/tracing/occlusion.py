@@ -1,9 +1,17 @@
 """Which faces a straight segment meets: occlusion and wall penetration.
 
 Embree (through embreex) answers first-hit queries in float32; the segment is walked
-hit by hit in float64, starting ``eps_m`` past each endpoint. Hits on the plane of a
-segment's own end points are round-off (a straight line meets a plane once) and are
-skipped, so a ray leaving a wall at a grazing angle does not occlude itself.
+hit by hit in float64. Hits on the plane of a segment's own end points are round-off (a
+straight line meets a plane once) and are skipped, so a ray leaving a wall at a grazing
+angle does not occlude itself.
+
+The walk starts at a free end (TX, RX) itself and, at an end lying on a surface, where the
+segment has left that plane's round-off band: after ``noise_m / sin θ`` of arc (θ the
+angle to the plane, ``noise_m`` = ``FreeCells.noise_m``, 4e-6 of the building's size,
+ten times float32's resolution there), but never later than ``eps_m``. So a blocker a few
+micrometres from an interaction point is seen, while a leg leaving its own plane at a
+grazing angle still starts ``eps_m`` out and skips its own plane's hits. It stops as far
+short of the other end. After a hit it steps ``eps_m`` on.
 
 Where only a yes/no is asked (``max_hits=0``) the first query returns the face alone and
 only the few segments whose first hit lies on their own planes walk on: the answer is
@@ -39,7 +47,8 @@ def segment_hits(
     max_hits : int
         Record at most this many hits; ``more`` flags segments with further hits.
     eps_m : float
-        Distance skipped past each end point and each hit.
+        Distance stepped past each hit, and the most skipped at an end point lying on a
+        surface (see the module docstring).
 
     Returns
     -------
@@ -57,11 +66,12 @@ def segment_hits(
         return faces, t_out, more
     seg = b_m - a_m
     length = np.linalg.norm(seg, axis=1)
-    live = np.flatnonzero(length > 2 * eps_m)
+    start, stop = _span(scene, a_m, b_m, length, start_surface, end_surface, eps_m)
+    live = np.flatnonzero(stop > start)
     if len(live):
         # Yes/no: one face-only query; only segments whose first hit is on an own plane walk on.
         d = seg[live] / length[live, None]
-        face = scene.first_faces(a_m[live] + eps_m * d, d, length[live] - eps_m - eps_m)  # the walk's first ray
+        face = scene.first_faces(a_m[live] + start[live, None] * d, d, stop[live] - start[live])  # the walk's first ray
         hit = face >= 0
         plane = scene.plane_id
         p = plane[scene.face_surface[np.maximum(face, 0)]]
@@ -89,15 +99,15 @@ def _walk(scene: TraceScene, a_m: np.ndarray, b_m: np.ndarray, start_surface: np
     plane = scene.plane_id
     ignore_a = np.where(start_surface >= 0, plane[np.maximum(start_surface, 0)], -1)
     ignore_b = np.where(end_surface >= 0, plane[np.maximum(end_surface, 0)], -1)
-    pos = np.full(n, eps_m)  # distance walked from a
+    pos, stop = _span(scene, a_m, b_m, length, start_surface, end_surface, eps_m)  # pos: distance walked from a
     count = np.zeros(n, dtype=np.int64)
-    live = np.flatnonzero(length > 2 * eps_m)
+    live = np.flatnonzero(stop > pos)
     # Each pass consumes one hit per live segment; self-hits cost a pass but are rare.
     for _ in range(4 * max_hits + 8):
         if len(live) == 0:
             break
         origin = a_m[live] + pos[live, None] * d[live]
-        remaining = length[live] - eps_m - pos[live]
+        remaining = stop[live] - pos[live]
         face, t = scene.first_hits(origin, d[live], remaining)
         hit = face >= 0
         live, face, t = live[hit], face[hit], t[hit]
@@ -117,6 +127,28 @@ def _walk(scene: TraceScene, a_m: np.ndarray, b_m: np.ndarray, start_surface: np
         pos[live] = at + eps_m
         live = live[~np.isin(live, rec[full])]
     return faces, t_out, more
+
+
+def _span(scene: TraceScene, a_m: np.ndarray, b_m: np.ndarray, length: np.ndarray, start_surface: np.ndarray,
+          end_surface: np.ndarray, eps_m: float) -> tuple[np.ndarray, np.ndarray]:
+    """``(start, stop)``, each ``(n,)`` m from ``a_m``: the stretch of each segment the walk queries.
+
+    At an end on surface s the segment is within round-off of s's plane for
+    ``noise · L / rise`` of arc (``rise`` the other end's distance from the plane: the
+    distance grows linearly along the segment); the walk starts past that, or at
+    ``eps_m`` if that is nearer. At a free end it starts at the end itself.
+    """
+    noise = scene.cells.noise_m
+
+    def band(surface: np.ndarray, other: np.ndarray) -> np.ndarray:
+        on = surface >= 0
+        s = np.maximum(surface, 0)
+        rise = np.abs(np.einsum("ij,ij->i", other, scene.normal[s]) - scene.offset_m[s])
+        with np.errstate(divide="ignore", invalid="ignore"):
+            zone = np.where(rise > 0, noise * length / np.where(rise > 0, rise, 1.0), np.inf)
+        return np.where(on, np.minimum(zone, eps_m), 0.0)
+
+    return band(start_surface, b_m), length - band(end_surface, a_m)
 
 
 def segments_clear(

@@ -165,6 +165,19 @@ class TraceScene:
             return np.zeros(len(points_m), dtype=bool)
         return np.asarray(self._solid_mesh.contains(points_m), dtype=bool)
 
+    def solid_face_containing(self, point_m: np.ndarray) -> int:
+        """A face (index into the building's mesh) of the solid body holding ``point_m`` (−1: none).
+
+        The first solid face a ray from the point meets: for a point inside a closed body, a
+        face of that body (for error messages naming the part).
+        """
+        if self._solid_mesh is None:
+            return -1
+        hit = self._solid_mesh.ray.intersects_first(np.asarray(point_m, dtype=np.float64).reshape(1, 3),
+                                                    np.array([[0.0, 0.0, 1.0]]))
+        solid_faces = np.flatnonzero(self.solid_surface[self.face_surface])
+        return int(solid_faces[hit[0]]) if hit[0] >= 0 else -1
+
     def on_surface(self, points_m: np.ndarray, tol_m: float) -> tuple[np.ndarray, np.ndarray]:
         """Points within ``tol_m`` of a surface polygon: ``(mask (n,), surface (n,) or -1)``."""
         n = len(points_m)

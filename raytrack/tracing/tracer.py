@@ -159,7 +159,7 @@ class Tracer:
         parts = [self._direct(ends, cfg)]
         if tree is not None:
             for k in range(1, tree.max_order + 1):
-                parts.extend(self._reflected(tree, k, ends, cfg))
+                parts.extend(merge_coplanar(self.scene.plane_id, self._reflected(tree, k, ends, cfg)))
         return compute_field(self.scene, tx_m, rx_m, parts, cfg, table, frequency_hz)
 
     # -- validation of inputs ------------------------------------------------------------
@@ -179,12 +179,13 @@ class Tracer:
         margin = 1e-9 * self.scene.scale_m
         pts = np.vstack([tx, rx])
         outside = np.flatnonzero(np.any((pts < lo - margin) | (pts > hi + margin), axis=1))
-        if len(outside) and not cfg.allow_outside:
+        if len(outside) and not (cfg.allow_outside or self.building.allow_outside):
             i = int(outside[0])
             who = "tx" if i == 0 else f"rx {i - 1}"
             raise GeometryError(
                 f"{who} at {pts[i].tolist()} m is outside the building {self.building.name!r} "
-                f"(bounds {lo.tolist()} – {hi.tolist()} m; allow_outside=True accepts it)"
+                f"(bounds {lo.tolist()} – {hi.tolist()} m; an open scene takes allow_outside=True, "
+                "`raytrack trace --allow-outside`, or allow_outside = true in its sidecar)"
             )
         on, surf = self.scene.on_surface(pts, cfg.min_segment_m)
         if on.any():
@@ -196,7 +197,12 @@ class Tracer:
         if inside.any():
             i = int(np.flatnonzero(inside)[0])
             who = "tx" if i == 0 else f"rx {i - 1}"
-            raise GeometryError(f"{who} at {pts[i].tolist()} m is inside a wall or solid of {self.building.name!r}")
+            face = self.scene.solid_face_containing(pts[i])
+            part = self.building.part_names[int(self.building.face_part[face])] if face >= 0 else "?"
+            raise GeometryError(
+                f"{who} at {pts[i].tolist()} m is inside a wall or solid of {self.building.name!r} (part {part!r}); "
+                "if that part is a room, load it with wall_model='thin' (`--wall-model thin`, or its sidecar's "
+                "[wall_models])")
         near = np.flatnonzero(np.linalg.norm(rx - tx, axis=1) < cfg.min_segment_m)
         if len(near):
             raise GeometryError(f"rx {int(near[0])} coincides with the transmitter at {tx.tolist()} m")
@@ -277,6 +283,55 @@ class Tracer:
                 virtual_tx_m=chain[node[keep], -1],
             ))
         return out
+
+
+def merge_coplanar(plane_id: np.ndarray, sets: list["PathSet"]) -> list["PathSet"]:
+    """Paths of one order without repeats: one path per receiver and sequence of planes.
+
+    Two coplanar surfaces that overlap (a building's bottom lying in the ground) are one
+    mirror where they overlap: their image sequences are the same, so their reflection
+    points are, and the same physical path would be found once per surface. The first
+    found (the lowest surface indices) is kept.
+
+    Parameters
+    ----------
+    plane_id : (S,) int64 — ``TraceScene.plane_id``
+    sets : list of PathSet, one order
+
+    Returns
+    -------
+    list of PathSet
+    """
+    shared = np.bincount(plane_id)[plane_id] > 1  # surfaces whose plane holds another surface
+    if not sets or not shared.any():
+        return sets
+    width = max(p.surface.shape[1] for p in sets)
+    keys = []
+    for p in sets:
+        pad = width - p.surface.shape[1]
+        plane = np.where(p.surface >= 0, plane_id[np.maximum(p.surface, 0)], -1)
+        keys.append(np.column_stack([p.rx_index, np.pad(plane, ((0, 0), (0, pad)), constant_values=-1),
+                                     np.pad(p.interaction.astype(np.int64), ((0, 0), (0, pad)))]))
+    key = np.concatenate(keys)
+    touches = np.concatenate([shared[np.maximum(p.surface, 0)].any(axis=1) & (p.surface >= 0).any(axis=1)
+                              for p in sets])
+    keep = np.ones(len(key), dtype=bool)
+    rows = np.flatnonzero(touches)
+    if len(rows):
+        _, first = np.unique(key[rows], axis=0, return_index=True)
+        keep[rows] = False
+        keep[rows[first]] = True  # np.unique's index is each key's first occurrence
+    if keep.all():
+        return sets
+    out, at = [], 0
+    for p in sets:
+        mine = np.flatnonzero(keep[at:at + len(p.rx_index)])
+        at += len(p.rx_index)
+        if len(mine):
+            out.append(PathSet(rx_index=p.rx_index[mine], order=p.order, interaction=p.interaction[mine],
+                               surface=p.surface[mine], points_m=p.points_m[mine],
+                               virtual_tx_m=p.virtual_tx_m[mine]))
+    return out
 
 
 @dataclass(frozen=True, slots=True)
