@@ -303,8 +303,8 @@ def extract_mpc(
     found = np.isfinite(tau)
     cir_index = np.broadcast_to(np.arange(r)[:, None], tau.shape)[found]
     delay, a = tau[found], amp[found]
-    _, pp = fit.project(res, np.zeros(len(delay), dtype=np.int64), delay[:, None])
-    var_a = (scale[cir_index]) / np.maximum(pp[:, 0], 1e-300)  # var(â), eq. (4)'s SNR = |a|²/var(â)
+    _, p_fit = fit.window(delay)
+    var_a = scale[cir_index] / np.maximum(np.sum(p_fit**2, axis=1), 1e-300)  # var(â): eq. (4)'s SNR = |a|²/var(â)
     with np.errstate(divide="ignore"):
         snr = np.where(var_a > 0, np.abs(a) ** 2 / np.where(var_a > 0, var_a, 1.0), np.inf)
         snr_db = 10.0 * np.log10(snr)

@@ -122,7 +122,8 @@ class MultipathLikelihood:
         Returns
         -------
         delay_s : (n, K) float64
-            Column 0 the direct path, then the anchor's virtual anchors.
+            Column 0 the direct path, then the anchor's virtual anchors (in the hard form
+            only those :attr:`~raytrack.tracking.virtual_anchors.VirtualAnchors.reachable`).
         weight : (n, K) float64
             ``P_k(x)`` (0: not expected).
         sigma_extra_s : (n, K) float64
@@ -134,7 +135,10 @@ class MultipathLikelihood:
         a = self.virtual.anchor_m[int(anchor)]
         dz2 = 0.0 if self.tag_height_m is None else (a[2] - float(self.tag_height_m)) ** 2
         direct = np.sqrt(np.sum((p - a[:2]) ** 2, axis=1) + dz2) / SPEED_OF_LIGHT_M_S
-        cols = np.flatnonzero(self.virtual.anchor_index == int(anchor))
+        mine = self.virtual.anchor_index == int(anchor)
+        if self.mode == "hard":  # VAs never visible add nothing (the soft form may still give them weight)
+            mine &= self.virtual.reachable
+        cols = np.flatnonzero(mine)
         sub = self.virtual.select(cols)
         view = visibility(sub, self.reflectors, p, tag_height_m=self.tag_height_m, wall_map=self.wall_map)
         w = np.where(view.visible, self.detection_probability, 0.0)

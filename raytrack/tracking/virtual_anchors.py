@@ -83,6 +83,12 @@ class VirtualAnchors:
     def __len__(self) -> int:
         return len(self.order)
 
+    @property
+    def reachable(self) -> np.ndarray:
+        """``(V,)`` bool: may be visible somewhere. False for an order-1 VA whose wall the anchor
+        sees nowhere (its table is empty); order 2 is always True (answered by the exact path)."""
+        return (np.diff(self._table[0]) >= 2) | (self.order > 1)
+
     def select(self, index: np.ndarray) -> "VirtualAnchors":
         """The virtual anchors ``index`` (ints, e.g. those of one anchor), tables included."""
         cols = np.asarray(index, dtype=np.int64).reshape(-1)
