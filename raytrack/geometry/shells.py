@@ -78,6 +78,8 @@ def room_shell_bodies(vertices: np.ndarray, faces: np.ndarray, body: np.ndarray,
                       volume_m3: np.ndarray, which: np.ndarray | None = None) -> np.ndarray:
     """``(B,) bool``: closed bodies at least :data:`ROOM_DEPTH_M` deep (see the module docstring).
 
-    Parameters are those of :func:`body_depths_m`; bodies not in ``which`` are never rooms.
+    Parameters are those of :func:`body_depths_m`; bodies not in ``which``, and bodies
+    without a measured depth, are never rooms.
     """
-    return body_depths_m(vertices, faces, body, closed, volume_m3, which) >= ROOM_DEPTH_M
+    depth = body_depths_m(vertices, faces, body, closed, volume_m3, which)
+    return np.isfinite(depth) & (depth >= ROOM_DEPTH_M)
