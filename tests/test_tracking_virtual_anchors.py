@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from scenes import shoebox
+from test_floorplan import solid_two_rooms, thin_two_rooms
 from tracking_walls import SegmentWalls
 
 from raytrack import io
@@ -87,14 +88,24 @@ def grid_points(plan, spacing_m: float) -> np.ndarray:
     return p[plan.contains(p) & (plan.distance_to_wall(p) > 0.01)]
 
 
-@pytest.mark.parametrize("name", sorted(list_maps()))
+def two_rooms(kind: str):
+    """The floor-plan tests' two rooms with a doorway (solid or thin walls) and three anchors, one by the door."""
+    building = solid_two_rooms() if kind == "solid" else thin_two_rooms()
+    return building, np.array([[2.0, 1.5, 2.5], [8.0, 4.5, 2.5], [4.6, 3.1, 2.5]]), 0.5
+
+
+@pytest.mark.filterwarnings("ignore:.*solid surfaces do not form closed bodies")  # the abutting boxes of two_rooms
+@pytest.mark.parametrize("name", sorted(list_maps()) + ["two_rooms_solid", "two_rooms_thin"])
 def test_order1_visibility_agrees_with_the_tracer_on_every_map(name):
-    building = io.load_building(name)
+    if name.startswith("two_rooms"):
+        building, anchors, spacing = two_rooms(name.rsplit("_", 1)[1])
+    else:
+        building, spacing = io.load_building(name), 1.0
+        anchors = building.anchor_positions_m()
     plan = floor_plan(building)
     z = plan.height_m
     refl = reflectors_of(plan)
-    points = grid_points(plan, 1.0)
-    anchors = building.anchor_positions_m()
+    points = grid_points(plan, spacing)
     va = virtual_anchors(refl, anchors)
     view = visibility(va, refl, points)
     tracer = Tracer(building, TraceConfig(max_order=1, transmission="none"))

@@ -43,9 +43,14 @@ in white noise (Fisher information ``(2/N0) |a|² ∫|p'|² dt``)::
 ``delay_sigma_s`` plugs the estimated ``|â|²`` into eq. (4).
 
 Resolution: two paths closer than about one pulse period come out as one component (at
-a delay between them for paths in phase); paths further apart than ~1.5 periods are
-recovered to a small fraction of a sample without noise. A sinc CIR keeps 1/t pulse tails
-cut at 32 periods: components below about −40 dB of the strongest are unreliable there.
+a delay between them for paths in phase: at a tenth of a period, the midpoint and twice
+the amplitude). What a one-pulse fit leaves of such a pair can be picked up as weaker
+"ghost" components about a period either side (10–30 dB down, so below the detection
+threshold unless the SNR is high or there is no noise). Paths further than two periods
+from every other path are recovered to 1/50 of a sample and 2 % in amplitude without
+noise (traced shoebox, raised cosine); between one and two periods their error grows to
+about a tenth of a sample. A sinc CIR keeps 1/t pulse tails cut at 32 periods: components
+below about −40 dB of the strongest are unreliable there.
 
 MPC files: :func:`read_mpc` reads ``time_s,anchor_id,delay_s,amplitude_db[,delay_sigma_s]``
 (one row per component; rows in time order; the conventions of
