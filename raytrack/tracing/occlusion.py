@@ -5,13 +5,14 @@ hit by hit in float64. Hits on the plane of a segment's own end points are round
 straight line meets a plane once) and are skipped, so a ray leaving a wall at a grazing
 angle does not occlude itself.
 
-The walk starts at a free end (TX, RX) itself and, at an end lying on a surface, where the
-segment has left that plane's round-off band: after ``noise_m / sin θ`` of arc (θ the
-angle to the plane, ``noise_m`` = ``FreeCells.noise_m``, 4e-6 of the building's size,
-ten times float32's resolution there), but never later than ``eps_m``. So a blocker a few
+At an end lying on a surface (an interaction point) the walk starts where the segment has
+left that plane's round-off band: after ``noise_m / sin θ`` of arc (θ the angle to the
+plane, ``noise_m`` = ``FreeCells.noise_m``, 4e-6 of the building's size, some thirty
+times float32's resolution there), but never later than ``eps_m``. So a blocker tens of
 micrometres from an interaction point is seen, while a leg leaving its own plane at a
-grazing angle still starts ``eps_m`` out and skips its own plane's hits. It stops as far
-short of the other end. After a hit it steps ``eps_m`` on.
+grazing angle still starts ``eps_m`` out and skips its own plane's hits. At a free end
+(TX, RX: the tracer keeps them ``min_segment_m`` off every surface) it starts ``eps_m``
+out. It stops as far short of the other end. After a hit it steps ``eps_m`` on.
 
 Where only a yes/no is asked (``max_hits=0``) the first query returns the face alone and
 only the few segments whose first hit lies on their own planes walk on: the answer is
@@ -136,7 +137,7 @@ def _span(scene: TraceScene, a_m: np.ndarray, b_m: np.ndarray, length: np.ndarra
     At an end on surface s the segment is within round-off of s's plane for
     ``noise · L / rise`` of arc (``rise`` the other end's distance from the plane: the
     distance grows linearly along the segment); the walk starts past that, or at
-    ``eps_m`` if that is nearer. At a free end it starts at the end itself.
+    ``eps_m`` if that is nearer. At a free end it starts ``eps_m`` out.
     """
     noise = scene.cells.noise_m
 
@@ -146,7 +147,7 @@ def _span(scene: TraceScene, a_m: np.ndarray, b_m: np.ndarray, length: np.ndarra
         rise = np.abs(np.einsum("ij,ij->i", other, scene.normal[s]) - scene.offset_m[s])
         with np.errstate(divide="ignore", invalid="ignore"):
             zone = np.where(rise > 0, noise * length / np.where(rise > 0, rise, 1.0), np.inf)
-        return np.where(on, np.minimum(zone, eps_m), 0.0)
+        return np.where(on, np.minimum(zone, eps_m), eps_m)
 
     return band(start_surface, b_m), length - band(end_surface, a_m)
 
