@@ -118,6 +118,8 @@ def delay_kernel(px, py, dz2, va, anchor_index, delay):
 @njit(cache=True, nogil=True)
 def visible_kernel(px, py, va, side, origin, tangent, start, ev, ok, hit, bin_start, first, seg, visible):
     """Order-1 visibility of every (VA, point) pair from the tables (exact arithmetic: no fastmath)."""
+    n = px.shape[0]
+    cand = np.empty(n, np.bool_)
     for v in range(va.shape[0]):
         e0, e1 = start[v], start[v + 1]
         if e1 - e0 < 2:
@@ -126,13 +128,18 @@ def visible_kernel(px, py, va, side, origin, tangent, start, ev, ok, hit, bin_st
         ox, oy, nx, ny, tx, ty = origin[v, 0], origin[v, 1], side[v, 0], side[v, 1], tangent[v, 0], tangent[v, 1]
         hv = (vx - ox) * nx + (vy - oy) * ny
         t_lo, t_hi = ev[e0], ev[e1 - 1]
+        ax, ay = ox + t_lo * tx - vx, oy + t_lo * ty - vy  # the window's ends, from the VA
+        bx, by = ox + t_hi * tx - vx, oy + t_hi * ty - vy
+        for i in range(n):  # branch-free (vectorised) prefilter: in front of the wall, inside the VA's wedge
+            dx, dy = px[i] - vx, py[i] - vy
+            cand[i] = ((px[i] - ox) * nx + (py[i] - oy) * ny > 0.0) & ((ax * dy - ay * dx) * (bx * dy - by * dx) <= 0.0)
         g0, nb = bin_start[v], bin_start[v + 1] - bin_start[v]
         scale = nb / (t_hi - t_lo) if t_hi > t_lo else 0.0
         row = visible[v]
-        for i in range(px.shape[0]):
-            hp = (px[i] - ox) * nx + (py[i] - oy) * ny
-            if hp <= 0.0:  # behind the wall, or on it
+        for i in range(n):
+            if not cand[i]:
                 continue
+            hp = (px[i] - ox) * nx + (py[i] - oy) * ny
             s = hv / (hv - hp)
             ts = (vx + s * (px[i] - vx) - ox) * tx + (vy + s * (py[i] - vy) - oy) * ty
             if ts < t_lo or ts > t_hi:
