@@ -43,7 +43,7 @@ def traced_bias_map(
     snr_db: float | None = None,
     anchors_m: np.ndarray | None = None,
     progress=None,
-    spatial_weight: float = 0.25,
+    spatial_weight: float = 0.5,
 ) -> TracedBiasMap:
     """Trace and detect ``samples_per_cell`` points per raster cell for every anchor.
 

@@ -70,7 +70,7 @@ class TracedMapSpec:
     outlier_weight: float = 0.03
     snr_db: float | None = None
     seed: int = 0
-    spatial_weight: float = 0.25
+    spatial_weight: float = 0.5
 
 
 def default_cache_dir() -> Path:

@@ -20,8 +20,10 @@ blended with its neighbours' (a kernel over position as well as over the residua
 
 over the 8 neighbours with a density of their own that no wall separates from the cell
 (``connected``), ``w`` = 1 for an edge neighbour and 1/2 for a corner one. Still a proper
-density; on the lcorridor, with the map exact, β = 0.25 took the PF's 95 % coverage from
-0.82 to 0.91 and its RMSE from 0.24 to 0.22 m (``benchmarks/bench_mismatch.py``).
+density. The builder's β = 0.5 (``benchmarks/bench_mismatch.py``, seed 0): on the
+lcorridor the PF's 95 % coverage went from 0.67–0.82 to 0.73–0.92 over the five cases, on
+the office with everything wrong at once its RMSE from 0.24 to 0.16 m; 0.25 did about as
+well on most cases and worse with another receiver (office coverage 0.86 against 0.90).
 :class:`TracedBiasMap` implements the three protocols of
 :mod:`~raytrack.tracking.likelihood`: the TOA density (:meth:`TracedBiasMap.log_pdf`), the LOS
 prior (majority LOS state and median bias per cell) and the detection prior (share of a
