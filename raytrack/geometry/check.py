@@ -126,7 +126,8 @@ class CheckReport:
 
     def lines(self) -> list[str]:
         """Human-readable lines, one per issue."""
-        out = [f"{self.source}: {self.faces} triangles, {len(self.parts)} parts: "
+        n = len(self.parts)
+        out = [f"{self.source}: {self.faces} triangles, {n} part{'' if n == 1 else 's'}: "
                f"{'OK' if self.ok else 'ERRORS'}"]
         out += [f"  {r}" for r in self.repairs]
         for i in self.issues:
