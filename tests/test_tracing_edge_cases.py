@@ -60,6 +60,17 @@ def test_coplanar_overlapping_faces_give_one_path():
     assert len(floor_row) == 1
 
 
+def test_coplanar_twins_are_the_surfaces_that_meet():
+    from raytrack.tracing.scene import build_trace_scene
+
+    bottom = np.array([[0.5, -0.5, 0.0], [2.0, -0.5, 0.0], [2.0, 0.5, 0.0], [0.5, 0.5, 0.0]])
+    apart = [_quad_xz(2.8, -3.0, -1.0, 0.0, 3.0), _quad_xz(2.8, 1.0, 3.0, 0.0, 3.0)]  # one plane, a gap between
+    touching = [_quad_xz(-2.8, -3.0, 0.0, 0.0, 3.0), _quad_xz(-2.8, 0.0, 3.0, 0.0, 3.0)[::-1]]  # share an edge
+    b = quads_building([FLOOR, bottom, *apart, *touching], [CONCRETE] * 6)
+    twin = build_trace_scene(b).coplanar_twin
+    assert twin.tolist() == [True, True, False, False, True, True], twin
+
+
 # ------------------------------------------------------------------ blockers next to interaction points
 
 

@@ -10,6 +10,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+import shapely
 import trimesh
 
 from raytrack.errors import GeometryError
@@ -53,6 +54,10 @@ class TraceScene:
     plane_id : (S,) int64
         Surfaces on one geometric plane (either orientation) share an id: a straight
         segment leaving a plane cannot meet it again, so ray hits there are round-off.
+    coplanar_twin : (S,) bool
+        The surface shares a plane with another whose outline meets its own (overlapping
+        or touching) and which reflects on a common side: one mirror found twice where
+        they meet (a building's bottom lying in the ground).
     polygon_index : PolygonIndex
         Grids and edges of the surface polygons, for the compiled point-in-polygon test.
     cells : FreeCells
@@ -71,6 +76,7 @@ class TraceScene:
     face_surface: np.ndarray
     solid_surface: np.ndarray
     plane_id: np.ndarray
+    coplanar_twin: np.ndarray
     polygon_index: PolygonIndex
     cells: FreeCells
     scale_m: float
@@ -251,9 +257,35 @@ def build_trace_scene(building: Building) -> TraceScene:
         building=building, normal=s.normal, offset_m=s.offset_m, two_sided=np.asarray(s.two_sided, dtype=bool),
         uv_min=uv_min, uv_max=uv_max, is_rectangle=is_rect, front_has=front, back_has=back,
         face_surface=face_surface, solid_surface=solid, plane_id=plane_id.reshape(-1),
+        coplanar_twin=_coplanar_twins(s, plane_id.reshape(-1), flip),
         polygon_index=index_polygons(s.polygons, plain=is_rect),
         cells=build_free_cells(verts[mesh.faces], face_surface, s.normal, s.offset_m,
                                plane_id.reshape(-1), np.asarray(building.bounds_m), scale),
         scale_m=scale, _center=center, _embree=scene,
         _solid_mesh=solid_mesh,
     )
+
+
+def _coplanar_twins(surfaces, plane_id: np.ndarray, flip: np.ndarray) -> np.ndarray:
+    """``(S,) bool``: surfaces with a coplanar partner meeting their outline on a common reflecting side.
+
+    ``flip`` (+1/−1) turns each normal into its plane's canonical orientation; a thin
+    surface reflects on both sides, a solid face on its normal side only.
+    """
+    S = len(plane_id)
+    twin = np.zeros(S, dtype=bool)
+    counts = np.bincount(plane_id)
+    for pid in np.flatnonzero(counts > 1):
+        members = np.flatnonzero(plane_id == pid)
+        a0 = members[0]
+        rings = []
+        for m in members:  # every outline in the frame of the group's first surface
+            coords = shapely.get_coordinates(surfaces.polygons[m].exterior)
+            world = surfaces.origin_m[m] + coords[:, :1] * surfaces.u_axis[m] + coords[:, 1:] * surfaces.v_axis[m]
+            rel = world - surfaces.origin_m[a0]
+            rings.append(shapely.Polygon(np.column_stack([rel @ surfaces.u_axis[a0], rel @ surfaces.v_axis[a0]])))
+        side = np.where(surfaces.two_sided[members], 0, flip[members])  # 0: both sides
+        i, j = shapely.STRtree(rings).query(rings, predicate="intersects")  # boundary contact included
+        common = (i != j) & ((side[i] == 0) | (side[j] == 0) | (side[i] == side[j]))
+        twin[members[i[common]]] = True
+    return twin

@@ -159,7 +159,7 @@ class Tracer:
         parts = [self._direct(ends, cfg)]
         if tree is not None:
             for k in range(1, tree.max_order + 1):
-                parts.extend(merge_coplanar(self.scene.plane_id, self._reflected(tree, k, ends, cfg)))
+                parts.extend(merge_coplanar(self.scene, self._reflected(tree, k, ends, cfg)))
         return compute_field(self.scene, tx_m, rx_m, parts, cfg, table, frequency_hz)
 
     # -- validation of inputs ------------------------------------------------------------
@@ -285,7 +285,7 @@ class Tracer:
         return out
 
 
-def merge_coplanar(plane_id: np.ndarray, sets: list["PathSet"]) -> list["PathSet"]:
+def merge_coplanar(scene: TraceScene, sets: list["PathSet"]) -> list["PathSet"]:
     """Paths of one order without repeats: one path per receiver and sequence of planes.
 
     Two coplanar surfaces that overlap (a building's bottom lying in the ground) are one
@@ -293,36 +293,53 @@ def merge_coplanar(plane_id: np.ndarray, sets: list["PathSet"]) -> list["PathSet
     points are, and the same physical path would be found once per surface. The first
     found (the lowest surface indices) is kept.
 
+    Only paths meeting a surface with such a twin (``TraceScene.coplanar_twin``) are
+    compared; on a map without twins this costs nothing.
+
     Parameters
     ----------
-    plane_id : (S,) int64 — ``TraceScene.plane_id``
+    scene : TraceScene
     sets : list of PathSet, one order
 
     Returns
     -------
     list of PathSet
     """
-    shared = np.bincount(plane_id)[plane_id] > 1  # surfaces whose plane holds another surface
+    plane_id, shared = scene.plane_id, scene.coplanar_twin
     if not sets or not shared.any():
         return sets
     width = max(p.surface.shape[1] for p in sets)
-    keys = []
+    n = sum(len(p.rx_index) for p in sets)
+    surface = np.full((n, width), -1, dtype=np.int64)
+    kind = np.zeros((n, width), dtype=np.int64)
+    rx = np.empty(n, dtype=np.int64)
+    at = 0
     for p in sets:
-        pad = width - p.surface.shape[1]
-        plane = np.where(p.surface >= 0, plane_id[np.maximum(p.surface, 0)], -1)
-        keys.append(np.column_stack([p.rx_index, np.pad(plane, ((0, 0), (0, pad)), constant_values=-1),
-                                     np.pad(p.interaction.astype(np.int64), ((0, 0), (0, pad)))]))
-    key = np.concatenate(keys)
-    touches = np.concatenate([shared[np.maximum(p.surface, 0)].any(axis=1) & (p.surface >= 0).any(axis=1)
-                              for p in sets])
-    keep = np.ones(len(key), dtype=bool)
-    rows = np.flatnonzero(touches)
-    if len(rows):
-        _, first = np.unique(key[rows], axis=0, return_index=True)
-        keep[rows] = False
-        keep[rows[first]] = True  # np.unique's index is each key's first occurrence
-    if keep.all():
+        m, w = p.surface.shape
+        surface[at:at + m, :w], kind[at:at + m, :w], rx[at:at + m] = p.surface, p.interaction, p.rx_index
+        at += m
+    # A repeat needs two twins of one plane among the paths: compare only paths meeting such a pair.
+    met = np.zeros(len(shared), dtype=bool)
+    met[surface[surface >= 0]] = True
+    live = shared & met
+    live &= np.bincount(plane_id[live], minlength=int(plane_id.max()) + 1)[plane_id] >= 2
+    if not live.any():
         return sets
+    rows = np.flatnonzero((live[np.maximum(surface, 0)] & (surface >= 0)).any(axis=1))
+    if len(rows) < 2:
+        return sets
+    s = surface[rows]
+    key = np.column_stack([rx[rows], np.where(s >= 0, plane_id[np.maximum(s, 0)] + 1, 0), kind[rows]])
+    dims = key.max(axis=0) + 1
+    if np.sum(np.log2(dims.astype(np.float64))) < 62:  # one int64 per row: a fast 1-D unique
+        _, first = np.unique(np.ravel_multi_index(tuple(key.T), tuple(int(d) for d in dims)), return_index=True)
+    else:
+        _, first = np.unique(key, axis=0, return_index=True)
+    if len(first) == len(rows):
+        return sets
+    keep = np.ones(n, dtype=bool)
+    keep[rows] = False
+    keep[rows[first]] = True  # np.unique's index is each key's first occurrence
     out, at = [], 0
     for p in sets:
         mine = np.flatnonzero(keep[at:at + len(p.rx_index)])
