@@ -36,12 +36,16 @@ geometric-optics reflections at the reflection shadow boundaries (where the D₄
 must cancel those reflections' jumps). For lossy faces swapping source and observer changes
 which ray's angle sets R₀ and R_n, so Luebbers' heuristic is reciprocal only approximately.
 
-Differences from NVIDIA Sionna RT 2.2, which documents the same D₁ … D₄: Sionna replaces
-R₀ D₄ and R_n D₃ by D₄ J₀ + D₃ J_n, J_ν a reflection Jones operator whose TE direction is
-ŝ' × n̂_ν, and evaluates R at |sin φ'|, |sin(nπ − φ)| for every β₀. In the plane normal to
-the edge both forms are KP–Luebbers; off it Sionna's is not reciprocal even for a perfect
-conductor, and near normal incidence on a face (a screen lit head-on) its TE direction is
-set by the ray's small component along the edge, which swaps the soft and hard R terms.
+Differences from NVIDIA Sionna RT 2.2. Its primer documents D₁ … D₄ as above but replaces
+R₀ D₄ + R_n D₃ by D₄ J₀ + D₃ J_n, J_ν a reflection Jones operator with TE direction ŝ' × n̂_ν
+(KP–Luebbers in the plane normal to the edge; off it not reciprocal even for a perfect
+conductor, and ill-defined for a screen lit head-on, where that TE direction is set by the
+ray's small component along the edge). The 2.2.0 code computes yet another form,
+R̃₀ (D₁ − D₄) + R̃_n (D₂ − D₃), R̃_ν the face's reflection matrix taken to the basis of the
+specular direction off face ν (R̃_n = −I when nπ > π + φ'), with both coefficients at the
+incident ray's angles |ŝ'·n̂_ν|. Its gains agree with these next to the incident shadow
+boundary and differ elsewhere, and its total field jumps at reflection shadow boundaries
+(``tests/test_tracing_diffraction_sionna.py``).
 """
 
 from __future__ import annotations
