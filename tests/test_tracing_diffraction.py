@@ -212,7 +212,8 @@ def test_knife_edge_matches_itu_p526(material, pol):
     s, c = fresnel(nu)
     j_db = -20 * np.log10(np.sqrt((1 - c - s) ** 2 + (c - s) ** 2) / 2)
     err = got - j_db
-    assert np.abs(err).max() < 1.0, f"UTD − J(ν): worst {err[np.argmax(np.abs(err))]:+.2f} dB at ν = {nu[np.argmax(np.abs(err))]:.2f}"
+    worst = np.argmax(np.abs(err))
+    assert np.abs(err).max() < 1.0, f"UTD − J(ν): worst {err[worst]:+.2f} dB at ν = {nu[worst]:.2f}"
     assert j_db[nu > 2.5].min() > 19.0  # the check reaches the deep shadow
 
 

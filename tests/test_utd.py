@@ -21,7 +21,8 @@ from raytrack.errors import InputError
 
 def test_transition_function_matches_faddeeva_and_limits():
     x = np.geomspace(1e-10, 1e9, 400)
-    # F(x) = √(πx) e^{jπ/4} erfcx(e^{jπ/4} √x): ∫_{√x}^∞ e^{-jτ²}dτ = (√π/2) e^{-jπ/4} erfc(e^{jπ/4}√x)
+    # F(x) = √(πx) e^{jπ/4} erfcx(e^{jπ/4} √x), as
+    # ∫_{√x}^∞ e^{-jτ²}dτ = (√π/2) e^{-jπ/4} erfc(e^{jπ/4}√x)
     z = np.exp(0.25j * np.pi) * np.sqrt(x)
     ref = np.sqrt(np.pi * x) * np.exp(0.25j * np.pi) * erfcx(z)
     got = transition_function(x)
@@ -40,9 +41,10 @@ def test_transition_function_matches_faddeeva_and_limits():
 def _sommerfeld(k_rho: np.ndarray, phi: np.ndarray, phi_p: float, sign: float) -> np.ndarray:
     """Exact total field of a PEC half-plane (face at φ = 0) for a unit plane wave from φ'.
 
-    u = G(φ − φ') + sign · G(φ + φ'),  G(β) = (e^{jπ/4}/√π) e^{jkρ cos β} ∫_{−∞}^{√(2kρ) cos(β/2)} e^{−jτ²} dτ,
-    sign = −1 soft (u = 0 on the screen), +1 hard. ∫_{−∞}^{a} e^{−jτ²}dτ = √(π/2) [(½ + C(b)) − j(½ + S(b))],
-    b = a √(2/π).
+    u = G(φ − φ') + sign · G(φ + φ'),
+    G(β) = (e^{jπ/4}/√π) e^{jkρ cos β} ∫_{−∞}^{√(2kρ) cos(β/2)} e^{−jτ²} dτ,
+    sign = −1 soft (u = 0 on the screen), +1 hard, and
+    ∫_{−∞}^{a} e^{−jτ²}dτ = √(π/2) [(½ + C(b)) − j(½ + S(b))], b = a √(2/π).
     """
     def g(beta):
         a = np.sqrt(2.0 * k_rho) * np.cos(beta / 2.0)
@@ -67,10 +69,12 @@ def test_pec_half_plane_matches_sommerfeld(sign):
     diffracted = (d[:, 0] + d[:, 1] + r * (d[:, 2] + d[:, 3])) * np.exp(-1j * k * rho) / np.sqrt(rho)
     lit = phi - phi_p < np.pi  # incident field present
     reflected = phi + phi_p < np.pi  # image of the 0-face visible
-    go = lit * np.exp(1j * k * rho * np.cos(phi - phi_p)) + sign * reflected * np.exp(1j * k * rho * np.cos(phi + phi_p))
+    go = (lit * np.exp(1j * k * rho * np.cos(phi - phi_p))
+          + sign * reflected * np.exp(1j * k * rho * np.cos(phi + phi_p)))
     exact = _sommerfeld(k * rho, phi, phi_p, sign)
     err = np.abs(go + diffracted - exact)
-    assert err.max() < 2e-3, f"UTD vs Sommerfeld: worst |Δu| {err.max():.2e} at φ = {np.rad2deg(phi[np.argmax(err)]):.4f}°"
+    worst = np.argmax(err)
+    assert err.max() < 2e-3, f"UTD vs Sommerfeld: worst |Δu| {err.max():.2e} at φ = {np.rad2deg(phi[worst]):.4f}°"
     # The geometric-optics field alone jumps by 1 at both boundaries; UTD's total must not.
     for b in (isb, rsb):
         i, j = np.argmin(np.abs(phi - (b - 1e-7))), np.argmin(np.abs(phi - (b + 1e-7)))

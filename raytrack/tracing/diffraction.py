@@ -71,45 +71,6 @@ class DiffractionPoints:
         return int(len(self.wedge))
 
 
-def keller_points(wedges: Wedges, tx_m: np.ndarray, rx_m: np.ndarray, wedge: np.ndarray,
-                  rx_index: np.ndarray) -> tuple[np.ndarray, ...]:
-    """Diffraction points of (wedge, receiver) pairs on the wedges' infinite edge lines.
-
-    Parameters
-    ----------
-    wedges : Wedges
-    tx_m : (3,) float64
-    rx_m : (R, 3) float64
-    wedge, rx_index : (m,) int64
-        The pairs.
-
-    Returns
-    -------
-    t_m : (m,) float64
-        Position of Q along the edge from ``origin_m`` (on the segment iff 0 ≤ t ≤ length).
-    rho_tx_m, rho_rx_m : (m,) float64
-        Distances of TX and RX from the edge line.
-    phi_tx_rad, phi_rx_rad : (m,) float64 in [0, 2π)
-        Their angles about the edge from the 0-face (the exterior is 0 < φ < nπ).
-    """
-    sub = wedges.select(wedge)
-    t_a, rho_a, phi_a = (v[0] for v in _cylindrical_pairs(sub, np.broadcast_to(tx_m, (len(wedge), 3))))
-    t_b, rho_b, phi_b = (v[0] for v in _cylindrical_pairs(sub, rx_m[rx_index]))
-    total = rho_a + rho_b
-    t_q = (t_a * rho_b + t_b * rho_a) / np.where(total > 0.0, total, 1.0)  # unfolded straight line
-    return t_q, rho_a, rho_b, phi_a, phi_b
-
-
-def _cylindrical_pairs(wedges: Wedges, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """``(1, m)`` position, distance and angle of point i about wedge i."""
-    d = points_m - wedges.origin_m
-    x = np.einsum("ij,ij->i", d, wedges.tangent0)
-    y = np.einsum("ij,ij->i", d, wedges.normal0)
-    phi = np.arctan2(y, x)
-    return (np.einsum("ij,ij->i", d, wedges.edge)[None], np.hypot(x, y)[None],
-            np.where(phi < 0.0, phi + 2.0 * np.pi, phi)[None])
-
-
 def find_diffraction_points(scene: TraceScene, wedges: Wedges, tx_m: np.ndarray, rx_m: np.ndarray,
                             min_segment_m: float = 1e-3, chunk: int = 1_000_000) -> DiffractionPoints:
     """Every valid first-order diffraction point of every (wedge, receiver) pair.
