@@ -405,8 +405,7 @@ def make_building(
 def _wind_outward(mesh: trimesh.Trimesh, face_part: np.ndarray, part_names: Sequence[str],
                   where: str, part_wall_models: Sequence[str]) -> trimesh.Trimesh:
     """Flip the solid bodies wound inward (a solid exported with reversed normals), warning per part."""
-    from raytrack.geometry.shells import ROOM_DEPTH_M
-    from raytrack.geometry.surfaces import inward_faces
+    from raytrack.geometry.shells import ROOM_DEPTH_M, inward_faces
 
     flip = inward_faces(mesh.vertices, mesh.faces, face_part, part_wall_models)
     if not flip.any():

@@ -40,9 +40,9 @@ from scipy.spatial import cKDTree
 
 from raytrack.errors import FrequencyRangeError
 from raytrack.geometry.building import Building
-from raytrack.geometry.shells import ROOM_DEPTH_M
+from raytrack.geometry.shells import ROOM_DEPTH_M, inward_faces
 from raytrack.geometry.surfaces import (
-    degenerate_faces, duplicate_faces, face_bodies, face_geometry, inward_faces, part_vertex_ids, signed_volume,
+    degenerate_faces, duplicate_faces, face_bodies, face_geometry, part_vertex_ids, signed_volume,
     volume_tolerance_m3,
 )
 

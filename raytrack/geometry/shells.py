@@ -16,12 +16,20 @@ trace. A closed body that is a room by this rule but was meant as a solid block 
 cube of concrete) takes ``wall_model = "solid"`` for its part; a closet smaller than
 :data:`ROOM_DEPTH_M` meant as a room takes ``"thin"``. Thin is what Sionna RT does with
 every surface, so a room shell traces as it does there.
+
+The same rule says which closed bodies wound inward are solids to turn outward on load
+(:func:`inward_faces`): a room shell's winding is no defect.
 """
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+
 import numpy as np
 import trimesh
+
+from raytrack.errors import MapError
+from raytrack.geometry.surfaces import face_bodies, face_geometry, signed_volume, volume_tolerance_m3
 
 ROOM_DEPTH_M = 2.0
 """Least depth of a closed body that is a room: about a person's height, more than any solid wall's thickness."""
@@ -47,8 +55,6 @@ def body_depths_m(vertices: np.ndarray, faces: np.ndarray, body: np.ndarray, clo
         ``inf`` for bodies not measured, and for a body none of whose inward rays meets
         the body again (numerically grazing: no solid is that).
     """
-    from raytrack.geometry.surfaces import face_geometry, volume_tolerance_m3
-
     vertices = np.asarray(vertices, dtype=np.float64)
     faces = np.asarray(faces, dtype=np.int64)
     n_body = len(closed)
@@ -83,3 +89,48 @@ def room_shell_bodies(vertices: np.ndarray, faces: np.ndarray, body: np.ndarray,
     """
     depth = body_depths_m(vertices, faces, body, closed, volume_m3, which)
     return np.isfinite(depth) & (depth >= ROOM_DEPTH_M)
+
+
+def inward_faces(vertices: np.ndarray, faces: np.ndarray, face_part: np.ndarray,
+                 part_wall_models: Sequence[str] | None = None) -> np.ndarray:
+    """``(F,)`` bool: the faces of solid bodies wound inward (closed, negative signed volume).
+
+    Such a body is a solid with every face reversed: flipping these faces makes it one.
+    A room shell (see the module docstring) of an ``"auto"`` part is no solid and is left out, as is every body of a ``"thin"`` part; a ``"solid"`` part's are all in.
+
+    Parameters
+    ----------
+    part_wall_models : sequence of {"auto", "thin", "solid"}, optional
+        Per part (default: all ``"auto"``).
+    """
+    body, closed, _ = face_bodies(faces, face_part)
+    volume = signed_volume(vertices, faces, body, len(closed))
+    inward = closed & (volume < -volume_tolerance_m3(vertices))
+    mode = body_wall_models(face_part, body, len(closed), part_wall_models)
+    inward &= mode != "thin"
+    auto = inward & (mode == "auto")
+    if auto.any():
+        inward &= ~room_shell_bodies(vertices, faces, body, closed, volume, auto)
+    return inward[body]
+
+
+def body_wall_models(face_part: np.ndarray, body: np.ndarray, n_body: int,
+                 part_wall_models: Sequence[str] | None) -> np.ndarray:
+    """``(B,)`` object array: the wall model of each body, its part's (a body lies in one part).
+
+    Parameters
+    ----------
+    face_part : (F,) int64
+    body : (F,) int64
+    n_body : int
+    part_wall_models : sequence of {"auto", "thin", "solid"} per part, or None (all ``"auto"``)
+    """
+    if part_wall_models is None:
+        return np.full(n_body, "auto", dtype=object)
+    models = np.asarray(list(part_wall_models), dtype=object)
+    bad = [m for m in models if m not in ("auto", "thin", "solid")]
+    if bad:
+        raise MapError(f"wall_model must be 'auto', 'thin' or 'solid', got {bad[0]!r}")
+    first = np.full(n_body, len(face_part), dtype=np.int64)
+    np.minimum.at(first, body, np.arange(len(face_part)))
+    return models[np.asarray(face_part, dtype=np.int64)[first]]

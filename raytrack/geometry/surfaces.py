@@ -10,7 +10,7 @@ least :data:`~raytrack.geometry.shells.ROOM_DEPTH_M` deep from every face
 or closed with inward normals) is **thin**: two-sided sheets of the material's nominal
 thickness. Winding is no sign of intent, so
 :func:`~raytrack.geometry.building.make_building` first flips a solid body wound inward
-(:func:`inward_faces`) unless the wall model is ``"thin"``: inward and outward winding of
+(:func:`~raytrack.geometry.shells.inward_faces`) unless the wall model is ``"thin"``: inward and outward winding of
 one closed part give one building. A part may take its own wall model
 (``part_wall_models``, the sidecar's ``[wall_models]``).
 
@@ -46,7 +46,6 @@ from scipy.spatial import ConvexHull, QhullError
 
 from raytrack.errors import MapError
 from raytrack.geometry.building import Surfaces
-from raytrack.geometry.shells import room_shell_bodies
 from raytrack.materials import Material
 
 ANGLE_TOL_RAD = 1e-5
@@ -193,44 +192,6 @@ def volume_tolerance_m3(vertices: np.ndarray) -> float:
     return 1e-12 * scale**3
 
 
-def inward_faces(vertices: np.ndarray, faces: np.ndarray, face_part: np.ndarray,
-                 part_wall_models: Sequence[str] | None = None) -> np.ndarray:
-    """``(F,)`` bool: the faces of solid bodies wound inward (closed, negative signed volume).
-
-    Such a body is a solid with every face reversed: flipping these faces makes it one.
-    A room shell (:mod:`raytrack.geometry.shells`) of an ``"auto"`` part is no solid and is
-    left out, as is every body of a ``"thin"`` part; a ``"solid"`` part's are all in.
-
-    Parameters
-    ----------
-    part_wall_models : sequence of {"auto", "thin", "solid"}, optional
-        Per part (default: all ``"auto"``).
-    """
-    body, closed, _ = face_bodies(faces, face_part)
-    volume = signed_volume(vertices, faces, body, len(closed))
-    inward = closed & (volume < -volume_tolerance_m3(vertices))
-    mode = _body_models(face_part, body, len(closed), part_wall_models)
-    inward &= mode != "thin"
-    auto = inward & (mode == "auto")
-    if auto.any():
-        inward &= ~room_shell_bodies(vertices, faces, body, closed, volume, auto)
-    return inward[body]
-
-
-def _body_models(face_part: np.ndarray, body: np.ndarray, n_body: int,
-                 part_wall_models: Sequence[str] | None) -> np.ndarray:
-    """``(B,)`` wall model of each body: its part's (a body lies in one part)."""
-    if part_wall_models is None:
-        return np.full(n_body, "auto", dtype=object)
-    models = np.asarray(list(part_wall_models), dtype=object)
-    bad = [m for m in models if m not in ("auto", "thin", "solid")]
-    if bad:
-        raise MapError(f"wall_model must be 'auto', 'thin' or 'solid', got {bad[0]!r}")
-    first = np.full(n_body, len(face_part), dtype=np.int64)
-    np.minimum.at(first, body, np.arange(len(face_part)))
-    return models[np.asarray(face_part, dtype=np.int64)[first]]
-
-
 def merge_surfaces(
     mesh: trimesh.Trimesh,
     face_material: np.ndarray,
@@ -280,6 +241,8 @@ def merge_surfaces(
         Empty mesh, zero-area faces, an unknown ``wall_model``, or ``"solid"`` forced on
         a body that is open or inward-oriented (the message names the part).
     """
+    from raytrack.geometry.shells import body_wall_models, room_shell_bodies
+
     if wall_model not in ("auto", "thin", "solid"):
         raise MapError(f"wall_model must be 'auto', 'thin' or 'solid', got {wall_model!r}")
     vertices = np.asarray(mesh.vertices, dtype=np.float64)
@@ -322,7 +285,7 @@ def merge_surfaces(
     models = None if part_wall_models is None else [m or wall_model for m in part_wall_models]
     if models is None and wall_model != "auto":
         models = [wall_model] * (int(face_part.max()) + 1)
-    mode = _body_models(face_part, body, n_body, models)
+    mode = body_wall_models(face_part, body, n_body, models)
     body_solid = closed & (volume > volume_tolerance_m3(vertices)) & (mode != "thin")
     auto = body_solid & (mode == "auto")
     if auto.any():
