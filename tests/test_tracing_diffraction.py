@@ -69,6 +69,19 @@ def test_box_has_twelve_convex_right_angle_wedges():
     assert not w.screen.any()
 
 
+def test_edges_on_the_floor_do_not_diffract():
+    """A block standing on a thin floor: its four bottom edges are junctions with the floor."""
+    m = itu_material("concrete", 0.2)
+    floor = np.array([[-5, -5, 0], [9, -5, 0], [9, 9, 0], [-5, 9, 0]], float)
+    b = quads_building(box_quads((0.0, 0.0, 0.0), (4.0, 4.0, 3.0), inward=False) + [floor], [m, m],
+                       wall_model="auto", parts=[0] * 6 + [1], frequency_hz=F_HZ)
+    w = extract_wedges(build_trace_scene(b))
+    block = ~w.screen
+    assert block.sum() == 8  # 4 vertical + 4 top edges
+    assert np.all(np.maximum(w.origin_m[block, 2], w.end_m[block, 2]) > 1.0)
+    assert w.screen.sum() == 4 and np.all(np.abs(w.origin_m[w.screen, 2]) < 1e-12)  # the floor's free rim
+
+
 def test_thin_sheet_edges_are_screens_and_a_closed_thin_room_has_only_concave_corners():
     m = itu_material("metal", 0.002)
     sheet = quads_building([np.array([[0, -1, 0], [0, 1, 0], [0, 1, 2], [0, -1, 2]], float)], [m], wall_model="thin")
