@@ -1,7 +1,8 @@
 """Sionna RT's own small scenes from the command line: a closed metal box as a room, and open scenes.
 
-The scenes in tests/data/sionna/{box,simple_reflector,floor_wall,simple_wedge} are Sionna
-RT 2.2's bundled ones, copied unchanged; reference_<scene>.json holds the specular paths
+The scenes in tests/data/sionna/{box,box_one_screen,simple_reflector,floor_wall,simple_wedge}
+are Sionna RT 2.2's bundled ones, copied unchanged (the box with a screen traces with no
+flag: ``auto`` takes the closed box for a room); reference_<scene>.json holds the specular paths
 Sionna finds in them (make_reference.py there). ``raytrack trace`` with the documented
 flags must find the same paths: the same count per (TX, RX, objects met), lengths within
 1e-4 m (Sionna is float32), gains within 1e-3 relative for 95 % of the paths and 1e-2 for
@@ -36,7 +37,7 @@ from tests.scenes import box_quads, quads_building
 DATA = Path(__file__).parent / "data" / "sionna"
 CONCRETE = itu_material("concrete", 0.2)
 # scene -> the flags its trace needs: the box is a closed shell holding TX and RX, the others are open
-SCENES = {"box": ["--wall-model", "thin"], "simple_reflector": ["--allow-outside"],
+SCENES = {"box": ["--wall-model", "thin"], "box_one_screen": [], "simple_reflector": ["--allow-outside"],
           "floor_wall": ["--allow-outside"], "simple_wedge": ["--allow-outside"]}
 
 

@@ -58,7 +58,9 @@ class TraceConfig:
         Highest ``max_order`` accepted at all.
     allow_outside : bool
         Accept TX/RX outside the building's bounding box (open scenes such as a single
-        wall). Off by default: outside a building is usually a unit or frame mistake.
+        wall). Off by default: outside a building is usually a unit or frame mistake. A
+        building whose sidecar says ``allow_outside = true`` (``Building.allow_outside``)
+        accepts them either way.
     chunk : int
         Candidate (image, receiver) pairs processed per batch: bounds memory.
     """

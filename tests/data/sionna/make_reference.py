@@ -21,7 +21,7 @@ For the closed boxes (``shoebox``, Sionna's ``box``) the closed-form image latti
 (order = |n_x| + |n_y| + |n_z|) gives every specular path independently; the script records
 which of them Sionna missed, if any.
 
-``box``, ``simple_reflector``, ``floor_wall`` and ``simple_wedge`` are Sionna RT's own bundled
+``box``, ``box_one_screen``, ``simple_reflector``, ``floor_wall`` and ``simple_wedge`` are Sionna RT's own bundled
 scenes (``sionna/rt/scenes/<name>`` in the ``sionna-rt`` 2.2 wheel, Apache-2.0), copied
 unchanged into this folder.
 
@@ -118,6 +118,13 @@ SCENES = {
         # meeting at the z axis; every TX outside the 90-degree wedge, rx4 inside it.
         "tx": [(-4.0, 3.0, 1.0), (3.0, 6.0, -2.0)],
         "rx": [(-6.0, -8.0, 2.0), (5.0, 6.0, -1.0), (-2.0, 10.0, 0.5), (10.0, 2.0, 3.0), (8.0, -5.0, 0.0)],
+    },
+    "box_one_screen": {
+        "max_depth": 2,
+        # Sionna's box with a glass screen x = 0, y in [-3, 3], z in [-0.01, 5.01] (opaque here:
+        # no refraction); tx0 and rx0 west of it, the others east. Margins >= 6 cm.
+        "tx": [(-3.68, -0.65, 1.7), (1.06, -1.69, 3.45)],
+        "rx": [(-1.06, -2.68, 1.86), (2.6, -1.1, 3.8), (1.62, -3.77, 3.44)],
     },
 }
 BOXES_M = {"shoebox": ((0.0, 0.0, 0.0), (10.0, 8.0, 3.0)), "box": ((-5.0, -5.0, 0.0), (10.0, 10.0, 5.0))}
