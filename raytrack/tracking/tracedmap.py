@@ -37,8 +37,10 @@ from __future__ import annotations
 
 import warnings
 from dataclasses import dataclass, field
+from functools import cached_property
 
 import numpy as np
+from numba import njit
 
 from raytrack.errors import InputError
 from raytrack.tracking.noise import ToaModel, mixture_logpdf
@@ -157,10 +159,14 @@ class TracedBiasMap:
     def detection_probability(self, xy: np.ndarray) -> np.ndarray:
         """``(n, M)``: share of the cell's traced samples the receiver detected (0.5 where nothing was traced)."""
         flat, inside = self.cell_index(xy)
+        return np.where(inside[:, None], self._detection_by_cell[flat], 0.5)
+
+    @cached_property
+    def _detection_by_cell(self) -> np.ndarray:
+        """``(cells, M)``: the detected share per cell, 0.5 where nothing was traced (one gather per query)."""
         M = self.num_anchors
-        tried = self.attempts.reshape(M, -1)[:, flat].T
-        found = self.samples.reshape(M, -1)[:, flat].T
-        return np.where(inside[:, None] & (tried > 0), found / np.maximum(tried, 1), 0.5)
+        tried, found = self.attempts.reshape(M, -1).T, self.samples.reshape(M, -1).T
+        return np.ascontiguousarray(np.where(tried > 0, found / np.maximum(tried, 1), 0.5))
 
     # -- the TOA density, eq. (1) ------------------------------------------------------
     def log_pdf(self, xy: np.ndarray, residual_s: np.ndarray, anchors: np.ndarray) -> np.ndarray:
@@ -178,17 +184,15 @@ class TracedBiasMap:
         mixture in unknown cells, ``log ε + log p_free`` beyond the grid.
         """
         anchors = np.asarray(anchors, dtype=np.int64).reshape(-1)
-        r = np.asarray(residual_s, dtype=np.float64)
+        r = np.ascontiguousarray(residual_s, dtype=np.float64)
         flat, inside = self.cell_index(xy)
         M, C, G = self.log_density.shape
-        pos = (r - self.grid_start_s) / self.grid_step_s
-        i0 = np.clip(pos, 0, G - 2).astype(np.int64)  # truncation is floor for the non-negative
-        w = np.clip(pos - i0, 0.0, 1.0)
-        base = (anchors[None, :] * C + flat[:, None]) * G + i0
-        table = self.log_density.reshape(-1)
-        lo = table.take(base).astype(np.float64)
-        out = lo + w * (table.take(base + 1) - lo)  # unknown cells' rows hold p_free itself
-        odd = np.flatnonzero(~(inside[:, None] & (pos >= 0.0) & (pos <= G - 1)))  # off the raster or the grid
+        out = np.empty(r.shape)
+        off = np.empty(r.shape, dtype=np.bool_)
+        # unknown cells' rows hold p_free itself; off the raster or the grid: below
+        _interpolate(self.log_density.reshape(-1), flat, inside, anchors, r, self.grid_start_s, self.grid_step_s,
+                     C, G, out, off)
+        odd = np.flatnonzero(off)
         if len(odd):
             f = self.fallback
             rows, cols = np.divmod(odd, len(anchors))
@@ -196,6 +200,30 @@ class TracedBiasMap:
             known = inside[rows] & self.known.reshape(M, -1)[anchors[cols], flat[rows]]
             out.reshape(-1)[odd] = np.where(known, np.log(self.outlier_weight) + free, free)
         return out
+
+
+@njit(cache=True, nogil=True)
+def _interpolate(table, flat, inside, anchors, r, start, step, C, G, out, off):  # pragma: no cover - compiled
+    """Linear interpolation of each ``(particle, anchor)`` residual in its cell's tabulated row.
+
+    One pass with both grid neighbours read together: the numpy form gathered each of them
+    from the whole (anchors × cells × grid) table separately, and the gathers dominated.
+    ``off`` marks residuals off the raster or the grid (``out`` is left unset there).
+    """
+    n, K = r.shape
+    for i in range(n):
+        f = flat[i]
+        on = inside[i]
+        for k in range(K):
+            p = (r[i, k] - start) / step
+            if on and p >= 0.0 and p <= G - 1:
+                i0 = min(int(p), G - 2)  # truncation is floor for the non-negative
+                b = (anchors[k] * C + f) * G + i0
+                lo = np.float64(table[b])
+                out[i, k] = lo + (p - i0) * (np.float64(table[b + 1]) - lo)
+                off[i, k] = False
+            else:
+                off[i, k] = True
 
 
 def _kde_log_density(samples: np.ndarray, grid: np.ndarray, sigma: float, eps: float, fallback: ToaModel) -> np.ndarray:
