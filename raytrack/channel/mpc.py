@@ -52,6 +52,9 @@ noise (traced shoebox, raised cosine); between one and two periods their error g
 about a tenth of a sample. A sinc CIR keeps 1/t pulse tails cut at 32 periods: components
 below about −40 dB of the strongest are unreliable there.
 
+Receiver noise of model (1): :func:`add_receiver_noise` draws it for a CIR (what a
+simulator hands to :func:`extract_mpc`).
+
 MPC files: :func:`read_mpc` reads ``time_s,anchor_id,delay_s,amplitude_db[,delay_sigma_s]``
 (one row per component; rows in time order; the conventions of
 :mod:`raytrack.tracking.csvio`).
@@ -61,7 +64,7 @@ from __future__ import annotations
 
 import math
 import warnings
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import Sequence
 
@@ -207,6 +210,27 @@ class _Fit:
         """``r ← r − sign · a p_τ`` on rows ``rows`` (in place)."""
         k, p = self.window(tau)
         np.add.at(res, (np.broadcast_to(rows[:, None], k.shape), k), -sign * amp[:, None] * p)
+
+
+def add_receiver_noise(cir: BandLimitedCIR, noise_power: float | np.ndarray, rng: np.random.Generator) -> BandLimitedCIR:
+    """``cir`` plus the complex Gaussian noise of eq. (1): white on ``|f| ≤ B/2``, ``noise_power`` per sample.
+
+    Parameters
+    ----------
+    cir : BandLimitedCIR
+    noise_power : float or (R,) float64
+        σ² per sample, linear, in the unit of ``|h|²``.
+    rng : numpy.random.Generator
+    """
+    r, t = cir.h.shape
+    sigma2 = np.broadcast_to(np.asarray(noise_power, dtype=np.float64), (r,))
+    if not np.all(np.isfinite(sigma2) & (sigma2 >= 0)):
+        raise InputError("noise_power must be finite and >= 0")
+    w = (rng.standard_normal((r, t)) + 1j * rng.standard_normal((r, t))) / math.sqrt(2.0)
+    mask = np.abs(np.fft.fftfreq(t, d=1.0 / cir.sample_rate_hz)) <= cir.bandwidth_hz / 2.0
+    # the in-band part keeps sum(mask)/t of the power: rescale to σ² per sample
+    w = np.fft.ifft(np.fft.fft(w, axis=1) * mask, axis=1) * math.sqrt(t / max(int(mask.sum()), 1))
+    return replace(cir, h=cir.h + np.sqrt(sigma2)[:, None] * w)
 
 
 def extract_mpc(

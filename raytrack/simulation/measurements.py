@@ -10,6 +10,12 @@ and sums the received power for the RSS. The link budget sets the noise:
 
 with the transmitter at ``tx_power_dbm``. Reciprocity lets the anchor act as the
 transmitter in the trace.
+
+With ``multipath=True`` every CIR is also made on its own (the traced paths of each epoch
+and anchor, :func:`~raytrack.channel.cir.band_limited_cir`, the same raised-cosine pulse
+and noise power as the first-path detector) and its multipath components extracted
+(:func:`~raytrack.channel.mpc.extract_mpc`); the noise of that CIR is a draw of its own,
+so the components and the first-path TOA of one link are not the same realisation.
 """
 
 from __future__ import annotations
@@ -18,6 +24,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from raytrack.channel.cir import band_limited_cir
+from raytrack.channel.mpc import MultipathComponents, add_receiver_noise, extract_mpc
 from raytrack.channel.rss import rss_dbm
 from raytrack.channel.toa import measure_toa, toa_labels
 from raytrack.constants import BOLTZMANN_J_K
@@ -92,6 +100,8 @@ class Measurements:
     walls_crossed : (T, M) int64 — walls on the direct segment (−1: no direct path)
     snr_db : (T, M) float64 — SNR of the detected first path
     paths : tuple of Paths, length M — every traced path (anchor as TX, epochs as RX)
+    components : MultipathComponents or None — the multipath components of every CIR,
+        ``cir_index = epoch × M + anchor`` (None unless asked for)
     """
 
     time_s: np.ndarray
@@ -105,6 +115,7 @@ class Measurements:
     walls_crossed: np.ndarray
     snr_db: np.ndarray
     paths: tuple = field(repr=False)
+    components: MultipathComponents | None = field(default=None, repr=False)
 
     @property
     def num_epochs(self) -> int:
@@ -126,6 +137,7 @@ def simulate_measurements(
     radio: RadioConfig | None = None,
     anchors: tuple | None = None,
     tracers: dict | None = None,
+    multipath: bool = False,
 ) -> Measurements:
     """TOA and RSS of every anchor at every truth position.
 
@@ -142,6 +154,8 @@ def simulate_measurements(
         Default: the building's.
     tracers : dict, optional
         ``{anchor_id: Tracer}`` to reuse (their image trees are cached per anchor).
+    multipath : bool
+        Also extract the multipath components of every CIR (``Measurements.components``).
     """
     radio = radio or RadioConfig()
     anchors = tuple(anchors if anchors is not None else building.anchors)
@@ -157,6 +171,7 @@ def simulate_measurements(
     los = np.zeros((T, M), dtype=bool)
     walls = np.zeros((T, M), dtype=np.int64)
     all_paths: list[Paths] = []
+    found: list[MultipathComponents] = []
     for m, anchor in enumerate(anchors):
         tracer = (tracers or {}).get(anchor.id) or Tracer(building, cfg)
         paths = tracer.trace(anchor.position_m, pos)
@@ -173,9 +188,30 @@ def simulate_measurements(
         out["snr"][:, m] = toa.first_path_snr_db
         los[:, m] = labels.los
         walls[:, m] = labels.walls_crossed
+        if multipath:
+            found.append(link_components(paths, T, radio, noise, rng))
+    components = None
+    if multipath:  # epoch-major CIR numbering, as in an MPC file
+        cir = np.concatenate([c.cir_index * M + m for m, c in enumerate(found)])
+        order = np.argsort(cir, kind="stable")
+        cat = {k: np.concatenate([getattr(c, k) for c in found])[order]
+               for k in ("delay_s", "amplitude", "delay_sigma_s", "snr_db")}
+        components = MultipathComponents(cir_index=cir[order], num_cirs=T * M, **cat)
     return Measurements(
         time_s=np.asarray(time_s, dtype=np.float64), anchor_ids=tuple(a.id for a in anchors),
         anchors_m=np.stack([a.position_m for a in anchors]), toa_s=out["toa"], rss_dbm=out["rss"], los=los,
         distance_m=out["dist"], first_path_excess_delay_s=out["excess"], walls_crossed=walls, snr_db=out["snr"],
-        paths=tuple(all_paths),
+        paths=tuple(all_paths), components=components,
     )
+
+
+def link_components(paths: Paths, num_rx: int, radio: RadioConfig, noise_power: float,
+                    rng: np.random.Generator) -> MultipathComponents:
+    """The multipath components of each receiver's noisy band-limited CIR (``cir_index`` = receiver).
+
+    The CIR is the first-path detector's (raised cosine, roll-off 0.5, sampled at 2B) with
+    in-band noise of ``noise_power`` per sample, extracted with the default false-alarm rule.
+    """
+    cir = band_limited_cir(paths, bandwidth_hz=radio.bandwidth_hz, pulse="raised_cosine", rolloff=0.5,
+                           num_rx=num_rx)
+    return extract_mpc(add_receiver_noise(cir, noise_power, rng), noise_power)

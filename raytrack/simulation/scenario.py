@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import time
 from collections.abc import Callable
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 
 import numpy as np
 
@@ -31,7 +31,8 @@ from raytrack.tracing import Tracer, TraceConfig
 from raytrack.channel.toa import causality_margin_s
 from raytrack.tracking.constraints import ConstraintSet
 from raytrack.tracking.metrics import TrackMetrics, track_metrics
-from raytrack.tracking.models import make_measurement_model
+from raytrack.tracking.models import make_measurement_model, make_multipath_likelihood
+from raytrack.tracking.multipath import split_epochs
 from raytrack.tracking.motion import MotionLimits
 from raytrack.tracking.noise import ToaModel
 from raytrack.tracking.postprocess import project_track
@@ -40,6 +41,8 @@ from raytrack.tracking.runner import make_tracker
 
 FILTERS = {
     "pf": "map-aware constrained particle filter (traced TOA density, missed detections, walls, motion)",
+    "pf-mpc": "multipath-assisted particle filter: each CIR's multipath components against the map's virtual "
+              "anchors (direct path, wall, floor and ceiling reflections) instead of the first path; walls, motion",
     "pf-free": "map-free robust particle filter (LOS/NLOS mixture, motion constraints, no walls)",
     "ekf": "robust extended Kalman filter (TOA Jacobian, innovation gating)",
     "ukf": "unscented Kalman filter",
@@ -81,6 +84,10 @@ class ScenarioConfig:
     project : bool
         Report every tracker's track projected onto v_max and the walls
         (:func:`~raytrack.tracking.postprocess.project_track`); False: as estimated.
+    measurements : {"toa", "mpc"}
+        "mpc": also the multipath components of every CIR (needed by ``pf-mpc``).
+    anchors : tuple of str or None
+        Ids of the map's anchors to simulate and track with (None: all of them).
     seed : int
     """
 
@@ -97,12 +104,23 @@ class ScenarioConfig:
     accel_psd_m2_s3: float = 1.5
     robust: bool = True
     project: bool = False
+    measurements: str = "toa"
+    anchors: tuple[str, ...] | None = None
     seed: int = 0
 
     def __post_init__(self) -> None:
         unknown = [f for f in self.filters if f not in FILTERS]
         if unknown:
             raise InputError(f"unknown filter(s) {unknown}; choose from {', '.join(FILTERS)}")
+        if self.measurements not in ("toa", "mpc"):
+            raise InputError(f"measurements must be 'toa' or 'mpc', got {self.measurements!r}")
+        if "pf-mpc" in self.filters and self.measurements != "mpc":
+            raise InputError("filter 'pf-mpc' needs the multipath components: measurements='mpc'")
+        if self.anchors is not None:
+            ids = tuple(self.anchors)
+            if not ids or not all(isinstance(a, str) and a for a in ids) or len(set(ids)) != len(ids):
+                raise InputError(f"anchors must be a non-empty tuple of distinct anchor ids, got {self.anchors!r}")
+            object.__setattr__(self, "anchors", ids)
         if not 0 < self.rate_hz < float("inf"):
             raise InputError(f"rate_hz must be a finite number > 0, got {self.rate_hz}")
         if self.seconds is not None and not (0 < self.seconds < float("inf") and self.seconds * self.rate_hz <= 1e8):
@@ -151,6 +169,23 @@ class ScenarioResult:
         return rows
 
 
+def scenario_building(building: Building, cfg: ScenarioConfig) -> Building:
+    """The building with only the anchors ``cfg.anchors`` names (in the map's order), or itself."""
+    if cfg.anchors is None:
+        return building
+    known = [a.id for a in building.anchors]
+    unknown = [a for a in cfg.anchors if a not in known]
+    if unknown:
+        raise InputError(f"unknown anchor id(s) {', '.join(map(repr, unknown))} for map {building.name!r}; "
+                         f"its anchors are {', '.join(known) or 'none'}")
+    return replace(building, anchors=tuple(a for a in building.anchors if a.id in cfg.anchors))
+
+
+def vertical_mirrors_m(building: Building) -> tuple[float, float]:
+    """Heights of the floor and the ceiling (the mesh's top): the horizontal mirrors of ``pf-mpc``."""
+    return float(building.floor_height_m), float(building.bounds_m[1, 2])
+
+
 def make_truth(building: Building, plan: FloorPlan, cfg: ScenarioConfig, rng: np.random.Generator) -> TruthTrajectory:
     """The ground truth the config asks for, checked against the floor plan."""
     h = building.tracking_height_m
@@ -195,22 +230,35 @@ def receiver_constraints(radio: RadioConfig, toa_sigma_s: float) -> ConstraintSe
 
 
 def scenario_tracker(name: str, cfg: ScenarioConfig, anchors_m: np.ndarray, height_m: float, plan: FloorPlan,
-                     bias_map: TracedBiasMap | None, rng: np.random.Generator):
+                     bias_map: TracedBiasMap | None, rng: np.random.Generator,
+                     mirrors_m: tuple[float, ...] = ()):
     """The tracker ``name`` of :data:`FILTERS` exactly as ``raytrack simulate`` runs it.
 
     ``"pf"`` weighs with the traced map (and the floor plan's walls), ``"pf-free"`` with
     the map-free mixture; with ``cfg.robust`` both mix in the adaptive outlier component
-    and ``pf`` takes missing TOAs as evidence.
+    and ``pf`` takes missing TOAs as evidence. ``"pf-mpc"`` is ``pf``'s filter (walls,
+    motion, particles, constraints) whose anchors report multipath components, scored
+    against the floor plan's virtual anchors and the horizontal mirrors ``mirrors_m``; its
+    TOA model (for anchors without components) is the floor plan's LOS/NLOS mixture,
+    without missed-detection evidence (the multipath term has its own).
     """
     kind = "pf" if name.startswith("pf") else name
-    model = make_measurement_model(
-        anchors_m, height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
-        likelihood="traced" if name == "pf" else "mixture", traced_map=bias_map,
-        robust=cfg.robust and kind == "pf", missed=cfg.robust,
-    )
-    return make_tracker(kind, model, wall_map=plan if name == "pf" else None, limits=cfg.limits,
+    mapped = name in ("pf", "pf-mpc")
+    multipath = None
+    if name == "pf-mpc":
+        model = make_measurement_model(anchors_m, height_m, ToaModel(sigma_s=cfg.toa_sigma_s), likelihood="floorplan",
+                                       wall_map=plan, robust=cfg.robust, missed=False)
+        multipath = make_multipath_likelihood(plan, anchors_m, height_m, cfg.radio.bandwidth_hz,
+                                              vertical_mirrors_m=mirrors_m)
+    else:
+        model = make_measurement_model(
+            anchors_m, height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
+            likelihood="traced" if name == "pf" else "mixture", traced_map=bias_map,
+            robust=cfg.robust and kind == "pf", missed=cfg.robust,
+        )
+    return make_tracker(kind, model, wall_map=plan if mapped else None, limits=cfg.limits,
                         num_particles=cfg.particles, accel_psd_m2_s3=cfg.accel_psd_m2_s3, rng=rng,
-                        constraints=receiver_constraints(cfg.radio, cfg.toa_sigma_s))
+                        constraints=receiver_constraints(cfg.radio, cfg.toa_sigma_s), multipath=multipath)
 
 
 def scenario_bias_map(building: Building, plan: FloorPlan, cfg: ScenarioConfig, rng: np.random.Generator,
@@ -231,6 +279,7 @@ def run_scenario(building: Building, cfg: ScenarioConfig, *,
     (it depends on neither the trajectory nor the measurement noise).
     """
     report = progress or (lambda stage, frac: None)
+    building = scenario_building(building, cfg)
     seeds = np.random.SeedSequence(cfg.seed).spawn(4 + len(cfg.filters))
     rng_truth, rng_meas, rng_pf = (np.random.default_rng(s) for s in seeds[:3])
     plan = floor_plan(building)
@@ -239,7 +288,9 @@ def run_scenario(building: Building, cfg: ScenarioConfig, *,
     tcfg = TraceConfig(max_order=cfg.radio.max_order, frequency_hz=cfg.radio.frequency_hz,
                        transmission=cfg.radio.transmission)
     tracers = {a.id: Tracer(building, tcfg) for a in building.anchors}
-    meas = simulate_measurements(building, truth.time_s, truth.position_m, rng_meas, radio=cfg.radio, tracers=tracers)
+    meas = simulate_measurements(building, truth.time_s, truth.position_m, rng_meas, radio=cfg.radio, tracers=tracers,
+                                 multipath=cfg.measurements == "mpc")
+    epochs = None if meas.components is None else split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids))
     report("measurements", 0.3)
     if "pf" in cfg.filters and bias_map is None:
         bias_map = scenario_bias_map(building, plan, cfg, np.random.default_rng(seeds[-1]), tracers)
@@ -248,11 +299,15 @@ def run_scenario(building: Building, cfg: ScenarioConfig, *,
     for i, name in enumerate(cfg.filters):
         kind = "pf" if name.startswith("pf") else name
         tracker = scenario_tracker(name, cfg, meas.anchors_m, building.tracking_height_m, plan, bias_map,
-                                   np.random.default_rng(seeds[3 + i]))
+                                   np.random.default_rng(seeds[3 + i]), mirrors_m=vertical_mirrors_m(building))
         clouds, weights, steps, elapsed = [], [], [], 0.0
         for k in range(meas.num_epochs):
             t0 = time.perf_counter()
-            steps.append(tracker.step(float(meas.time_s[k]), meas.toa_s[k]))
+            if name == "pf-mpc":
+                assert epochs is not None
+                steps.append(tracker.step(float(meas.time_s[k]), meas.toa_s[k], components=epochs[k]))
+            else:
+                steps.append(tracker.step(float(meas.time_s[k]), meas.toa_s[k]))
             elapsed += time.perf_counter() - t0
             if keep_particles and kind == "pf":
                 clouds.append(tracker.particles[:, :2].astype(np.float32))

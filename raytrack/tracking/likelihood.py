@@ -16,6 +16,11 @@ providers:
 * :class:`DetectionPrior` — per hypothesis and anchor, the probability that the receiver
   reports a first arrival at all (``detection_probability(xy) -> (n, M)``), so a missing
   TOA is evidence (the traced map predicts it).
+* :class:`MultipathTerm` — the log-likelihood of one epoch's measured multipath
+  components per hypothesis (``epoch_log_likelihood(xy, components, anchors) -> (n,)``),
+  which stands in for the first-path TOA term of the anchors whose CIRs it scores.
+  Implemented by :class:`~raytrack.tracking.mpc_likelihood.MultipathLikelihood` (the
+  map's virtual anchors).
 
 Robustness to a map that is not the world lives in three small models with online
 estimates (:mod:`~raytrack.tracking.adaptation` updates them): a uniform outlier component
@@ -27,12 +32,15 @@ timing noise (:class:`NoiseScaleModel`, for densities that are a
 from __future__ import annotations
 
 from dataclasses import dataclass, replace
-from typing import Protocol, runtime_checkable
+from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
 
 from raytrack.errors import InputError
 from raytrack.tracking.noise import ToaModel, mixture_logpdf
+
+if TYPE_CHECKING:
+    from raytrack.channel.mpc import MultipathComponents
 
 
 class ToaLikelihood(Protocol):
@@ -65,6 +73,21 @@ class DetectionPrior(Protocol):
 
     def detection_probability(self, xy: np.ndarray) -> np.ndarray:
         """``xy (n, 2)`` → ``(n, M)`` in [0, 1]."""
+        ...
+
+
+class MultipathTerm(Protocol):
+    """Log-likelihood of one epoch's multipath components per hypothesis: ``log p(Z | x)``, ``(n,)``.
+
+    The term covers everything about the CIRs it is given, the direct path included
+    (its delay, and its absence as evidence): a filter drops the first-path TOA of those
+    anchors for that epoch rather than count the direct path twice.
+    """
+
+    def epoch_log_likelihood(self, xy: np.ndarray, components: "MultipathComponents",
+                             anchors: np.ndarray) -> np.ndarray:
+        """``xy (n, 2)``, one epoch's ``components`` (``cir_index`` 0..C−1), ``anchors (C,)`` the anchor of
+        each CIR → ``(n,)`` log-likelihoods (a CIR without components still counts)."""
         ...
 
 

@@ -18,11 +18,16 @@ than the map assumed keeps the filter's spread honest. The map-free mixtures kee
 with a fixed LOS share their NLOS part explains the spread of positive residuals, so the
 likelihood's best σ is narrower than the LOS noise and the spread would be overconfident
 (measured: 95 % coverage 0.92 → 0.60 on the office, RMSE unchanged).
+
+:func:`make_multipath_likelihood` is the factory of the multipath term
+(:class:`~raytrack.tracking.mpc_likelihood.MultipathLikelihood`): the floor plan's
+reflectors and order-1 virtual anchors of the tracker's anchors, built once, with the
+receiver's bandwidth setting the model's delay error.
 """
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -33,6 +38,10 @@ from raytrack.tracking.los import FloorPlanLos
 from raytrack.tracking.measurement import MeasurementModel
 from raytrack.tracking.noise import RssModel, ToaModel
 from raytrack.tracking.tracedmap import TracedBiasMap
+
+if TYPE_CHECKING:
+    from raytrack.geometry.floorplan import FloorPlan
+    from raytrack.tracking.mpc_likelihood import MultipathLikelihood
 
 LikelihoodKind = Literal["traced", "floorplan", "mixture"]
 LIKELIHOODS: tuple[str, ...] = ("traced", "floorplan", "mixture")
@@ -99,3 +108,53 @@ def make_measurement_model(
         prior = FloorPlanLos(wall_map, anchors, nlos_bias_mean_s=toa.nlos_bias_mean_s, raster_m=los_raster_m)
         return MeasurementModel(anchors, height_m, toa, rss, los_prior=prior, outlier=out, noise=noise)
     return MeasurementModel(anchors, height_m, toa, rss, outlier=out, noise=noise)
+
+
+MAP_SIGMA_PERIODS = 0.15
+"""The multipath term's model delay error in units of ``1 / bandwidth``: paths closer than
+about a pulse period merge into one component whose delay lies between them, an error the
+single-pulse Cramér–Rao σ of :func:`~raytrack.channel.mpc.extract_mpc` does not include."""
+
+
+def make_multipath_likelihood(
+    plan: "FloorPlan",
+    anchors_m: np.ndarray,
+    height_m: float,
+    bandwidth_hz: float,
+    *,
+    vertical_mirrors_m: tuple[float, ...] = (),
+    los_raster_m: float | None = 0.05,
+    **options: float,
+) -> "MultipathLikelihood":
+    """The multipath term of a floor plan and anchors (order-1 virtual anchors, hard form).
+
+    Parameters
+    ----------
+    plan : FloorPlan
+        Walls (reflectors, occluders) at the tracking height.
+    anchors_m : (M, 3) float64
+    height_m : float
+        The tag's height (3-D delays).
+    bandwidth_hz : float
+        The receiver's; sets ``map_sigma_s = MAP_SIGMA_PERIODS / bandwidth_hz`` and the
+        delay σ of a component that reports none (unless ``options`` give them).
+    vertical_mirrors_m : tuple of float
+        Floor and ceiling heights (their reflections are expected components).
+    los_raster_m : float or None
+        Raster of the direct path's line of sight (None: exact segment tests, slower).
+    **options
+        Further :class:`~raytrack.tracking.mpc_likelihood.MultipathLikelihood` fields.
+    """
+    from raytrack.tracking.mpc_likelihood import MultipathLikelihood
+    from raytrack.tracking.reflectors import reflectors_of
+    from raytrack.tracking.virtual_anchors import virtual_anchors
+
+    if not (np.isfinite(bandwidth_hz) and bandwidth_hz > 0):
+        raise InputError(f"bandwidth_hz must be a finite number > 0, got {bandwidth_hz}")
+    anchors = np.asarray(anchors_m, dtype=np.float64).reshape(-1, 3)
+    refl = reflectors_of(plan)
+    los = FloorPlanLos(plan, anchors, raster_m=los_raster_m)
+    settings = {"map_sigma_s": MAP_SIGMA_PERIODS / bandwidth_hz, "sigma_s": MAP_SIGMA_PERIODS / bandwidth_hz,
+                **options}
+    return MultipathLikelihood(virtual_anchors(refl, anchors), refl, plan, tag_height_m=float(height_m),
+                               vertical_mirrors_m=tuple(vertical_mirrors_m), line_of_sight=los, **settings)

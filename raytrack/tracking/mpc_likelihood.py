@@ -36,22 +36,49 @@ doorways: a VA whose specular point falls ``v`` metres off its wall keeps
 wrong side of the wall stay hard. The direct path has ``los_detection_probability`` where
 the wall map sees no wall between anchor and x, ``blocked_detection_probability`` (and the
 wider ``blocked_sigma_s``, for the slower through-wall path) where it does.
+
+Vertical images: walls are vertical, so a path that also bounces off a horizontal
+mirror (the floor, the ceiling: ``vertical_mirrors_m``) has the plan path of its parent
+component and is visible exactly where the parent is; it arrives at
+``sqrt(r² + (2 z_mirror − z_anchor − z_tag)²) / c`` for the parent's plan length r. Each
+expected component then has one copy per mirror, with ``P`` scaled by
+``vertical_detection_factor`` — without them the strong floor and ceiling reflections of
+a building are left to the clutter term, where a wrong hypothesis can claim them. A
+direct path through a wall has none: its images cross the wall at a steeper incidence,
+weaker still (and a tracer that lets only the direct path through walls has none).
+
+The hard form of :meth:`MultipathLikelihood.epoch_log_likelihood` runs in one compiled
+pass over hypotheses and CIRs (:mod:`~raytrack.tracking.mpc_kernel`); the soft form
+and :meth:`~MultipathLikelihood.log_likelihood` evaluate :meth:`~MultipathLikelihood.expected`
+densely (the reference the kernel is tested against).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Literal
+from typing import TYPE_CHECKING, Literal, Protocol
 
 import numpy as np
 
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
 from raytrack.tracking.constraints import WallMap
+from raytrack.tracking.mpc_kernel import CUTOFF_SIGMA, epoch_kernel
 from raytrack.tracking.virtual_anchors import Reflectors, VirtualAnchors, reflection_softness, visibility
 
+if TYPE_CHECKING:
+    from raytrack.channel.mpc import MultipathComponents
+
 _LOG_SQRT_2PI = 0.5 * math.log(2.0 * math.pi)
+
+
+class LineOfSight(Protocol):
+    """Which anchors each hypothesis sees directly (e.g. :class:`~raytrack.tracking.los.FloorPlanLos`, rastered)."""
+
+    def line_of_sight_all(self, xy: np.ndarray) -> np.ndarray:
+        """``xy (n, 2)`` → ``(n, M)`` bool: the segment anchor → point crosses no wall."""
+        ...
 
 
 @dataclass(frozen=True, eq=False)
@@ -85,6 +112,13 @@ class MultipathLikelihood:
         λ of the soft form.
     tag_height_m : float, optional
         For 3-D delays (anchors are ``virtual.anchor_m``).
+    vertical_mirrors_m : tuple of float
+        Heights of horizontal mirrors (floor, ceiling); needs ``tag_height_m``.
+    vertical_detection_factor : float
+        ``P`` of a vertical image relative to its parent's.
+    line_of_sight : LineOfSight, optional
+        Of the same anchors: the direct path's wall test (default ``wall_map.crosses_wall``
+        per anchor; a raster is faster).
     """
 
     virtual: VirtualAnchors
@@ -101,6 +135,9 @@ class MultipathLikelihood:
     mode: Literal["hard", "soft"] = "hard"
     soft_weight_1_m2: float = 100.0
     tag_height_m: float | None = None
+    vertical_mirrors_m: tuple[float, ...] = ()
+    vertical_detection_factor: float = 0.7
+    line_of_sight: LineOfSight | None = None
 
     def __post_init__(self) -> None:
         for name in ("detection_probability", "los_detection_probability", "blocked_detection_probability"):
@@ -115,6 +152,38 @@ class MultipathLikelihood:
             raise InputError(f"map_sigma_s must be finite and >= 0, got {self.map_sigma_s!r}")
         if self.mode not in ("hard", "soft"):
             raise InputError(f"mode must be 'hard' or 'soft', got {self.mode!r}")
+        mirrors = tuple(float(z) for z in self.vertical_mirrors_m)
+        if mirrors and (self.tag_height_m is None or not all(math.isfinite(z) for z in mirrors)):
+            raise InputError(f"vertical_mirrors_m need tag_height_m and finite heights, got {self.vertical_mirrors_m!r}")
+        if not 0.0 <= self.vertical_detection_factor <= 1.0:
+            raise InputError(f"vertical_detection_factor must lie in [0, 1], got {self.vertical_detection_factor!r}")
+        object.__setattr__(self, "vertical_mirrors_m", mirrors)
+        # the hard form's kernel reads the reachable VAs of every anchor once, grouped by anchor
+        va = self.virtual
+        keep = np.flatnonzero(va.reachable)
+        keep = keep[np.argsort(va.anchor_index[keep], kind="stable")]
+        start = np.searchsorted(va.anchor_index[keep], np.arange(len(va.anchor_m) + 1)).astype(np.int64)
+        object.__setattr__(self, "_reach", (va.select(keep), start))
+
+    def height_offsets_m2(self) -> np.ndarray:
+        """``(M, J)`` squared height differences anchor → tag of the plain path and each vertical image."""
+        za = self.virtual.anchor_m[:, 2]
+        if self.tag_height_m is None:
+            return np.zeros((len(za), 1))
+        zt = float(self.tag_height_m)
+        return np.column_stack([za - zt] + [2.0 * z - za - zt for z in self.vertical_mirrors_m]) ** 2
+
+    def _blocked(self, p: np.ndarray, anchors: np.ndarray) -> np.ndarray:
+        """``(n, len(anchors))`` bool: the direct path of each anchor crosses a wall."""
+        if self.line_of_sight is not None:
+            clear = np.asarray(self.line_of_sight.line_of_sight_all(p), dtype=bool)
+            if clear.shape != (len(p), len(self.virtual.anchor_m)):
+                raise InputError(f"line_of_sight gives {clear.shape[1:]} anchors, the virtual anchors "
+                                 f"{len(self.virtual.anchor_m)}")
+            return ~clear[:, anchors]
+        a = self.virtual.anchor_m[:, :2]
+        return np.column_stack([self.wall_map.crosses_wall(np.broadcast_to(a[m], p.shape), p) for m in anchors]
+                               + [np.zeros((len(p), 0), bool)])
 
     def expected(self, xy: np.ndarray, anchor: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """The expected components of one anchor from every hypothesis.
@@ -123,7 +192,8 @@ class MultipathLikelihood:
         -------
         delay_s : (n, K) float64
             Column 0 the direct path, then the anchor's virtual anchors (in the hard form
-            only those :attr:`~raytrack.tracking.virtual_anchors.VirtualAnchors.reachable`).
+            only those :attr:`~raytrack.tracking.virtual_anchors.VirtualAnchors.reachable`);
+            with vertical mirrors the same block again per mirror, as its images.
         weight : (n, K) float64
             ``P_k(x)`` (0: not expected).
         sigma_extra_s : (n, K) float64
@@ -133,28 +203,34 @@ class MultipathLikelihood:
         if not 0 <= int(anchor) < len(self.virtual.anchor_m):
             raise InputError(f"anchor must lie in 0..{len(self.virtual.anchor_m) - 1}, got {anchor!r}")
         a = self.virtual.anchor_m[int(anchor)]
-        dz2 = 0.0 if self.tag_height_m is None else (a[2] - float(self.tag_height_m)) ** 2
-        direct = np.sqrt(np.sum((p - a[:2]) ** 2, axis=1) + dz2) / SPEED_OF_LIGHT_M_S
+        dz2 = self.height_offsets_m2()[int(anchor)]  # (J,)
+        direct_m = np.sqrt(np.sum((p - a[:2]) ** 2, axis=1))  # plan lengths
         mine = self.virtual.anchor_index == int(anchor)
         if self.mode == "hard":  # VAs never visible add nothing (the soft form may still give them weight)
             mine &= self.virtual.reachable
         cols = np.flatnonzero(mine)
         sub = self.virtual.select(cols)
-        view = visibility(sub, self.reflectors, p, tag_height_m=self.tag_height_m, wall_map=self.wall_map)
+        view = visibility(sub, self.reflectors, p, wall_map=self.wall_map)  # plan delays (anchor height)
         w = np.where(view.visible, self.detection_probability, 0.0)
         if self.mode == "soft":
             off, _ = reflection_softness(sub, self.reflectors, p)
             # blocked legs stay blocked: only VAs whose specular point is off the wall gain weight
             w = np.where(view.visible | ~(off > 0), w, self.detection_probability * np.exp(-self.soft_weight_1_m2 * off**2))
-        if np.any((w > 0) & (view.delay_s < direct[:, None] * (1 - 1e-12))):  # τ_k ≥ τ_direct where expected
+        va_m = view.delay_s * SPEED_OF_LIGHT_M_S
+        if np.any((w > 0) & (va_m < direct_m[:, None] * (1 - 1e-12))):  # τ_k ≥ τ_direct where expected
             raise InputError("a virtual anchor is nearer than its anchor: the virtual anchors are not of these anchors")
-        blocked = self.wall_map.crosses_wall(np.broadcast_to(a[:2], p.shape), p)
+        blocked = self._blocked(p, np.array([int(anchor)]))[:, 0]
         w0 = np.where(blocked, self.blocked_detection_probability, self.los_detection_probability)
         s0 = np.where(blocked, self.blocked_sigma_s, self.map_sigma_s)
-        delay = np.column_stack([direct, view.delay_s])
+        plan_m = np.column_stack([direct_m, va_m])
         weight = np.column_stack([w0, w])
         extra = np.column_stack([s0, np.full(view.delay_s.shape, self.map_sigma_s)])
-        return delay, weight, extra
+        # the plain paths, then each vertical image of every one of them (same visibility, scaled P)
+        delay = np.concatenate([np.sqrt(plan_m**2 + h2) for h2 in dz2], axis=1) / SPEED_OF_LIGHT_M_S
+        scale = np.repeat(np.r_[1.0, np.full(len(dz2) - 1, self.vertical_detection_factor)], plan_m.shape[1])
+        weight = np.tile(weight, len(dz2)) * scale
+        weight[:, plan_m.shape[1]::plan_m.shape[1]] *= ~blocked[:, None]  # a blocked direct path: no vertical images
+        return delay, weight, np.tile(extra, len(dz2))
 
     def log_likelihood(self, xy: np.ndarray, anchor: int, delay_s: np.ndarray,
                        delay_sigma_s: np.ndarray | None = None) -> np.ndarray:
@@ -176,7 +252,8 @@ class MultipathLikelihood:
         log_lambda = (peak + np.log(np.sum(np.exp(terms - peak), axis=1, keepdims=True)))[:, 0, :]  # eq. (1)
         return -self.clutter_rate - w.sum(axis=1) + log_lambda.sum(axis=1)  # eq. (2)
 
-    def epoch_log_likelihood(self, xy: np.ndarray, components, anchors: np.ndarray) -> np.ndarray:
+    def epoch_log_likelihood(self, xy: np.ndarray, components: "MultipathComponents",
+                             anchors: np.ndarray) -> np.ndarray:
         """Sum of eq. (2) over the CIRs of one epoch.
 
         Parameters
@@ -187,13 +264,45 @@ class MultipathLikelihood:
         anchors : (num_cirs,) int64
             The anchor of each CIR (a CIR with no component still counts: its expected
             components were all missed).
+
+        Returns
+        -------
+        (n,) float64
         """
         idx = np.asarray(anchors, dtype=np.int64).reshape(-1)
         if len(idx) != components.num_cirs:
             raise InputError(f"anchors must name the anchor of each of the {components.num_cirs} CIRs, got {len(idx)}")
-        total = np.zeros(len(np.atleast_2d(xy)))
-        for c, m in enumerate(idx):
-            mine = components.cir_index == c
-            total += self.log_likelihood(xy, int(m), components.delay_s[mine], components.delay_sigma_s[mine])
-        return total
-
+        if len(idx) and not (0 <= idx.min() and idx.max() < len(self.virtual.anchor_m)):
+            raise InputError(f"anchors must lie in 0..{len(self.virtual.anchor_m) - 1}, got {idx.tolist()}")
+        p = np.ascontiguousarray(np.atleast_2d(np.asarray(xy, dtype=np.float64))[:, :2])
+        if self.mode == "soft":
+            total = np.zeros(len(p))
+            for c, m in enumerate(idx):
+                mine = components.cir_index == c
+                total += self.log_likelihood(p, int(m), components.delay_s[mine], components.delay_sigma_s[mine])
+            return total
+        z = np.asarray(components.delay_s, dtype=np.float64)
+        if not np.all(np.isfinite(z)) or np.any(z < 0):
+            raise InputError("measured delays must be finite and >= 0")
+        s = np.asarray(components.delay_sigma_s, dtype=np.float64)
+        s = np.where(np.isfinite(s) & (s > 0), s, self.sigma_s)
+        order = np.lexsort((z, components.cir_index))  # the kernel's binary search needs delays sorted per CIR
+        comp_start = np.searchsorted(components.cir_index[order], np.arange(len(idx) + 1)).astype(np.int64)
+        reach, va_start = self._reach  # type: ignore[attr-defined]
+        used = np.unique(idx)
+        keep = np.concatenate([np.arange(va_start[m], va_start[m + 1]) for m in used] + [np.zeros(0, np.int64)])
+        visible = np.zeros((len(p), len(reach)), bool)
+        if len(keep):
+            visible[:, keep] = visibility(reach.select(keep), self.reflectors, p, wall_map=self.wall_map).visible
+        blocked = np.zeros((len(p), len(self.virtual.anchor_m)), bool)
+        blocked[:, used] = self._blocked(p, used)
+        out = np.zeros(len(p))
+        weights = np.array([self.los_detection_probability, self.blocked_detection_probability,
+                            self.detection_probability, self.vertical_detection_factor])
+        epoch_kernel(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]),
+                     np.ascontiguousarray(self.virtual.anchor_m[:, :2]), self.height_offsets_m2(),
+                     np.ascontiguousarray(reach.position_m), va_start, visible, blocked, idx, comp_start,
+                     np.ascontiguousarray(z[order]), np.ascontiguousarray(s[order] ** 2), weights,
+                     np.array([self.map_sigma_s**2, self.blocked_sigma_s**2]), self.clutter_rate / self.max_delay_s,
+                     self.clutter_rate, CUTOFF_SIGMA**2, out)
+        return out

@@ -18,6 +18,11 @@ to the nearest particle if it fell inside a wall. Post-processing of the reporte
 If every hypothesis is impossible (all log-weights −inf/NaN), the filter logs a warning,
 re-initialises around its last estimate in free space, flags the step ``recovered`` and
 carries on; it never reports NaN.
+
+Multipath: a filter built with a :class:`~raytrack.tracking.likelihood.MultipathTerm`
+takes an epoch's multipath components (``step(..., components=MultipathEpoch)``); the term
+replaces the first-path TOA of the anchors whose CIRs it scores, for that epoch. Without
+components a step is what it always was.
 """
 
 from __future__ import annotations
@@ -25,20 +30,23 @@ from __future__ import annotations
 import logging
 import warnings
 from dataclasses import dataclass, field, replace
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from raytrack.errors import InputError
 from raytrack.tracking import constraints as C
 from raytrack.tracking.adaptation import adapt_noise_level, adapt_state
-from raytrack.tracking.likelihood import ToaLikelihood
+from raytrack.tracking.likelihood import MultipathTerm, ToaLikelihood
 from raytrack.tracking.measurement import AdaptiveState, EpochTerms, MeasurementModel, epoch_log_likelihood, position_fix
 from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, clip_norm, propagate_particles
 from raytrack.tracking.proposal import sample_free_space
 from raytrack.tracking.resampling import effective_sample_size, get_resampler, normalise_log_weights
 from raytrack.tracking.results import StepResult
 from raytrack.tracking.summaries import dominant_mode, weighted_moments
+
+if TYPE_CHECKING:
+    from raytrack.tracking.multipath import MultipathEpoch
 
 logger = logging.getLogger(__name__)
 
@@ -298,6 +306,10 @@ class ParticleFilter:
     rng : numpy.random.Generator
     wall_map : WallMap or None
         None: open space.
+    multipath : MultipathTerm or None
+        Scores the multipath components given to :meth:`step` (built once per map and
+        anchors). The term owns the missed-detection evidence of the anchors it scores, so
+        ``model`` must have none (``missed=None``).
     """
 
     def __init__(
@@ -306,9 +318,15 @@ class ParticleFilter:
         config: ParticleFilterConfig | None = None,
         rng: np.random.Generator | None = None,
         wall_map: C.WallMap | None = None,
+        multipath: MultipathTerm | None = None,
     ) -> None:
         if rng is None:
             raise InputError("ParticleFilter needs rng (a numpy.random.Generator)")
+        if multipath is not None and model.missed is not None:
+            raise InputError("a particle filter with a multipath term needs a measurement model without "
+                             "missed-detection evidence (missed=None): the term's direct path is that evidence, "
+                             "and the TOAs it replaces would count as missed")
+        self.multipath = multipath
         self.model = model
         self.config = config or ParticleFilterConfig()
         self.rng = rng
@@ -387,8 +405,15 @@ class ParticleFilter:
         spread = np.array([c.max() - c.min() for c in self.particles.T])  # per column: faster than axis=0
         return K * spread * n ** (-1.0 / STATE_DIM)
 
+    def _multipath_log_weights(self, states: np.ndarray, components: MultipathEpoch | None) -> np.ndarray | float:
+        """The multipath term of this epoch's components (0 without)."""
+        if components is None:
+            return 0.0
+        assert self.multipath is not None
+        return self.multipath.epoch_log_likelihood(states[:, :2], components.components, components.anchors)
+
     def _recover(self, time_s: float, toa: np.ndarray, rss: np.ndarray | None, arrivals: np.ndarray | None,
-                 likelihood: ToaLikelihood | None) -> EpochTerms | None:
+                 likelihood: ToaLikelihood | None, components: MultipathEpoch | None) -> EpochTerms | None:
         # around the last estimate (the epoch may be the outlier), else this epoch's fix, else
         # anywhere; the uniform share of the proposal covers a track that was truly lost
         fix = None if self.estimate is not None else position_fix(toa, self.model)
@@ -403,7 +428,7 @@ class ParticleFilter:
         states, lw0 = self._spawn(centre, self.config.recovery_radius_m)
         lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
                                            likelihood, self._adaptive)
-        lw = lw0 + lw_meas
+        lw = lw0 + lw_meas + self._multipath_log_weights(states, components)
         if not np.isfinite(lw).any():  # the epoch itself is inconsistent: keep the spread prior
             lw = np.where(np.isfinite(lw0), lw0, 0.0)
             terms = None
@@ -420,6 +445,7 @@ class ParticleFilter:
         rss_dbm: np.ndarray | None = None,
         arrivals_s: np.ndarray | None = None,
         likelihood: ToaLikelihood | None = None,
+        components: MultipathEpoch | None = None,
     ) -> StepResult:
         """Advance to ``time_s`` and use one epoch of measurements.
 
@@ -435,6 +461,9 @@ class ParticleFilter:
         likelihood : ToaLikelihood, optional
             This epoch's TOA density (e.g. a learned one from this epoch's CIR features)
             instead of the model's; the model itself is never changed.
+        components : MultipathEpoch, optional
+            This epoch's multipath components, scored by the filter's multipath term in
+            place of the first-path TOA of their anchors (``toa_s`` of those is ignored).
         """
         toa = np.asarray(toa_s, dtype=np.float64).reshape(-1)
         rss = None if rss_dbm is None else np.asarray(rss_dbm, dtype=np.float64).reshape(-1)
@@ -443,7 +472,12 @@ class ParticleFilter:
         if self.time_s is not None and not time_s > self.time_s:
             raise InputError(f"time must increase: got {time_s} s after {self.time_s} s")
         arrivals = None if arrivals_s is None else np.asarray(arrivals_s, dtype=np.float64).reshape(len(toa), -1)
-        num_used = int(np.isfinite(toa).sum() + (0 if rss is None or self.model.rss is None else np.isfinite(rss).sum()))
+        if components is not None:
+            if self.multipath is None:
+                raise InputError("step got multipath components but the filter has no multipath term")
+            toa = components.without_first_paths(toa)  # the term covers their direct paths
+        num_used = int(np.isfinite(toa).sum() + (0 if rss is None or self.model.rss is None else np.isfinite(rss).sum())
+                       + (0 if components is None else components.components.num_cirs))
 
         initialised = self.particles is None
         if initialised:
@@ -461,20 +495,21 @@ class ParticleFilter:
         w_prior, log_prior_norm = normalise_log_weights(lw) if np.isfinite(lw).any() else (None, -np.inf)
         level_ll = None
         terms = None
-        if num_used or self.model.missed is not None:
+        if num_used or self.model.missed is not None or components is not None:
             lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
                                                likelihood, self._adaptive)
             if self.model.noise is not None and likelihood is None and num_used and w_prior is not None:
+                # the levels are scored on the TOA part: the multipath term has no noise level
                 pick = self._resample(w_prior, self.rng, min(self.model.noise.subsample, len(lw)))
                 level_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa, rss,
                                                       arrivals, self._adaptive, lw_meas[pick])
-            lw = lw + lw_meas
+            lw = lw + lw_meas + self._multipath_log_weights(states, components)
             lw[np.isnan(lw)] = -np.inf
         self.particles, self.log_weights = states, lw
 
         recovered = not np.isfinite(lw).any()
         if recovered:
-            terms = self._recover(time_s, toa, rss, arrivals, likelihood)
+            terms = self._recover(time_s, toa, rss, arrivals, likelihood, components)
         assert self.particles is not None and self.log_weights is not None
         w, log_norm = normalise_log_weights(self.log_weights)
         # log p(z_k | z_1:k−1) ≈ log Σ_i w̄_i p(z_k | x_i): posterior over prior normaliser

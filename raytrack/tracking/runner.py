@@ -8,6 +8,7 @@ steps into a :class:`TrackResult`.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from typing import Literal, Protocol
 
 import numpy as np
@@ -15,7 +16,9 @@ import numpy as np
 from raytrack.errors import InputError
 from raytrack.tracking.constraints import ConstraintSet, WallMap
 from raytrack.tracking.kalman import ExtendedKalmanFilter, KalmanConfig, KalmanFilter, UnscentedKalmanFilter
+from raytrack.tracking.likelihood import MultipathTerm
 from raytrack.tracking.measurement import MeasurementModel
+from raytrack.tracking.multipath import MultipathEpoch
 from raytrack.tracking.motion import PEDESTRIAN, MotionLimits
 from raytrack.tracking.particle import ParticleFilter, ParticleFilterConfig, WallPolicy
 from raytrack.tracking.results import (  # noqa: F401 - re-exported: the runner's public names
@@ -69,7 +72,8 @@ def check_measurements(
 
 
 def run_filter(
-    tracker: Tracker, times_s: np.ndarray, toa_s: np.ndarray, rss_dbm: np.ndarray | None = None
+    tracker: Tracker, times_s: np.ndarray, toa_s: np.ndarray, rss_dbm: np.ndarray | None = None,
+    components: Sequence[MultipathEpoch | None] | None = None,
 ) -> TrackResult:
     """Run a tracker over a batch of epochs.
 
@@ -82,13 +86,24 @@ def run_filter(
     toa_s : (T, M) float64
         One-way flight times; NaN = missing. An all-NaN epoch is a prediction only.
     rss_dbm : (T, M) float64 or None
+    components : sequence of MultipathEpoch or None, length T, optional
+        Each epoch's multipath components (None: none that epoch); the tracker must be
+        a :class:`~raytrack.tracking.particle.ParticleFilter` with a multipath term.
 
     Returns
     -------
     TrackResult
     """
     t, toa, rss = check_measurements(times_s, toa_s, rss_dbm)
-    steps = [tracker.step(float(t[k]), toa[k], None if rss is None else rss[k]) for k in range(len(t))]
+    if components is None:
+        steps = [tracker.step(float(t[k]), toa[k], None if rss is None else rss[k]) for k in range(len(t))]
+        return TrackResult.from_steps(steps)
+    if len(components) != len(t):
+        raise InputError(f"components must have one entry per epoch ({len(t)}), got {len(components)}")
+    if not isinstance(tracker, ParticleFilter) or tracker.multipath is None:
+        raise InputError("multipath components need a particle filter with a multipath term (make_tracker(multipath=))")
+    steps = [tracker.step(float(t[k]), toa[k], None if rss is None else rss[k], components=components[k])
+             for k in range(len(t))]
     return TrackResult.from_steps(steps)
 
 
@@ -103,6 +118,7 @@ def make_tracker(
     rng: np.random.Generator | None = None,
     constraints: ConstraintSet | None = None,
     wall_policy: WallPolicy = "reject",
+    multipath: MultipathTerm | None = None,
 ) -> Tracker:
     """A tracker of the given kind with documented defaults (the one factory of the CLI and the library).
 
@@ -123,6 +139,8 @@ def make_tracker(
         The particle filter's constraints (default :class:`ConstraintSet()`).
     wall_policy : {"reject", "reflect"}
         The particle filter's answer to a move through a wall.
+    multipath : MultipathTerm, optional
+        The particle filter's multipath term (its steps then take ``components=``).
     """
     if kind == "pf":
         if rng is None:
@@ -130,7 +148,9 @@ def make_tracker(
         config = ParticleFilterConfig(num_particles=num_particles, accel_psd_m2_s3=accel_psd_m2_s3, limits=limits,
                                       constraints=ConstraintSet() if constraints is None else constraints,
                                       wall_policy=wall_policy)
-        return ParticleFilter(model, config, rng, wall_map=wall_map)
+        return ParticleFilter(model, config, rng, wall_map=wall_map, multipath=multipath)
+    if multipath is not None:
+        raise InputError(f"a multipath term needs the particle filter, not {kind!r}")
     kcfg = KalmanConfig(accel_psd_m2_s3=accel_psd_m2_s3, limits=limits)
     classes = {"kf": KalmanFilter, "ekf": ExtendedKalmanFilter, "ukf": UnscentedKalmanFilter}
     if kind not in classes:

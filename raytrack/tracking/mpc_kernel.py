@@ -1,0 +1,139 @@
+"""The compiled epoch kernel of the multipath likelihood: eq. (2) of :mod:`~raytrack.tracking.mpc_likelihood` for many hypotheses.
+
+Per hypothesis and CIR the expected components are the direct path and the visible
+virtual anchors of the CIR's anchor, each with one copy per vertical image (the plain
+path, then its reflection in each horizontal mirror: floor, ceiling). The measured delays
+of a CIR are sorted, so each expected component visits only the measured components
+within ``CUTOFF_SIGMA`` σ of its delay (a binary search): a Gaussian term further out adds
+less than ``e^{-CUTOFF_SIGMA²/2}`` of itself to an intensity that the clutter floor keeps
+above ``μ_c / T_max`` — about 1e-20 relative for the defaults, far below round-off of the
+sum. The intensity is summed linearly (it never underflows: the clutter floor).
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numba import njit
+
+from raytrack.constants import SPEED_OF_LIGHT_M_S
+
+CUTOFF_SIGMA = 10.0
+"""Gaussian terms beyond this many σ of a measured delay are skipped (see module doc)."""
+
+_INV_SQRT_2PI = 1.0 / math.sqrt(2.0 * math.pi)
+
+
+@njit(cache=True, nogil=True)
+def _first_at_or_after(z, lo, hi, value):
+    """Smallest index in ``[lo, hi)`` with ``z[index] >= value`` (``hi`` if none); ``z`` sorted."""
+    while lo < hi:
+        mid = (lo + hi) // 2
+        if z[mid] < value:
+            lo = mid + 1
+        else:
+            hi = mid
+    return lo
+
+
+@njit(cache=True, nogil=True)
+def _add_component(acc, z, s2, l0, l1, tau, weight, extra2, cutoff2, max_s2):
+    """``acc[l] += w N(z_l; τ, s_l² + extra²)`` for the measured ``l`` near ``τ``."""
+    reach = math.sqrt(cutoff2 * (max_s2 + extra2))
+    l = _first_at_or_after(z, l0, l1, tau - reach)
+    while l < l1 and z[l] <= tau + reach:
+        var = s2[l] + extra2
+        r = z[l] - tau
+        q = r * r / var
+        if q < cutoff2:
+            acc[l - l0] += weight * _INV_SQRT_2PI / math.sqrt(var) * math.exp(-0.5 * q)
+        l += 1
+
+
+@njit(cache=True, nogil=True)
+def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_anchor, comp_start, z, s2,
+                 weights, extra2, clutter_density, clutter_rate, cutoff2, out):
+    """Eq. (2) summed over the CIRs of one epoch, for every hypothesis (adds to ``out``).
+
+    Parameters
+    ----------
+    px, py : (n,) float64
+    anchor_xy : (M, 2) float64
+    dz2 : (M, J) float64
+        Squared height differences of the vertical images (column 0 the plain path).
+    va_xy : (V, 2) float64
+        Virtual anchors sorted by anchor; ``va_start (M + 1,)`` their CSR offsets.
+    visible : (n, V) bool
+    blocked : (n, M) bool
+        The direct path crosses a wall.
+    cir_anchor : (C,) int64
+    comp_start : (C + 1,) int64
+        CSR offsets of each CIR's components in ``z``/``s2`` (sorted by delay within a CIR).
+    z, s2 : (L,) float64
+        Measured delays and their variances.
+    weights : (4,) float64
+        ``P`` of a clear direct path, a blocked one, a visible VA, and the factor of a
+        vertical image (a blocked direct path has none).
+    extra2 : (2,) float64
+        Model variance added to a clear component (``σ_map²``) and to a blocked direct path.
+    clutter_density : float
+        ``μ_c / T_max``.
+    clutter_rate : float
+        ``μ_c``.
+    cutoff2 : float
+        ``CUTOFF_SIGMA²``.
+    out : (n,) float64
+    """
+    n = px.shape[0]
+    J = dz2.shape[1]
+    C = cir_anchor.shape[0]
+    inv_c = 1.0 / SPEED_OF_LIGHT_M_S
+    max_len = 1
+    max_s2 = np.zeros(C)
+    for c in range(C):
+        max_len = max(max_len, comp_start[c + 1] - comp_start[c])
+        for l in range(comp_start[c], comp_start[c + 1]):
+            max_s2[c] = max(max_s2[c], s2[l])
+    acc = np.empty(max_len)
+    for i in range(n):
+        total = 0.0
+        for c in range(C):
+            m = cir_anchor[c]
+            l0, l1 = comp_start[c], comp_start[c + 1]
+            for l in range(l1 - l0):
+                acc[l] = clutter_density
+            if blocked[i, m]:
+                w0, e0 = weights[1], extra2[1]
+            else:
+                w0, e0 = weights[0], extra2[0]
+            dx, dy = px[i] - anchor_xy[m, 0], py[i] - anchor_xy[m, 1]
+            r2 = dx * dx + dy * dy
+            wsum = 0.0
+            for j in range(J):
+                wj = w0 if j == 0 else (0.0 if blocked[i, m] else w0 * weights[3])
+                wsum += wj
+                if wj > 0.0 and l1 > l0:
+                    _add_component(acc, z, s2, l0, l1, math.sqrt(r2 + dz2[m, j]) * inv_c, wj, e0, cutoff2, max_s2[c])
+            for v in range(va_start[m], va_start[m + 1]):
+                if not visible[i, v]:
+                    continue
+                dx, dy = px[i] - va_xy[v, 0], py[i] - va_xy[v, 1]
+                r2 = dx * dx + dy * dy
+                for j in range(J):
+                    wj = weights[2] if j == 0 else weights[2] * weights[3]
+                    wsum += wj
+                    if wj > 0.0 and l1 > l0:
+                        _add_component(acc, z, s2, l0, l1, math.sqrt(r2 + dz2[m, j]) * inv_c, wj, extra2[0],
+                                       cutoff2, max_s2[c])
+            total += -clutter_rate - wsum
+            # Σ log λ_l as the log of a product (one log per CIR, not per component): every
+            # λ_l ≥ the clutter floor, and the product is flushed before it could overflow
+            prod = 1.0
+            for l in range(l1 - l0):
+                prod *= acc[l]
+                if prod > 1e200 or prod < 1e-200:
+                    total += math.log(prod)
+                    prod = 1.0
+            total += math.log(prod)
+        out[i] += total
