@@ -10,11 +10,18 @@ ceiling are thin sheets of the free space, so no two parts overlap.
 * ``office``   20 × 12 m floor: corridor, five rooms, glass wall and windows, a metal cabinet (GLB);
 * ``mall``     36 × 24 m: concourse, eight shops with glass fronts, pillars, a kiosk (GLB);
 * ``lcorridor`` an L-shaped corridor with a side room, non-convex (OBJ).
+
+``python maps/build_maps.py --furnished [--seed N]`` writes ``office_furnished`` (GLB +
+sidecar): the office with desks, shelves, metal cabinets, chairs and people
+(:mod:`raytrack.geometry.furnish`, ~24 k triangles). It is not bundled (~1 MB, and a
+tracer benchmark rather than a sample): it goes to the cache folder
+(:func:`furnished_dir`) unless ``--out`` says otherwise.
 """
 
 from __future__ import annotations
 
 import argparse
+import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -23,6 +30,7 @@ import shapely
 from shapely.geometry import Point, Polygon, box
 
 from raytrack.geometry.building import Anchor, Trajectory
+from raytrack.geometry.furnish import OFFICE_FURNITURE, furnish, material_rules
 from raytrack.geometry.extrude import (
     MeshPart, Opening, concatenate_parts, horizontal_sheet, prism, vertical_panel, wall_strip, walls_with_openings,
 )
@@ -198,6 +206,61 @@ def lcorridor() -> tuple[Plan, dict]:
     )
 
 
+def furnished_free_space(plan: Plan, spec: dict, *, wall_gap_m: float = 0.05, door_clear_m: float = 0.8,
+                         path_clear_m: float = 0.45, anchor_clear_m: float = 0.4) -> Polygon:
+    """Where furniture may stand: the floor minus walls, boxes and panes, clear of doors,
+    the trajectory (wider than :func:`check_plan`'s 0.3 m) and the anchors."""
+    walls = shapely.union_all([fp for _, fp, _ in plan.walls] + [fp for _, fp, _, _ in plan.boxes])
+    keep_out = [walls.buffer(wall_gap_m, join_style="mitre")]
+    keep_out += [o.footprint.buffer(door_clear_m) for _, _, openings in plan.walls for o in openings if o.bottom_m <= 0]
+    keep_out += [shapely.LineString([start, end]).buffer(wall_gap_m + 0.05) for _, start, end, _ in plan.panes]
+    _, waypoints, loop = spec["trajectory"]
+    pts = list(waypoints) + ([waypoints[0]] if loop else [])
+    keep_out.append(shapely.LineString(pts).buffer(path_clear_m))
+    keep_out += [Point(x, y).buffer(anchor_clear_m) for _, x, y, _ in spec["anchors"]]
+    return plan.outline.difference(shapely.union_all(keep_out))
+
+
+def office_furnished(seed: int = 0) -> tuple[Plan, dict]:
+    """The office floor with :data:`~raytrack.geometry.furnish.OFFICE_FURNITURE` placed by ``seed``."""
+    plan, spec = office()
+    items = furnish(furnished_free_space(plan, spec), OFFICE_FURNITURE, np.random.default_rng(seed))
+    plan.boxes.extend((it.name, it.footprint, it.z0_m, it.z1_m) for it in items)
+    counts = ", ".join(f"{k.count} {k.name.replace('_', ' ')}s" for k in OFFICE_FURNITURE)
+    spec = dict(spec, materials=spec["materials"] + material_rules(OFFICE_FURNITURE),
+                comment=f"office_furnished (seed {seed}): the office floor with {counts}.\n"
+                        "Every item is a closed prism on the floor; round ones are 48/64-sided.")
+    return plan, spec
+
+
+def furnished_dir() -> Path:
+    """``$RAYTRACK_CACHE_DIR/maps``, else ``$XDG_CACHE_HOME/raytrack/maps``, else ``~/.cache/raytrack/maps``."""
+    root = os.environ.get("RAYTRACK_CACHE_DIR")
+    if root:
+        return Path(root).expanduser() / "maps"
+    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache").expanduser() / "raytrack" / "maps"
+
+
+def build_furnished(out_dir: Path | None = None, seed: int = 0) -> Path:
+    """Write ``office_furnished.glb`` + ``.toml`` (seed 0) or ``office_furnished_s{seed}`` into ``out_dir``."""
+    out_dir = furnished_dir() if out_dir is None else Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    name = "office_furnished" if seed == 0 else f"office_furnished_s{seed}"
+    plan, spec = office_furnished(seed)
+    side = sidecar_for(name, spec)
+    check_plan(name, plan, side)
+    return write_map(out_dir, name, plan.parts(), side, save_glb, ".glb", spec["comment"])
+
+
+def furnished_path(seed: int = 0) -> Path:
+    """The cached furnished office mesh, generated on first use."""
+    name = "office_furnished" if seed == 0 else f"office_furnished_s{seed}"
+    path = furnished_dir() / f"{name}.glb"
+    if not (path.is_file() and path.with_suffix(".toml").is_file()):
+        path = build_furnished(None, seed)
+    return path
+
+
 def shoebox_parts() -> list[MeshPart]:
     lx, ly, lz = 10.0, 8.0, 3.0
     # vertical_panel's normal is direction × z: walk each wall clockwise seen from above -> normals inward
@@ -277,11 +340,15 @@ def build_all(out_dir: Path = HERE) -> list[Path]:
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
-    parser.add_argument("--out", type=Path, default=HERE, help="output folder (default: maps/)")
+    parser.add_argument("--out", type=Path, default=None,
+                        help="output folder (default: maps/; with --furnished the cache folder)")
+    parser.add_argument("--furnished", action="store_true", help="write only the furnished office")
+    parser.add_argument("--seed", type=int, default=0, help="furniture placement seed (with --furnished)")
     args = parser.parse_args()
-    for path in build_all(args.out):
+    paths = [build_furnished(args.out, args.seed)] if args.furnished else build_all(args.out or HERE)
+    for path in paths:
         b = load_building(path)
-        print(f"{path.name:16s} {len(b.mesh.faces):5d} triangles {len(b.surfaces):4d} surfaces "
+        print(f"{path.name:22s} {len(b.mesh.faces):5d} triangles {len(b.surfaces):4d} surfaces "
               f"{len(b.anchors)} anchors  wall model {b.wall_model}")
 
 
