@@ -55,3 +55,8 @@ __all__ = [
 from raytrack.channel.mpc import MpcTable, MultipathComponents, delay_crlb_s, extract_mpc, read_mpc  # noqa: E402
 
 __all__ += ["MpcTable", "MultipathComponents", "delay_crlb_s", "extract_mpc", "read_mpc"]
+
+# Doppler per path and the channel over time (raytrack.channel.doppler).
+from raytrack.channel.doppler import Slabs, doppler_hz, sampling_times_s, time_varying_cir  # noqa: E402
+
+__all__ += ["Slabs", "doppler_hz", "sampling_times_s", "time_varying_cir"]
