@@ -108,3 +108,25 @@ def test_bad_input_is_refused():
     moved = dataclasses.replace(like, virtual=dataclasses.replace(like.virtual, anchor_m=np.array([[5.0, 3.0, 1.2]])))
     with pytest.raises(InputError, match="nearer than its anchor"):
         moved.log_likelihood(grid(0.5), 0, [1e-8])
+
+
+def test_compiled_epoch_pass_matches_the_dense_reference(rng):
+    # two anchors, an inner wall that blocks some direct paths, floor and ceiling images
+    walls = np.vstack([WALLS, [[[3.0, 1.5], [3.0, 4.0]]]])
+    refl = reflectors(walls, np.arange(len(walls)))
+    wall_map = SegmentWalls(walls, np.array([[0.0, 0.0], [LX, LY]]))
+    anchors = np.array([[1.0, 1.0, 2.5], [5.0, 3.0, 2.2]])
+    like = MultipathLikelihood(virtual_anchors(refl, anchors), refl, wall_map, tag_height_m=1.2,
+                               vertical_mirrors_m=(0.0, 3.0), sigma_s=0.3e-9, map_sigma_s=0.1e-9)
+    xy = np.column_stack([rng.uniform(0.1, LX - 0.1, 400), rng.uniform(0.1, LY - 0.1, 400)])
+    tau, w, _ = like.expected(np.array([[4.5, 3.5]]), 0)
+    z0 = np.sort(tau[0][w[0] > 0])[:5] + 0.1e-9 * rng.standard_normal(5)  # anchor 0's paths from one point
+    z1 = np.sort(rng.uniform(5e-9, 40e-9, 4))
+    cir = np.r_[np.zeros(5, np.int64), np.full(4, 2, np.int64)]  # CIR 1 (anchor 0 again) is empty
+    mpc = MultipathComponents(cir, np.r_[z0, z1], np.ones(9, complex), np.r_[np.full(5, 0.05e-9), np.full(4, np.nan)],
+                              np.full(9, np.nan), 3)
+    got = like.epoch_log_likelihood(xy, mpc, np.array([0, 1, 1]))
+    want = (like.log_likelihood(xy, 0, z0, np.full(5, 0.05e-9)) + like.log_likelihood(xy, 1, [])
+            + like.log_likelihood(xy, 1, z1))
+    assert np.any(like._blocked(xy, np.array([0]))), "the inner wall blocks no direct path"
+    np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-9)

@@ -7,6 +7,7 @@ import time
 
 from raytrack.cli.arguments import particle_count, positive_finite
 from raytrack.cli.plural import plural
+from raytrack.errors import InputError
 
 HELP = "simulate a walk through a map, track it, print metrics, record to Rerun"
 DESCRIPTION = """\
@@ -31,6 +32,14 @@ Trackers (--filters, comma separated):
   ekf      robust extended Kalman filter (TOA Jacobian, innovation gating)
   ukf      unscented Kalman filter
   kf       linear Kalman filter on least-squares position fixes
+  pf-mpc   the pf's filter whose anchors report the multipath components of their
+           CIRs (delays of the direct path and its reflections, extracted from the
+           noisy band-limited CIR), scored against the map's virtual anchors (walls,
+           floor, ceiling) instead of the first path; needs --measurements mpc
+
+Measurements (--measurements): toa (the first path of each CIR, and RSS), or mpc (also
+the multipath components of every CIR; adds pf-mpc to the default trackers).
+--anchors ID[,ID...] simulates and tracks with those of the map's anchors only.
 
 A Rerun recording (scene, rays, particles, estimates, ellipses, CIRs, error/ESS/NEES
 plots; see README "Rerun recordings") is written to MAPNAME.rrd unless --rrd names
@@ -44,7 +53,10 @@ examples:
   raytrack simulate office --rrd office.rrd
   raytrack simulate mall --trajectory circle --seconds 40 --filters pf,pf-free,ekf --report out/
   raytrack simulate lcorridor --trajectory random-walk --seed 3 --quiet --no-rrd
+  raytrack simulate office --measurements mpc --anchors A1 --bandwidth-hz 1e9 --no-rrd
 """
+
+DEFAULT_FILTERS = "pf,pf-free,ekf"
 
 
 def register(sub: argparse._SubParsersAction) -> None:
@@ -57,8 +69,15 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="duration (default: one walk of the map's trajectory, at most 60 s; 30 s otherwise)")
     p.add_argument("--rate-hz", type=positive_finite("hertz"), default=10.0, metavar="R",
                    help="epochs per second (default 10)")
-    p.add_argument("--filters", default="pf,pf-free,ekf", metavar="LIST",
-                   help="comma-separated trackers: pf, pf-free, ekf, ukf, kf (default pf,pf-free,ekf)")
+    p.add_argument("--filters", default=None, metavar="LIST",
+                   help=f"comma-separated trackers: pf, pf-mpc, pf-free, ekf, ukf, kf (default {DEFAULT_FILTERS}, "
+                        "and pf-mpc with --measurements mpc)")
+    p.add_argument("--measurements", choices=("toa", "mpc"), default="toa",
+                   help="toa: first paths (and RSS); mpc: also each CIR's multipath components (default toa)")
+    p.add_argument("--anchors", default=None, metavar="ID[,ID...]",
+                   help="use only these of the map's anchors (default: all)")
+    p.add_argument("--bandwidth-hz", type=positive_finite("hertz"), default=None, metavar="B",
+                   help="receiver bandwidth (default 5e8)")
     p.add_argument("--max-order", type=int, default=2, metavar="K", help="reflections traced (default 2)")
     p.add_argument("--particles", type=particle_count, default=4000, metavar="N", help="particles per filter (default 4000)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every random draw (default 0)")
@@ -75,6 +94,21 @@ def register(sub: argparse._SubParsersAction) -> None:
 
 
 
+def _anchor_ids(text: str, building) -> tuple[str, ...]:  # noqa: ANN001 - a Building (imported lazily)
+    """``--anchors A1,A3`` as ids of the map's anchors: a clear error naming the flag otherwise."""
+    ids = tuple(a.strip() for a in text.split(","))
+    if not text.strip() or not all(ids):
+        raise InputError(f"--anchors: give one or more anchor ids separated by commas, got {text!r}")
+    known = [a.id for a in building.anchors]
+    unknown = [a for a in ids if a not in known]
+    if unknown:
+        raise InputError(f"--anchors: unknown anchor id(s) {', '.join(map(repr, unknown))} for map {building.name!r}; "
+                         f"its anchors are {', '.join(known) or 'none'}")
+    if len(set(ids)) != len(ids):
+        raise InputError(f"--anchors: an anchor is named twice in {text!r}")
+    return ids
+
+
 def run(args: argparse.Namespace) -> int:
     from dataclasses import replace
 
@@ -89,9 +123,19 @@ def run(args: argparse.Namespace) -> int:
         args.rrd = f"{building.name}.rrd"
     if args.no_rrd:
         args.rrd = None
-    filters = tuple(f.strip() for f in args.filters.split(",") if f.strip())
+    if args.filters is None:
+        filters = tuple(DEFAULT_FILTERS.split(",")) + (("pf-mpc",) if args.measurements == "mpc" else ())
+    else:
+        filters = tuple(f.strip() for f in args.filters.split(",") if f.strip())
+        if "pf-mpc" in filters and args.measurements != "mpc":
+            raise InputError("--filters: pf-mpc needs the multipath components: add --measurements mpc")
+    anchors = None if args.anchors is None else _anchor_ids(args.anchors, building)
+    radio = replace(RadioConfig(), max_order=args.max_order)
+    if args.bandwidth_hz is not None:
+        radio = replace(radio, bandwidth_hz=args.bandwidth_hz)
     cfg = ScenarioConfig(trajectory=args.trajectory, seconds=args.seconds, rate_hz=args.rate_hz, filters=filters,
-                         particles=args.particles, seed=args.seed, radio=replace(RadioConfig(), max_order=args.max_order))
+                         particles=args.particles, seed=args.seed, radio=radio, measurements=args.measurements,
+                         anchors=anchors)
     bar = None
     if not args.quiet:
         from raytrack.progress import progress as make_progress

@@ -32,6 +32,13 @@ Inputs
                 one row per anchor per epoch, in time order; toa_s is the one-way flight
                 time in seconds; an empty cell or nan is a missing value.
 
+  MPC.csv       time_s,anchor_id,delay_s,amplitude_db[,delay_sigma_s]   (--mpc, needs --map)
+                multipath components of each CIR, one row per component, in time order;
+                an epoch lists every anchor's CIR: an anchor without a row that epoch
+                detected nothing. Each time must be an epoch of MEAS.csv; the pf then
+                scores those anchors' components against the map's virtual anchors
+                (direct path, wall, floor and ceiling reflections) instead of their TOA.
+
 Output
   EST.csv       time_s,x_m,y_m,vx_m_s,vy_m_s,cov_xx_m2,cov_xy_m2,cov_yy_m2
                 one row per epoch, written atomically.
@@ -77,6 +84,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     io.add_argument("--map", metavar="MAP", help="bundled map name or mesh file; enables walls (default: open space)")
     io.add_argument("--anchors", metavar="ANCHORS.csv", type=Path, help="anchor positions (default: the map's anchors)")
     io.add_argument("--measurements", metavar="MEAS.csv", type=Path, required=True, help="TOA/RSS measurements")
+    io.add_argument("--mpc", metavar="MPC.csv", type=Path,
+                    help="multipath components per epoch and anchor (pf with --map): the multipath-assisted filter")
     io.add_argument("--out", metavar="EST.csv", type=Path, required=True, help="where to write the estimates")
     io.add_argument(
         "--rrd", metavar="FILE", type=Path,
@@ -218,7 +227,11 @@ def run(args: argparse.Namespace) -> int:
         raise InputError(f"--height-m must be finite, got {args.height_m}")
     if args.snr_db is not None and not math.isfinite(args.snr_db):
         raise InputError(f"--snr-db must be finite, got {args.snr_db}")
-    check_output(args.out, [("--measurements", args.measurements), ("--anchors", args.anchors),
+    if args.mpc is not None and not args.map:
+        raise InputError("--mpc needs --map: the components are scored against the map's walls (virtual anchors)")
+    if args.mpc is not None and args.filter != "pf":
+        raise InputError(f"--mpc needs --filter pf (the multipath term weighs particles), got --filter {args.filter}")
+    check_output(args.out, [("--measurements", args.measurements), ("--anchors", args.anchors), ("--mpc", args.mpc),
                             ("--rrd", args.rrd), *map_inputs(args.map)])
     radio = _radio(args)
 
@@ -300,9 +313,9 @@ def _warn_implausible(meas, ids, anchors: np.ndarray, where: str) -> None:
 
 
 def _track(args: argparse.Namespace, v_max: float, a_max: float, q: float, radio):  # noqa: ANN202
-    from raytrack.simulation.scenario import receiver_constraints
+    from raytrack.simulation.scenario import receiver_constraints, vertical_mirrors_m
     from raytrack.tracking.csvio import read_anchors, read_measurements, write_estimates
-    from raytrack.tracking.models import make_measurement_model
+    from raytrack.tracking.models import make_measurement_model, make_multipath_likelihood
     from raytrack.tracking.motion import MotionLimits
     from raytrack.tracking.noise import RssModel, ToaModel
     from raytrack.tracking.runner import make_tracker, run_filter
@@ -339,16 +352,50 @@ def _track(args: argparse.Namespace, v_max: float, a_max: float, q: float, radio
     kind = args.likelihood if (wall_map is not None and args.filter == "pf") else "mixture"
     traced = _traced_map(args, building, wall_map, anchors, height, radio) if kind == "traced" else None
     robust = args.filter == "pf" and not args.no_robust
+    components = multipath = None
+    if args.mpc is not None:
+        components = _mpc_epochs(args.mpc, str(args.measurements), meas.times_s, ids)
+        multipath = make_multipath_likelihood(wall_map, anchors, height, radio.bandwidth_hz,
+                                              vertical_mirrors_m=vertical_mirrors_m(building))
+    # the multipath term is the missed-detection evidence of the anchors it scores
     model = make_measurement_model(anchors, height, toa_model, likelihood=kind, traced_map=traced, wall_map=wall_map,
-                                   rss=rss_model, robust=robust, missed=robust,
+                                   rss=rss_model, robust=robust, missed=robust and multipath is None,
                                    los_raster_m=args.los_raster_m if args.los_raster_m > 0 else None)
     tracker = make_tracker(args.filter, model, wall_map=wall_map, limits=MotionLimits(v_max, a_max),
                            accel_psd_m2_s3=q, num_particles=args.particles, rng=np.random.default_rng(args.seed),
-                           constraints=receiver_constraints(radio, args.toa_sigma_s), wall_policy=args.wall_policy)
-    result = run_filter(tracker, meas.times_s, meas.toa_s, meas.rss_dbm if rss_model is not None else None)
+                           constraints=receiver_constraints(radio, args.toa_sigma_s), wall_policy=args.wall_policy,
+                           multipath=multipath)
+    result = run_filter(tracker, meas.times_s, meas.toa_s, meas.rss_dbm if rss_model is not None else None,
+                        components=components)
     out = write_estimates(args.out, result)
     how = f", likelihood {kind}" + (", robust" if robust else "") if args.filter == "pf" else ""
+    if components is not None:
+        how += f", multipath components in {sum(c is not None for c in components)} epochs"
     return result, out, ids, anchors, building, wall_map, height, how
+
+
+MPC_TIME_TOLERANCE_S = 1e-9
+"""An MPC epoch matches a measurement epoch whose time is this close (both files' own rounding)."""
+
+
+def _mpc_epochs(path: Path, meas_path: str, times_s: np.ndarray, ids) -> list:  # noqa: ANN001
+    """The MPC file's epochs on the measurement epochs (None where it has none); an MPC time that
+    is no measurement epoch is an error naming its row."""
+    from raytrack.channel.mpc import read_mpc
+    from raytrack.tracking.multipath import split_epochs
+
+    table = read_mpc(path, ids)
+    epochs = split_epochs(table.components, len(table.times_s), len(ids))
+    at = np.searchsorted(times_s, table.times_s)
+    out: list = [None] * len(times_s)
+    for k, (t, j) in enumerate(zip(table.times_s, at)):
+        near = [i for i in (j - 1, j) if 0 <= i < len(times_s) and abs(times_s[i] - t) <= MPC_TIME_TOLERANCE_S]
+        if not near:
+            rows = table.rows[table.components.cir_index // len(ids) == k]
+            raise InputError(f"{path}: row {int(rows.min())}: time_s {t:g} is no epoch of {meas_path} "
+                             "(each multipath epoch must be a measurement epoch)")
+        out[near[0]] = epochs[k]
+    return out
 
 
 def _record(path, name: str, result, ids, anchors, building, wall_map, height: float) -> None:

@@ -110,7 +110,7 @@ def make_measurement_model(
     return MeasurementModel(anchors, height_m, toa, rss, outlier=out, noise=noise)
 
 
-MAP_SIGMA_PERIODS = 0.15
+MAP_SIGMA_PERIODS = 0.4
 """The multipath term's model delay error in units of ``1 / bandwidth``: paths closer than
 about a pulse period merge into one component whose delay lies between them, an error the
 single-pulse Cramér–Rao σ of :func:`~raytrack.channel.mpc.extract_mpc` does not include."""
