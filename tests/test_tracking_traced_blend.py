@@ -56,7 +56,28 @@ def test_no_blending_across_a_wall():
     want = (_mass_near(alone, 1, 10.0) + 0.25 * _mass_near(alone, 2, 10.0)) / 1.25
     assert _mass_near(tm, 1, 10.0) == pytest.approx(want, rel=1e-3)
     assert tm.with_kernel(2 * SIGMA_S).connected is tm.connected  # re-tabulation keeps the links
-    assert tm.at_noise_scale(2.0).spatial_weight == 0.25
+
+
+@pytest.mark.parametrize("weight", [0.0, 0.5])
+def test_the_map_at_another_noise_scale_equals_its_re_tabulation(weight):
+    """The scaled density tabulates cells as hypotheses reach them: the same values as with_kernel."""
+    rng = np.random.default_rng(4)
+    nx, ny, M, J = 6, 5, 2, 5
+    samples = rng.exponential(2e-9, (M, nx * ny, J))
+    samples[:, 7] = np.nan  # a cell without a density of its own
+    samples[0, 12, 2:] = np.nan
+    links = rng.random((4, nx, ny)) > 0.3  # walls here and there
+    tm = tabulate_traced_map(np.zeros(2), 0.5, samples, np.zeros((M, nx, ny), bool), np.full((M, nx, ny), J),
+                             SIGMA_S, 0.03, connected=links, spatial_weight=weight)
+    xy = rng.uniform(-0.5, 3.5, (400, 2))  # some off the raster
+    r = rng.uniform(-5e-9, 30e-9, (400, 2))  # some off the grid
+    for scale in (0.6, 1.7):
+        lazy, eager = tm.at_noise_scale(scale), tm.with_kernel(SIGMA_S * scale)
+        first = lazy.log_pdf(xy[:50], r[:50], np.array([1, 0]))  # a few cells first, the rest later
+        np.testing.assert_allclose(first, eager.log_pdf(xy[:50], r[:50], np.array([1, 0])), rtol=1e-6, atol=1e-6)
+        assert 0 < lazy.cells_tabulated < M * nx * ny
+        np.testing.assert_allclose(lazy.log_pdf(xy, r, np.array([0, 1])), eager.log_pdf(xy, r, np.array([0, 1])),
+                                   rtol=1e-6, atol=1e-6)
 
 
 def test_corner_neighbours_count_half():

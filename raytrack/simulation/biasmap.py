@@ -21,7 +21,8 @@ from raytrack.errors import InputError
 from raytrack.geometry.building import Building
 from raytrack.simulation.measurements import RadioConfig
 from raytrack.tracing import Tracer, TraceConfig
-from raytrack.tracking.tracedmap import NEIGHBOUR_STEPS, TracedBiasMap, check_kernel, tabulate_traced_map
+from raytrack.tracking.tracedkernels import NEIGHBOUR_STEPS
+from raytrack.tracking.tracedmap import TracedBiasMap, check_kernel, tabulate_traced_map
 
 __all__ = ["TracedBiasMap", "traced_bias_map"]
 
@@ -142,7 +143,7 @@ def traced_bias_map(
 
 def neighbour_links(floor_plan, xy: np.ndarray, valid: np.ndarray, nx: int, ny: int) -> np.ndarray:
     """``(4, nx, ny)`` bool: no wall between the free-space centroid of a cell and that of each
-    neighbour in :data:`~raytrack.tracking.tracedmap.NEIGHBOUR_STEPS` (False where either has no
+    neighbour in :data:`~raytrack.tracking.tracedkernels.NEIGHBOUR_STEPS` (False where either has no
     free sample)."""
     w = valid.astype(np.float64)
     count = w.sum(axis=1)

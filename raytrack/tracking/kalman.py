@@ -20,7 +20,7 @@ from dataclasses import dataclass
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
-from scipy.stats import chi2, norm
+from scipy.special import ndtr
 
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
@@ -299,7 +299,9 @@ class KalmanFilter(_GaussianTracker):
             return 0, 0, None
         y = fix.xy_m - self.H @ self.x
         S = self.H @ self.P @ self.H.T + fix.covariance_m2
-        threshold = chi2.isf(2.0 * norm.sf(self.config.gate_sigma), 2) if np.isfinite(self.config.gate_sigma) else np.inf
+        # χ²₂ at the two-sided tail of gate_sigma: −2 ln(2 Φ(−g)), closed form for 2 dof
+        g = self.config.gate_sigma
+        threshold = -2.0 * np.log(2.0 * ndtr(-g)) if np.isfinite(g) else np.inf
         if float(y @ np.linalg.solve(S, y)) > threshold:
             return 0, fix.num_anchors, None
         upd = kf_update(self.x, self.P, fix.xy_m, R=fix.covariance_m2, H=self.H)

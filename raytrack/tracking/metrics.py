@@ -12,7 +12,7 @@ from dataclasses import asdict, dataclass
 
 import numpy as np
 from scipy.linalg import cho_factor, cho_solve
-from scipy.stats import chi2
+from scipy.special import chdtri
 
 from raytrack.errors import InputError
 from raytrack.tracking.constraints import WallMap
@@ -76,12 +76,13 @@ def nees_bounds(dof: int, num_runs: int = 1, confidence: float = 0.95) -> tuple[
     """
     alpha = 1.0 - confidence
     n = num_runs * dof
-    return float(chi2.ppf(alpha / 2, n) / num_runs), float(chi2.ppf(1 - alpha / 2, n) / num_runs)
+    # chdtri(k, q) is χ²_k's upper quantile: scipy.special's, without scipy.stats' import cost
+    return float(chdtri(n, 1 - alpha / 2) / num_runs), float(chdtri(n, alpha / 2) / num_runs)
 
 
 def ellipse_coverage(errors_xy: np.ndarray, covariances_xy: np.ndarray, probability: float = 0.95) -> float:
     """Share of steps whose true position lies inside the ``probability`` error ellipse."""
-    return float(np.mean(nees(errors_xy, covariances_xy) <= chi2.ppf(probability, 2)))
+    return float(np.mean(nees(errors_xy, covariances_xy) <= -2.0 * np.log1p(-probability)))  # χ²₂ quantile
 
 
 @dataclass(frozen=True, slots=True)

@@ -40,17 +40,14 @@ from dataclasses import dataclass, field
 from functools import cached_property
 
 import numpy as np
-from numba import njit
 
 from raytrack.errors import InputError
+from raytrack.tracking.likelihood import ToaLikelihood
 from raytrack.tracking.noise import ToaModel, mixture_logpdf
+from raytrack.tracking.tracedkernels import blend_neighbours, kde_log_density, lookup, residual_grid
 
 SCALED_TABLES = 4
 """Re-tabulated noise scales a map keeps (each as large as the map's own table)."""
-MAX_GRID = 512
-"""Residual grid points per density (bounds memory: anchors × cells × grid float32)."""
-GRID_QUANTILE = 5e-4
-"""The residual grid spans the samples' quantiles ``[q, 1 − q]`` ± 6 kernels."""
 
 
 @dataclass(frozen=True, eq=False)
@@ -122,14 +119,21 @@ class TracedBiasMap:
                                    kernel_sigma_s, eps, min_samples=self.min_samples, connected=self.connected,
                                    spatial_weight=self.spatial_weight)
 
-    def at_noise_scale(self, scale: float) -> "TracedBiasMap":
-        """Eq. (1) with the kernel σ_k × ``scale`` (the same samples, no tracing); cached per scale."""
+    def at_noise_scale(self, scale: float) -> ToaLikelihood:
+        """Eq. (1)–(2) with the kernel σ_k × ``scale`` (the same samples, no tracing), cached per scale.
+
+        A :class:`~raytrack.tracking.scaledmap.ScaledTracedDensity`: the same densities as
+        :meth:`with_kernel`, tabulated only for the cells the hypotheses reach (a track
+        visits a few dozen of a floor's cells between two moves of the noise level).
+        """
+        from raytrack.tracking.scaledmap import ScaledTracedDensity
+
         if scale == 1.0:
             return self
         key = round(float(scale), 9)
         hit = self._scaled.pop(key, None)
         if hit is None:
-            hit = self.with_kernel(self.fallback.sigma_s * key)
+            hit = ScaledTracedDensity(self, self.fallback.sigma_s * key)
         self._scaled[key] = hit  # most recent last: the oldest goes first
         while len(self._scaled) > SCALED_TABLES:
             self._scaled.pop(next(iter(self._scaled)))
@@ -184,114 +188,15 @@ class TracedBiasMap:
         mixture in unknown cells, ``log ε + log p_free`` beyond the grid.
         """
         anchors = np.asarray(anchors, dtype=np.int64).reshape(-1)
-        r = np.ascontiguousarray(residual_s, dtype=np.float64)
         flat, inside = self.cell_index(xy)
-        M, C, G = self.log_density.shape
-        out = np.empty(r.shape)
-        off = np.empty(r.shape, dtype=np.bool_)
-        # unknown cells' rows hold p_free itself; off the raster or the grid: below
-        _interpolate(self.log_density.reshape(-1), flat, inside, anchors, r, self.grid_start_s, self.grid_step_s,
-                     C, G, out, off)
-        odd = np.flatnonzero(off)
-        if len(odd):
-            f = self.fallback
-            rows, cols = np.divmod(odd, len(anchors))
-            free = mixture_logpdf(r.reshape(-1)[odd], f.sigma_s, f.p_los, f.nlos_bias_mean_s, f.nlos_shape)
-            known = inside[rows] & self.known.reshape(M, -1)[anchors[cols], flat[rows]]
-            out.reshape(-1)[odd] = np.where(known, np.log(self.outlier_weight) + free, free)
-        return out
+        M, C, _ = self.log_density.shape
+        return lookup(self.log_density, self._rows, flat, inside, anchors, residual_s, self.grid_start_s,
+                      self.grid_step_s, C, self.known.reshape(-1), self.fallback, self.outlier_weight)
 
-
-@njit(cache=True, nogil=True)
-def _interpolate(table, flat, inside, anchors, r, start, step, C, G, out, off):  # pragma: no cover - compiled
-    """Linear interpolation of each ``(particle, anchor)`` residual in its cell's tabulated row.
-
-    One pass with both grid neighbours read together: the numpy form gathered each of them
-    from the whole (anchors × cells × grid) table separately, and the gathers dominated.
-    ``off`` marks residuals off the raster or the grid (``out`` is left unset there).
-    """
-    n, K = r.shape
-    for i in range(n):
-        f = flat[i]
-        on = inside[i]
-        for k in range(K):
-            p = (r[i, k] - start) / step
-            if on and p >= 0.0 and p <= G - 1:
-                i0 = min(int(p), G - 2)  # truncation is floor for the non-negative
-                b = (anchors[k] * C + f) * G + i0
-                lo = np.float64(table[b])
-                out[i, k] = lo + (p - i0) * (np.float64(table[b + 1]) - lo)
-                off[i, k] = False
-            else:
-                off[i, k] = True
-
-
-def _kde_log_density(samples: np.ndarray, grid: np.ndarray, sigma: float, eps: float, fallback: ToaModel) -> np.ndarray:
-    """Eq. (1) on ``grid`` for ``(C, J)`` samples (NaN = none): ``(C, G)`` float32.
-
-    Summed relative to the nearest sample's kernel (a log-sum-exp per grid point): far
-    from every sample (a rare false alarm stretches the grid) the kernels underflow in
-    linear form. Rows without samples hold ``log ε + log p_free``.
-    """
-    free = mixture_logpdf(grid, sigma, fallback.p_los, fallback.nlos_bias_mean_s, fallback.nlos_shape)
-    out = np.empty((len(samples), len(grid)), dtype=np.float32)
-    out[:] = (np.log(eps) + free)[None, :]
-    n = np.sum(np.isfinite(samples), axis=1)
-    rows = np.flatnonzero(n > 0)
-    if not len(rows):
-        return out
-    b = np.where(np.isfinite(samples[rows]), samples[rows], np.inf)  # no sample: an infinitely far kernel
-    half_inv_var = 0.5 / sigma**2
-    near = np.full((len(rows), len(grid)), np.inf)
-    for k in range(b.shape[1]):  # J is a handful: a few (C, G) passes per sample slot
-        np.minimum(near, np.square(grid[None, :] - b[:, k, None]), out=near)
-    acc = np.zeros_like(near)
-    for k in range(b.shape[1]):
-        acc += np.exp((near - np.square(grid[None, :] - b[:, k, None])) * half_inv_var)
-    log_kde = np.log(acc) - near * half_inv_var - np.log(sigma * np.sqrt(2 * np.pi)) - np.log(n[rows])[:, None]
-    out[rows] = np.logaddexp(np.log1p(-eps) + log_kde, np.log(eps) + free[None, :])
-    return out
-
-
-NEIGHBOUR_STEPS = ((1, 0), (0, 1), (1, 1), (1, -1))
-"""The four neighbour offsets of ``connected`` (the other four are their mirrors)."""
-
-
-def _shifted(a: np.ndarray, dx: int, dy: int, fill) -> np.ndarray:
-    """``out[i, j] = a[i + dx, j + dy]`` over the first two axes, ``fill`` beyond the raster."""
-    nx, ny = a.shape[:2]
-    out = np.full_like(a, fill)
-    out[max(-dx, 0):nx - max(dx, 0), max(-dy, 0):ny - max(dy, 0)] = \
-        a[max(dx, 0):nx - max(-dx, 0), max(dy, 0):ny - max(-dy, 0)]
-    return out
-
-
-def blend_neighbours(log_density: np.ndarray, known: np.ndarray, connected: np.ndarray | None,
-                     weight: float) -> np.ndarray:
-    """Eq. (2): ``(C, G)`` log-densities of one anchor's ``(nx, ny)`` raster blended with their neighbours'.
-
-    Only cells with a density of their own (``known``) give or take; a wall between two
-    cells (``connected`` False) keeps them apart.
-    """
-    nx, ny = known.shape
-    L = log_density.reshape(nx, ny, -1).astype(np.float64)
-    # linear sums relative to each cell's own peak: neighbours' peaks differ by a few nepers at most
-    top = np.where(known, L.max(axis=2), 0.0)
-    P = np.exp(L - top[..., None])
-    acc = P.copy()
-    total = np.ones((nx, ny))
-    links = np.ones((4, nx, ny), dtype=bool) if connected is None else connected
-    for k, (dx, dy) in enumerate(NEIGHBOUR_STEPS):
-        w = weight * (1.0 if dx == 0 or dy == 0 else 0.5)
-        for sign in (1, -1):  # the neighbour at +offset, then the one at −offset (its link is stored there)
-            link = links[k] if sign == 1 else _shifted(links[k], -dx, -dy, False)
-            ok = known & _shifted(known, sign * dx, sign * dy, False) & link
-            if ok.any():
-                gain = np.where(ok, w * np.exp(_shifted(top, sign * dx, sign * dy, 0.0) - top), 0.0)
-                acc += gain[..., None] * _shifted(P, sign * dx, sign * dy, 0.0)
-                total += w * ok
-    out = np.log(acc) + (top - np.log(total))[..., None]
-    return out.reshape(log_density.shape).astype(np.float32)
+    @cached_property
+    def _rows(self) -> np.ndarray:
+        """Row of each ``anchor · C + cell`` in the table: itself."""
+        return np.arange(self.log_density.shape[0] * self.log_density.shape[1], dtype=np.int64)
 
 
 def check_kernel(kernel_sigma_s: float, eps: float) -> None:
@@ -347,18 +252,10 @@ def tabulate_traced_map(
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN cells: NaN median, flagged unknown
         median = np.where(known, np.nanmedian(bias, axis=2), np.nan)
-    finite = bias[np.isfinite(bias)]
-    # Quantiles, not extremes: one false alarm tens of ns early must not coarsen the grid
-    # (residuals beyond it get ε · p_free, as they would under eq. (1)).
-    q_lo, q_hi = np.quantile(finite, [GRID_QUANTILE, 1.0 - GRID_QUANTILE]) if len(finite) else (0.0, 0.0)
-    lo = float(q_lo) - 6 * kernel_sigma_s
-    hi = float(q_hi) + 6 * kernel_sigma_s
-    # σ/10: linear interpolation of a log-Gaussian then loses < 0.1 % of the mass (h²/8σ² at worst)
-    step = max(kernel_sigma_s / 10.0, (hi - lo) / (MAX_GRID - 1))
-    G = int(np.ceil((hi - lo) / step)) + 1
+    lo, step, G = residual_grid(bias, kernel_sigma_s)
     grid = lo + step * np.arange(G)
     fallback = ToaModel(sigma_s=kernel_sigma_s)
-    log_density = np.stack([_kde_log_density(b, grid, kernel_sigma_s, eps, fallback) for b in bias])
+    log_density = np.stack([kde_log_density(b, grid, kernel_sigma_s, eps, fallback) for b in bias])
     free = mixture_logpdf(grid, kernel_sigma_s, fallback.p_los, fallback.nlos_bias_mean_s, fallback.nlos_shape)
     log_density[~known.reshape(len(bias), -1)] = free.astype(np.float32)  # no density of its own: p_free alone
     links = None

@@ -1,0 +1,192 @@
+"""The arithmetic behind the traced map: eq. (1) tabulated per cell, eq. (2) blended, looked up per hypothesis.
+
+Kept apart from :mod:`raytrack.tracking.tracedmap` (the map and its protocols) and
+:mod:`raytrack.tracking.scaledmap` (the map at another noise scale, tabulated cell by cell):
+both tabulate and look up with these functions, so the two give the same densities.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+from raytrack.tracking.noise import ToaModel, mixture_logpdf
+
+MAX_GRID = 512
+"""Residual grid points per density (bounds memory: anchors × cells × grid float32)."""
+GRID_QUANTILE = 5e-4
+"""The residual grid spans the samples' quantiles ``[q, 1 − q]`` ± 6 kernels."""
+
+
+def residual_grid(bias_samples_s: np.ndarray, kernel_sigma_s: float) -> tuple[float, float, int]:
+    """``(start_s, step_s, G)`` of the residual grid eq. (1) is tabulated on.
+
+    Quantiles, not extremes: one false alarm tens of ns early must not coarsen the grid
+    (residuals beyond it get ε · p_free, as they would under eq. (1)). The step is σ/10
+    (linear interpolation of a log-Gaussian then loses < 0.1 % of the mass) unless the span
+    needs more than :data:`MAX_GRID` points.
+    """
+    finite = bias_samples_s[np.isfinite(bias_samples_s)]
+    q_lo, q_hi = np.quantile(finite, [GRID_QUANTILE, 1.0 - GRID_QUANTILE]) if len(finite) else (0.0, 0.0)
+    lo = float(q_lo) - 6 * kernel_sigma_s
+    hi = float(q_hi) + 6 * kernel_sigma_s
+    step = max(kernel_sigma_s / 10.0, (hi - lo) / (MAX_GRID - 1))
+    return lo, float(step), int(np.ceil((hi - lo) / step)) + 1
+
+
+def lookup(table: np.ndarray, row_of: np.ndarray, flat: np.ndarray, inside: np.ndarray, anchors: np.ndarray,
+           residual_s: np.ndarray, start_s: float, step_s: float, num_cells: int, known: np.ndarray,
+           fallback: ToaModel, outlier_weight: float) -> np.ndarray:
+    """``(n, K)`` log-density of residuals: eq. (1) interpolated in each hypothesis' row, the
+    fallback mixture off the raster or the grid (weighted by ε where the cell has a density).
+
+    ``table`` holds rows of ``G`` values, ``row_of[anchor · C + cell]`` says which; ``known``
+    is ``(M · C,)``.
+    """
+    r = np.ascontiguousarray(residual_s, dtype=np.float64)
+    out = np.empty(r.shape)
+    off = np.empty(r.shape, dtype=np.bool_)
+    _interpolate(table.reshape(-1), row_of, flat, inside, anchors, r, start_s, step_s, num_cells, table.shape[-1],
+                 out, off)
+    odd = np.flatnonzero(off)
+    if len(odd):
+        f = fallback
+        rows, cols = np.divmod(odd, len(anchors))
+        free = mixture_logpdf(r.reshape(-1)[odd], f.sigma_s, f.p_los, f.nlos_bias_mean_s, f.nlos_shape)
+        has = inside[rows] & known[anchors[cols] * num_cells + flat[rows]]
+        out.reshape(-1)[odd] = np.where(has, np.log(outlier_weight) + free, free)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _interpolate(table, row_of, flat, inside, anchors, r, start, step, C, G, out, off):  # pragma: no cover - compiled
+    """Linear interpolation of each ``(particle, anchor)`` residual in its cell's tabulated row
+    (``row_of[anchor · C + cell]`` in ``table``, rows of ``G``).
+
+    One pass with both grid neighbours read together: the numpy form gathered each of them
+    from the whole (anchors × cells × grid) table separately, and the gathers dominated.
+    ``off`` marks residuals off the raster or the grid (``out`` is left unset there).
+    """
+    n, K = r.shape
+    for i in range(n):
+        f = flat[i]
+        on = inside[i]
+        for k in range(K):
+            p = (r[i, k] - start) / step
+            if on and p >= 0.0 and p <= G - 1:
+                i0 = min(int(p), G - 2)  # truncation is floor for the non-negative
+                b = row_of[anchors[k] * C + f] * G + i0
+                lo = np.float64(table[b])
+                out[i, k] = lo + (p - i0) * (np.float64(table[b + 1]) - lo)
+                off[i, k] = False
+            else:
+                off[i, k] = True
+
+
+
+def kde_log_density(samples: np.ndarray, grid: np.ndarray, sigma: float, eps: float, fallback: ToaModel) -> np.ndarray:
+    """Eq. (1) on ``grid`` for ``(C, J)`` samples (NaN = none): ``(C, G)`` float32.
+
+    Summed relative to the nearest sample's kernel (a log-sum-exp per grid point): far
+    from every sample (a rare false alarm stretches the grid) the kernels underflow in
+    linear form. Rows without samples hold ``log ε + log p_free``.
+    """
+    free = mixture_logpdf(grid, sigma, fallback.p_los, fallback.nlos_bias_mean_s, fallback.nlos_shape)
+    out = np.empty((len(samples), len(grid)), dtype=np.float32)
+    out[:] = (np.log(eps) + free)[None, :]
+    n = np.sum(np.isfinite(samples), axis=1)
+    rows = np.flatnonzero(n > 0)
+    if not len(rows):
+        return out
+    log_norm = float(np.log(sigma * np.sqrt(2 * np.pi)))
+    _kde_rows(np.ascontiguousarray(samples[rows], dtype=np.float64), np.ascontiguousarray(grid, dtype=np.float64),
+              0.5 / sigma**2, log_norm, float(np.log1p(-eps)), (np.log(eps) + free).astype(np.float64), rows, out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _kde_rows(b, grid, half_inv_var, log_norm, log_keep, log_floor, rows, out):  # pragma: no cover - compiled
+    """Eq. (1) per row of samples ``b (R, J)`` (NaN: none) into ``out[rows[i]]``.
+
+    Each grid point's kernels are summed relative to the nearest sample's (a
+    log-sum-exp): far from every sample (a rare false alarm stretches the grid) the
+    kernels underflow in linear form.
+    """
+    R, J = b.shape
+    G = len(grid)
+    mine = np.empty(J)
+    for i in range(R):
+        n = 0
+        for k in range(J):
+            if np.isfinite(b[i, k]):
+                mine[n] = b[i, k]
+                n += 1
+        log_n = np.log(n)
+        for g in range(G):
+            x = grid[g]
+            near = np.inf
+            for k in range(n):
+                near = min(near, (x - mine[k]) ** 2)
+            acc = 0.0
+            for k in range(n):
+                e = (near - (x - mine[k]) ** 2) * half_inv_var
+                if e > -40.0:  # below, a kernel adds < 1e-17 of the nearest one's
+                    acc += np.exp(e)
+            kde = log_keep + np.log(acc) - near * half_inv_var - log_norm - log_n
+            floor = log_floor[g]
+            top = max(kde, floor)
+            gap = min(kde, floor) - top
+            out[rows[i], g] = top + np.log1p(np.exp(gap)) if gap > -40.0 else top
+
+
+NEIGHBOUR_STEPS = ((1, 0), (0, 1), (1, 1), (1, -1))
+"""The four neighbour offsets of ``connected`` (the other four are their mirrors)."""
+
+
+def _shifted(a: np.ndarray, dx: int, dy: int, fill) -> np.ndarray:
+    """``out[i, j] = a[i + dx, j + dy]`` over the first two axes, ``fill`` beyond the raster."""
+    nx, ny = a.shape[:2]
+    out = np.full_like(a, fill)
+    out[max(-dx, 0):nx - max(dx, 0), max(-dy, 0):ny - max(dy, 0)] = \
+        a[max(dx, 0):nx - max(-dx, 0), max(dy, 0):ny - max(-dy, 0)]
+    return out
+
+
+def blend_neighbours(log_density: np.ndarray, known: np.ndarray, connected: np.ndarray | None,
+                     weight: float) -> np.ndarray:
+    """Eq. (2): ``(C, G)`` log-densities of one anchor's ``(nx, ny)`` raster blended with their neighbours'.
+
+    Only cells with a density of their own (``known``) give or take; a wall between two
+    cells (``connected`` False) keeps them apart.
+    """
+    nx, ny = known.shape
+    L = log_density.reshape(nx, ny, -1).astype(np.float64)
+    # linear sums relative to each cell's own peak: neighbours' peaks differ by a few nepers at most
+    top = np.where(known, L.max(axis=2), 0.0)
+    P = np.exp(L - top[..., None])
+    acc = P.copy()
+    total = np.ones((nx, ny))
+    links = np.ones((4, nx, ny), dtype=bool) if connected is None else connected
+    for k, (dx, dy) in enumerate(NEIGHBOUR_STEPS):
+        w = weight * (1.0 if dx == 0 or dy == 0 else 0.5)
+        for sign in (1, -1):  # the neighbour at +offset, then the one at −offset (its link is stored there)
+            link = links[k] if sign == 1 else _shifted(links[k], -dx, -dy, False)
+            ok = known & _shifted(known, sign * dx, sign * dy, False) & link
+            if ok.any():
+                gain = np.where(ok, w * np.exp(_shifted(top, sign * dx, sign * dy, 0.0) - top), 0.0)
+                acc += gain[..., None] * _shifted(P, sign * dx, sign * dy, 0.0)
+                total += w * ok
+    out = np.log(acc) + (top - np.log(total))[..., None]
+    return out.reshape(log_density.shape).astype(np.float32)
+
+
+def blend_rows(raw: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Eq. (2) for a batch of cells: ``raw (R, 9, G)`` log-densities of each cell (slot 0) and
+    its neighbours, ``weights (R, 9)`` (0 for an absent or walled-off neighbour) → ``(R, G)`` float32.
+
+    The same sums as :func:`blend_neighbours`, relative to each cell's own peak.
+    """
+    L = raw.astype(np.float64)
+    top = L[:, 0].max(axis=1)
+    acc = np.einsum("rj,rjg->rg", weights, np.exp(np.where(weights[..., None] > 0, L, -np.inf) - top[:, None, None]))
+    return (np.log(acc) + (top - np.log(weights.sum(axis=1)))[:, None]).astype(np.float32)
