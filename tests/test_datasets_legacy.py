@@ -1,4 +1,4 @@
-"""Datasets of schema versions 1 and 2 (one file per table and episode) still load, as the current schema."""
+"""Datasets of schema versions 1 and 2 (one file per table and episode) and 3 (shards) still load, as the current schema."""
 
 from __future__ import annotations
 
@@ -11,6 +11,7 @@ import pyarrow.parquet as pq
 import pytest
 
 from raytrack.datasets import DatasetConfig, load, run_dataset
+from raytrack.datasets.legacy import missing_columns
 from raytrack.datasets.schema import LABEL, schema
 from raytrack.errors import InputError
 from raytrack.tracing import TRANSMISSION
@@ -29,6 +30,8 @@ def _old_file(table: pa.Table, name: str, version: int, old_codes: bool) -> pa.T
     """``table`` as the writer of schema ``version`` wrote it: plain strings, code 2 for a transmission, NaN (v1)."""
     columns, fields = [], []
     for f in table.schema:
+        if f.name in missing_columns(name, version):
+            continue
         col = table.column(f.name)
         if f.type == LABEL:
             col = col.cast(pa.string())
@@ -64,6 +67,11 @@ def _write_old(current: Path, out: Path, version: int, old_codes: bool) -> None:
             pq.write_table(old, out / name / f"episode-{e:05d}.parquet")
 
 
+def _without_added(table: pa.Table, name: str, version: int) -> pa.Table:
+    """``table`` without the columns added after ``version``."""
+    return table.drop_columns(list(missing_columns(name, version)))
+
+
 def _decoded(table: pa.Table) -> pa.Table:
     """Dictionary columns as plain strings, to compare values whatever the dictionaries."""
     return pa.table({n: (c.cast(pa.string()) if c.type == LABEL else c) for n, c in zip(table.column_names,
@@ -86,6 +94,9 @@ def test_an_old_dataset_loads_as_the_current_schema(current, tmp_path, version, 
     for name in new.tables:
         got, want = old.table(name), new.table(name)
         assert got.schema.equals(schema(name), check_metadata=True), f"{name}: not read as the current schema"
+        for added in missing_columns(name, version):
+            assert got.column(added).null_count == got.num_rows, f"{name}.{added}: not null in an old dataset"
+        got, want = _without_added(got, name, version), _without_added(want, name, version)
         assert _decoded(got).equals(_decoded(want)), f"{name}: values differ from the current dataset's"
     kinds = set(pc.list_flatten(old.table("paths").column("interactions")).to_pylist())
     assert int(TRANSMISSION) in kinds and 2 not in kinds, f"codes read back: {sorted(kinds)}"
@@ -104,3 +115,46 @@ def test_an_old_partial_dataset_and_an_unknown_version(current, tmp_path):
     (root / "dataset.json").write_text(json.dumps(manifest))
     with pytest.raises(InputError, match="schema version 99"):
         load(root)
+
+
+def test_old_files_have_null_doppler_even_when_asked_for(current, tmp_path):
+    old_root = tmp_path / "v2"
+    _write_old(current, old_root, 2, False)
+    assert "doppler_hz" not in pq.read_schema(old_root / "paths" / "episode-00000.parquet").names
+    old = load(old_root)
+    full = old.table("paths")
+    assert full.column("doppler_hz").null_count == full.num_rows > 0
+    asked = old.table("paths", columns=["delay_s", "doppler_hz"])
+    assert asked.column_names == ["delay_s", "doppler_hz"] and asked.column("doppler_hz").null_count == asked.num_rows
+    assert asked.schema.field("doppler_hz").metadata[b"unit"] == b"Hz"
+    new = load(current).table("paths")
+    assert new.column("doppler_hz").null_count == 0 and pc.max(pc.abs(new.column("doppler_hz"))).as_py() > 1.0
+
+
+def test_a_version_3_sharded_dataset_loads_with_null_doppler(current, tmp_path):
+    """Version 3 wrote the shards of today without ``doppler_hz``: read through the same upgrade."""
+    root = tmp_path / "v3"
+    root.mkdir()
+    manifest = json.loads((current / "dataset.json").read_text())
+    manifest["schema_version"] = 3
+    (root / "dataset.json").write_text(json.dumps(manifest))
+    for folder in current.iterdir():
+        if not folder.is_dir():
+            continue
+        (root / folder.name).mkdir()
+        for path in folder.iterdir():
+            f = pq.ParquetFile(path)
+            keep = [n for n in f.schema_arrow.names if n not in missing_columns(folder.name, 3)]
+            sch = pa.schema([f.schema_arrow.field(n) for n in keep],
+                            metadata={**f.schema_arrow.metadata, b"raytrack.schema_version": b"3"})
+            with pq.ParquetWriter(root / folder.name / path.name, sch) as w:
+                for g in range(f.num_row_groups):  # one row group per episode, as written
+                    w.write_table(f.read_row_group(g, columns=keep).cast(sch))
+    old, new = load(root), load(current)
+    assert old.schema_version == 3 and old.shards and old.episodes == new.episodes
+    for name in new.tables:
+        got, want = old.table(name), new.table(name)
+        assert got.schema.equals(schema(name), check_metadata=True), f"{name}: not read as the current schema"
+        assert _decoded(_without_added(got, name, 3)).equals(_decoded(_without_added(want, name, 3))), name
+    paths = old.table("paths", [1])
+    assert paths.num_rows > 0 and paths.column("doppler_hz").null_count == paths.num_rows

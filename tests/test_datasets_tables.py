@@ -19,7 +19,7 @@ from raytrack.datasets.layout import plan_shards
 from raytrack.datasets.tables import CIR_ROLLOFF
 from raytrack.geometry.floorplan import floor_plan
 from raytrack.io import load_building
-from raytrack.tracing import REFLECTION, TRANSMISSION
+from raytrack.tracing import REFLECTION, TRANSMISSION, TraceConfig, Tracer
 
 MAPS = ("office", "lcorridor", "shoebox")
 CFG = DatasetConfig(maps=MAPS, episodes=6, seconds=4.0, rate_hz=10.0, min_anchors=3, with_cir=True, seed=11,
@@ -190,6 +190,52 @@ def test_paths_are_consistent_with_the_measurements(ds):
         for col in ("surfaces", "materials", "vertices_x_m", "vertices_y_m", "vertices_z_m"):
             lengths = np.array([len(v) for v in p.column(col).to_pylist()])
             np.testing.assert_array_equal(lengths, counts[:, 2], err_msg=f"{col}: one entry per interaction")
+
+
+def test_doppler_is_the_rate_of_each_paths_delay(ds):
+    """doppler_hz = v · k̂_aoa / λ where no wall slows the path; −f dτ/dt of a re-trace at the moved target
+    (central difference) for every path of a few links, through walls included."""
+    dt = 1e-4
+    checked_walls = 0
+    for e in ds.episodes[:3]:
+        p, t, a = ds.table("paths", [e]), ds.table("truth", [e]), ds.table("anchors", [e])
+        row = ds.table("episodes", [e]).to_pylist()[0]
+        f_c = row["frequency_hz"]
+        epoch, anchor, doppler, excess, aoa_t, aoa_p = _np(p, "epoch", "anchor_index", "doppler_hz",
+                                                           "excess_delay_s", "aoa_theta_rad", "aoa_phi_rad")
+        v = np.column_stack(_np(t, "vx_m_s", "vy_m_s") + [np.zeros(t.num_rows)])
+        k_rx = np.column_stack([np.sin(aoa_t) * np.cos(aoa_p), np.sin(aoa_t) * np.sin(aoa_p), np.cos(aoa_t)])
+        air = excess == 0
+        expected = np.einsum("nj,nj->n", v[epoch], k_rx) * f_c / C
+        np.testing.assert_allclose(doppler[air], expected[air], rtol=1e-9, atol=1e-9 * np.abs(expected).max())
+        building = load_building(row["map"])
+        tracer = Tracer(building, TraceConfig(max_order=CFG.radio.max_order, frequency_hz=f_c,
+                                              transmission=CFG.radio.transmission))
+        truth = np.column_stack(_np(t, "x_m", "y_m", "z_m"))
+        anchors = np.column_stack(_np(a, "x_m", "y_m", "z_m"))
+        surfaces, kinds = p.column("surfaces").to_pylist(), p.column("interactions").to_pylist()
+        walls = np.flatnonzero(excess > 0)
+        for k in np.unique(np.r_[walls[:1], walls[len(walls) // 2: len(walls) // 2 + 1], [0]]):
+            link = (epoch == epoch[k]) & (anchor == anchor[k])
+            pos = truth[epoch[k]][None]
+            plus = tracer.trace(anchors[anchor[k]], pos + v[epoch[k]] * dt)
+            minus = tracer.trace(anchors[anchor[k]], pos - v[epoch[k]] * dt)
+
+            def delays(q):
+                m = q.interaction != 0
+                return {(tuple(q.surface[i][m[i]].tolist()), tuple(q.interaction[i][m[i]].tolist())): q.delay_s[i]
+                        for i in range(len(q))}
+
+            dp, dm = delays(plus), delays(minus)
+            for i in np.flatnonzero(link):
+                key = (tuple(surfaces[i]), tuple(kinds[i]))
+                if key in dp and key in dm:
+                    ref = -f_c * (dp[key] - dm[key]) / (2 * dt)
+                    assert abs(doppler[i] - ref) <= 1e-6 * abs(ref) + 1e-6, (
+                        f"episode {e} epoch {epoch[i]} anchor {anchor[i]}: doppler_hz {doppler[i]:.9g}, "
+                        f"finite difference {ref:.9g}")
+                    checked_walls += int(excess[i] > 0)
+    assert checked_walls >= 3, f"only {checked_walls} through-wall rows checked"
 
 
 def test_cir_is_the_band_limited_sum_of_the_paths(ds):

@@ -138,6 +138,12 @@ def dataset_card(manifest: dict) -> str:
         "patterns (isotropic, vertical polarisation), without the propagation phase exp(−j2πfτ).",
         "* Reciprocity: each anchor is traced as the transmitter; `aod_*` angles are at the anchor, `aoa_*` at "
         "the target.",
+        "* Doppler (`paths.doppler_hz`): the shift at the carrier for the target's truth velocity of the epoch "
+        "(`truth.vx_m_s`, `vy_m_s`; anchors static), −f dτ/dt of the path's `delay_s`: v · k̂ / λ with k̂ the "
+        "unit direction the path arrives from at the target (from `aoa_*`), plus the rate at which a "
+        "penetrated wall's excess delay changes with the angle. Positive when the path shortens (NVIDIA Sionna "
+        "RT's sign); a channel at time t after the epoch is a · exp(j2π f_D t). Null in datasets of schema "
+        "version 3 or older.",
         f"* CIR: {CIR_PULSE.replace('_', ' ')} pulse of roll-off {CIR_ROLLOFF} (the receiver's), "
         f"p(0) = 1, sampled at twice the bandwidth, noise-free, float32, trimmed to its non-zero samples."
         if "cir" in tables else "* No CIR table (generate with `--with-cir`).",

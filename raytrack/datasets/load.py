@@ -21,7 +21,7 @@ import pyarrow.parquet as pq
 
 from raytrack.atomic import atomic_file
 from raytrack.datasets.layout import SPLITS, Shard, legacy_episode_files, plan_shards, shard_of, split_sizes
-from raytrack.datasets.legacy import upgrade
+from raytrack.datasets.legacy import stored_columns, upgrade
 from raytrack.datasets.manifest import read_manifest
 from raytrack.datasets.schema import READABLE_SCHEMA_VERSIONS, schema
 from raytrack.errors import InputError
@@ -87,11 +87,13 @@ class Dataset:
         missing = sorted(set(wanted) - set(self.episodes))
         if missing:
             raise InputError(f"{self.root}: episode(s) {missing[:5]} not complete or not in the dataset")
+        v = self.schema_version
+        stored = stored_columns(name, columns, v)
         if self.shards:
-            parts = _read_shards(self.root, self.shards, name, wanted, columns)
+            parts = [upgrade(name, t, v, columns) for t in _read_shards(self.root, self.shards, name, wanted, stored)]
         else:
             files = legacy_episode_files(self.root, name)
-            parts = [upgrade(name, pq.read_table(files[e], columns=columns), self.schema_version) for e in wanted]
+            parts = [upgrade(name, pq.read_table(files[e], columns=stored), v, columns) for e in wanted]
         if not parts:
             sch = schema(name)
             return sch.empty_table() if columns is None else pa.schema([sch.field(c) for c in columns]).empty_table()

@@ -26,13 +26,13 @@ import pyarrow as pa
 
 from raytrack.em.interactions import InteractionType
 
-SCHEMA_VERSION = 3
+SCHEMA_VERSION = 4
 """Bumped whenever a column is added, removed, renamed or changes meaning, or the layout changes.
 
-3: interaction codes are Sionna RT's (a transmission is 4, versions 1 and 2 wrote 2),
-string columns are Arrow dictionaries, and files are shards of many episodes
+4: ``paths.doppler_hz`` (null when read from an older dataset); 3: interaction codes are
+Sionna RT's (a transmission is 4, versions 1 and 2 wrote 2), string columns are Arrow dictionaries, and files are shards of many episodes
 (:mod:`raytrack.datasets.layout`); 2: missing values are Arrow nulls (1 wrote NaN)."""
-READABLE_SCHEMA_VERSIONS = (1, 2, 3)
+READABLE_SCHEMA_VERSIONS = (1, 2, 3, 4)
 """What :func:`~raytrack.datasets.load` reads; older versions are brought to the current
 schema on read (:mod:`raytrack.datasets.legacy`)."""
 
@@ -146,6 +146,11 @@ COLUMNS: dict[str, tuple[Column, ...]] = {
         Column("delay_s", pa.float64(), "s", "propagation delay: length_m / c + excess_delay_s"),
         Column("excess_delay_s", pa.float64(), "s", "extra group delay inside penetrated walls"),
         Column("length_m", pa.float64(), "m", "geometric length of the polyline anchor -> interactions -> target"),
+        Column("doppler_hz", pa.float64(), "Hz",
+               "Doppler shift at the carrier for the target's truth velocity of the epoch (anchors static): "
+               "-f d(delay_s)/dt = v . k_rx / lambda + the rate of the slab excess delay, k_rx the unit direction "
+               "the path arrives from at the target; positive when the path shortens, NVIDIA Sionna RT's sign "
+               "(null: read from a dataset of schema version 3 or older)"),
         Column("gain_re", pa.float64(), "1",
                "real part of the complex amplitude a (Sionna RT's convention: no exp(-j 2 pi f delay) phase)"),
         Column("gain_im", pa.float64(), "1", "imaginary part of the complex amplitude a"),

@@ -12,6 +12,7 @@ import numpy as np
 import pyarrow as pa
 
 from raytrack.channel.cir import band_limited_cir
+from raytrack.channel.doppler import Slabs, doppler_hz
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.datasets.config import DatasetConfig
 from raytrack.datasets.episode import Episode
@@ -41,7 +42,7 @@ def episode_tables(cfg: DatasetConfig, ep: Episode, map_sha256: str, building) -
     epoch = np.repeat(np.arange(T, dtype=np.int32), M)  # (epoch, anchor) rows, epoch-major
     anchor = np.tile(np.arange(M, dtype=np.int32), T)
     ids = _anchor_ids(meas.anchor_ids, building)
-    paths = _paths_columns(meas.paths, ids, building)
+    paths = _paths_columns(meas.paths, ids, building, ep.truth.velocity_m_s)
     link = paths.pop("_link")
     out = {
         "anchors": _table("anchors", {
@@ -126,14 +127,19 @@ def _ragged(values: np.ndarray, mask: np.ndarray, type_: pa.DataType) -> pa.List
     return pa.ListArray.from_arrays(pa.array(offsets, pa.int32()), pa.array(values[mask], type=type_))
 
 
-def _paths_columns(per_anchor: tuple, anchor_ids: pa.DictionaryArray, building) -> dict:
+def _paths_columns(per_anchor: tuple, anchor_ids: pa.DictionaryArray, building, velocity_m_s: np.ndarray) -> dict:
     """All anchors' paths, concatenated and ordered by (epoch, anchor, delay).
+
+    ``velocity_m_s`` ``(T, 3)`` is the target's truth velocity per epoch (the receivers of
+    every anchor's trace); the anchors are static.
 
     Returns the paths table's columns (but ``episode``) and ``_link`` (epoch × M +
     anchor of each row) for the per-link path counts.
     """
     width = max([p.width for p in per_anchor] + [1])
-    parts = [_flat(p, m, width) for m, p in enumerate(per_anchor)]
+    slabs = {f: Slabs.of_building(building, f) for f in {p.frequency_hz for p in per_anchor}}
+    parts = [_flat(p, m, width, doppler_hz(p, np.zeros(3), velocity_m_s, slabs=slabs[p.frequency_hz]))
+             for m, p in enumerate(per_anchor)]
     cat = {k: np.concatenate([part[k] for part in parts]) for k in parts[0]}
     order = np.lexsort((cat["delay_s"], cat["anchor_index"], cat["epoch"]))  # stable: ties keep trace order
     cat = {k: v[order] for k, v in cat.items()}
@@ -150,7 +156,7 @@ def _paths_columns(per_anchor: tuple, anchor_ids: pa.DictionaryArray, building) 
         "anchor_id": anchor_ids.take(pa.array(cat["anchor_index"])),
         "path": (np.arange(len(link)) - first).astype(np.int32),
         "delay_s": cat["delay_s"], "excess_delay_s": cat["excess_delay_s"], "length_m": cat["length_m"],
-        "gain_re": gain.real, "gain_im": gain.imag, "power_db": power_db,
+        "doppler_hz": cat["doppler_hz"], "gain_re": gain.real, "gain_im": gain.imag, "power_db": power_db,
         "order": cat["order"].astype(np.int32), "num_transmissions": cat["num_transmissions"].astype(np.int32),
         "los": cat["los"], "aod_theta_rad": cat["aod_theta_rad"], "aod_phi_rad": cat["aod_phi_rad"],
         "aoa_theta_rad": cat["aoa_theta_rad"], "aoa_phi_rad": cat["aoa_phi_rad"],
@@ -163,8 +169,8 @@ def _paths_columns(per_anchor: tuple, anchor_ids: pa.DictionaryArray, building) 
     }
 
 
-def _flat(p: Paths, anchor_index: int, width: int) -> dict:
-    """One anchor's paths as flat arrays, per-interaction columns padded to ``width``."""
+def _flat(p: Paths, anchor_index: int, width: int, doppler: np.ndarray) -> dict:
+    """One anchor's paths (and their Doppler shifts) as flat arrays, per-interaction columns padded to ``width``."""
     n, pad = len(p), width - p.width
 
     def widen(a: np.ndarray, fill) -> np.ndarray:
@@ -174,7 +180,8 @@ def _flat(p: Paths, anchor_index: int, width: int) -> dict:
 
     return {
         "epoch": p.rx_index.astype(np.int64), "anchor_index": np.full(n, anchor_index, np.int64),
-        "delay_s": p.delay_s, "excess_delay_s": p.excess_delay_s, "length_m": p.length_m, "gain": p.gain,
+        "delay_s": p.delay_s, "excess_delay_s": p.excess_delay_s, "length_m": p.length_m, "doppler_hz": doppler,
+        "gain": p.gain,
         "order": p.order, "num_transmissions": p.num_transmissions, "los": p.los,
         "aod_theta_rad": p.aod_theta_rad, "aod_phi_rad": p.aod_phi_rad,
         "aoa_theta_rad": p.aoa_theta_rad, "aoa_phi_rad": p.aoa_phi_rad,
