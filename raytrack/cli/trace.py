@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import sys
+import warnings
 from pathlib import Path
 
 import numpy as np
@@ -23,6 +24,10 @@ A closed body is a solid (a wall, a pillar) unless it is a room shell at least 2
 from every face; --wall-model thin reads every surface as a two-sided sheet, as Sionna RT
 does. A TX/RX outside the map's bounding box is refused unless --allow-outside (or the
 sidecar's allow_outside = true) says the scene is open.
+
+An order whose image-source tree passes --max-images is traced for its shortest
+candidate paths only; the table's last line (stderr with the other formats) names each
+such order and the path length from which its paths may be missing.
 
 Without --format/--json/--out a table per receiver is printed. Otherwise the paths are
 written to stdout, or with --out FILE to that file: atomically (a reader sees the old
@@ -77,6 +82,9 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--rx", nargs=3, type=float, action="append", required=True, metavar=("X", "Y", "Z"),
                    help="receiver position, m (repeat for more receivers)")
     p.add_argument("--max-order", type=int, default=2, metavar="K", help="highest number of reflections (default 2)")
+    p.add_argument("--max-images", type=int, default=None, metavar="N",
+                   help="budget of the image-source tree (default 2000000); past it the images of the longest "
+                        "paths are cut and the orders left incomplete are reported")
     p.add_argument("--frequency-hz", type=float, default=None, metavar="F",
                    help="carrier frequency (default: the map's, 6.5 GHz for the bundled maps)")
     p.add_argument("--bandwidth-hz", type=float, default=None, metavar="B",
@@ -107,15 +115,23 @@ def run(args: argparse.Namespace) -> int:
     from raytrack.tracing import Tracer, TraceConfig
 
     building = load_building(args.map, frequency_hz=args.frequency_hz, wall_model=args.wall_model)
+    budget = {} if args.max_images is None else {"max_images": args.max_images}
     cfg = TraceConfig(max_order=args.max_order, frequency_hz=args.frequency_hz, transmission=args.transmission,
-                      allow_outside=args.allow_outside)
-    paths = Tracer(building, cfg).trace(np.array(args.tx), np.array(args.rx))
+                      allow_outside=args.allow_outside, **budget)
+    tracer = Tracer(building, cfg)
+    with warnings.catch_warnings():  # the report below says it, per order
+        warnings.filterwarnings("ignore", message="image-source tree past max_images")
+        paths = tracer.trace(np.array(args.tx), np.array(args.rx))
+    report = tracer.completeness(np.array(args.tx), np.array(args.rx))
     receivers = receiver_columns(paths, args.bandwidth_hz)
     if args.rrd:
         record_trace(args.rrd, building, paths)
     if fmt is None:
         print_table(building, paths, receiver_records(receivers), args.max_order)
+        print(f"\ncompleteness: {report.describe()}")
         return 0
+    if not report.is_complete:  # stdout carries the data: the warning goes beside it
+        print(f"raytrack trace: {report.describe()}", file=sys.stderr)
     write_output(fmt, args.out, building, paths, receivers, args.max_order)
     if args.out is not None:
         print(f"wrote {plural(len(paths), 'path')} for {plural(paths.num_rx, 'receiver')} to {args.out} ({fmt})")

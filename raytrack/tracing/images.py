@@ -38,14 +38,27 @@ class ImageTree:
         surfaces of ``sequences[k-1][i]``; ``[:, -1]`` is the path's virtual source.
     sequences : tuple of (N_k, k) int64
         Surface indices in the order the path meets them (TX side first).
-    truncated_at : int or None
-        Order at which generation stopped because of ``max_images`` (None: complete).
+    cut : (K,) int64
+        Images of each order generated and then left out because of ``max_images``.
+    unexpanded : (K,) int64
+        Images of order k − 1 whose children (order k) were never generated because the
+        budget was spent on nearer ones (their children are not counted in ``cut``).
+    complete_below_m : (K,) float64
+        Every path of order k shorter than this has its image in the tree (``inf``: the
+        order is complete). A cut keeps the images with the smallest lower bound on the
+        length of any path through them (:func:`length_floor_m`), so what is missing is
+        longer, and weaker, than this.
+    max_images : int
+        The budget the tree was built with.
     """
 
     tx_m: np.ndarray
     images: tuple
     sequences: tuple
-    truncated_at: int | None
+    cut: np.ndarray
+    unexpanded: np.ndarray
+    complete_below_m: np.ndarray
+    max_images: int
 
     @property
     def max_order(self) -> int:
@@ -54,6 +67,17 @@ class ImageTree:
     @property
     def count(self) -> int:
         return int(sum(len(i) for i in self.images))
+
+    @property
+    def complete(self) -> np.ndarray:
+        """``(K,) bool``: no image of that order was left out."""
+        return np.isinf(self.complete_below_m)
+
+    @property
+    def truncated_at(self) -> int | None:
+        """The lowest order with images left out (None: complete)."""
+        bad = np.flatnonzero(~self.complete)
+        return int(bad[0]) + 1 if len(bad) else None
 
 
 def mirror(points_m: np.ndarray, normal: np.ndarray, offset_m: np.ndarray) -> np.ndarray:
@@ -91,8 +115,79 @@ def _beam_excludes(image: np.ndarray, aperture: np.ndarray, candidates: np.ndarr
     return np.any(np.all(proj / scale < -tol, axis=2), axis=1)
 
 
-def build_image_tree(scene: TraceScene, tx_m: np.ndarray, max_order: int, max_images: int = 2_000_000) -> ImageTree:
-    """Images of ``tx_m`` up to ``max_order`` reflections.
+@dataclass(frozen=True, slots=True)
+class _Bounds:
+    """Per surface: bounding rectangle corners and its gap to the region receivers lie in."""
+
+    corners: np.ndarray  # (S, 4, 3)
+    gap_m: np.ndarray  # (S,) distance from the rectangle's axis-aligned box to the region
+
+
+def _bounds(scene: TraceScene, region_m: np.ndarray) -> _Bounds:
+    corners = _corners(scene)
+    lo, hi = corners.min(axis=1), corners.max(axis=1)
+    sep = np.maximum(np.maximum(region_m[0] - hi, lo - region_m[1]), 0.0)
+    return _Bounds(corners, np.linalg.norm(sep, axis=1))
+
+
+def length_floor_m(scene: TraceScene, bounds: _Bounds, image_m: np.ndarray, surface: np.ndarray) -> np.ndarray:
+    """A lower bound on the length of any path whose last image so far is ``image_m`` on ``surface``.
+
+    The unfolded path runs from the image to its point p on the surface, then on to a
+    receiver in the region: length >= |image − p| + |p − rx| >= dist(image, rect) +
+    dist(rect's box, region), the rectangle being the surface polygon's bounding box.
+    Later reflections only lengthen the rest (triangle inequality), so a child's floor
+    is at least its parent's and the bound is taken cumulatively.
+
+    Parameters
+    ----------
+    image_m : (n, 3) float64
+    surface : (n,) int64
+    """
+    s = scene.building.surfaces
+    rel = image_m - s.origin_m[surface]
+    h = np.einsum("ij,ij->i", image_m, scene.normal[surface]) - scene.offset_m[surface]
+    u = np.einsum("ij,ij->i", rel, s.u_axis[surface])
+    v = np.einsum("ij,ij->i", rel, s.v_axis[surface])
+    lo, hi = scene.uv_min[surface], scene.uv_max[surface]
+    du = np.maximum(np.maximum(lo[:, 0] - u, u - hi[:, 0]), 0.0)
+    dv = np.maximum(np.maximum(lo[:, 1] - v, v - hi[:, 1]), 0.0)
+    floor = np.sqrt(h * h + du * du + dv * dv) + bounds.gap_m[surface]
+    return floor * (1.0 - 1e-12)  # round-off never makes the bound exceed a true length
+
+
+def _chain_floor(scene: TraceScene, bounds: _Bounds, chain: np.ndarray, seq: np.ndarray) -> np.ndarray:
+    """``(n,)`` cumulative :func:`length_floor_m` of image chains ``(n, k, 3)``, ``(n, k)``."""
+    out = np.zeros(len(seq))
+    for j in range(seq.shape[1]):
+        out = np.maximum(out, length_floor_m(scene, bounds, chain[:, j], seq[:, j]))
+    return out
+
+
+def _children(scene: TraceScene, bounds: _Bounds, chain: np.ndarray, seq: np.ndarray, rows: np.ndarray,
+              tol: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Images one order up of the parents ``rows``: ``(parent row, sequence, chain)`` of each child."""
+    n, off, two = scene.normal, scene.offset_m, scene.two_sided
+    img = chain[rows, -1]
+    last = seq[rows, -1]
+    # Side of `last` the reflected ray travels into: where the source was, opposite the image.
+    travel_front = np.einsum("ij,ij->i", img, n[last]) - off[last] < 0
+    reach = np.where(travel_front[:, None], scene.front_has[last], scene.back_has[last])
+    reach[np.arange(len(rows)), last] = False
+    d_img = img @ n.T - off  # (m, S): image against every next plane
+    reach &= np.where(two[None, :], np.abs(d_img) > tol, d_img > tol)
+    ni, si = np.nonzero(reach)
+    keep = ~_beam_excludes(img[ni], bounds.corners[last[ni]], bounds.corners[si], 1e-9)
+    ni, si = ni[keep], si[keep]
+    node = rows[ni]
+    new_seq = np.column_stack([seq[node], si]).astype(np.int64)
+    new_img = mirror(img[ni], n[si], off[si])
+    return node, new_seq, np.concatenate([chain[node], new_img[:, None, :]], axis=1)
+
+
+def build_image_tree(scene: TraceScene, tx_m: np.ndarray, max_order: int, max_images: int = 2_000_000,
+                     region_m: np.ndarray | None = None) -> ImageTree:
+    """Images of ``tx_m`` up to ``max_order`` reflections, at most ``max_images`` of them.
 
     Parameters
     ----------
@@ -101,67 +196,120 @@ def build_image_tree(scene: TraceScene, tx_m: np.ndarray, max_order: int, max_im
     max_order : int
         0 gives an empty tree (LOS only).
     max_images : int
-        Bound on the total number of images; past it generation stops with a warning
-        and ``truncated_at`` records the first order left out (image counts grow like
-        S^k).
+        Bound on the total number of images (they grow like S^k). Orders are built in
+        turn; where one would pass the budget, its images with the smallest
+        :func:`length_floor_m` are kept (parents expanded nearest first, stopping once
+        no child of theirs could beat the kept ones), the rest are cut, and the tree
+        records per order how many and which path lengths stay complete; a warning names
+        them. Memory is about ``max_images × K × 3 × 8`` bytes plus one chunk.
+    region_m : (2, 3) float64, optional
+        Box the receivers lie in (default the building's bounds); only the completeness
+        bound of a cut depends on it.
     """
     tx_m = np.asarray(tx_m, dtype=np.float64)
+    region = np.asarray(scene.building.bounds_m if region_m is None else region_m, dtype=np.float64)
     n, off, two = scene.normal, scene.offset_m, scene.two_sided
     S = scene.num_surfaces
     tol = 1e-9 * scene.scale_m
-    corners = _corners(scene)
+    bounds = _bounds(scene, region)
+    K = max_order
     images: list[np.ndarray] = []
     sequences: list[np.ndarray] = []
-    truncated = None
-    total = 0
-    for k in range(1, max_order + 1):
+    cut = np.zeros(K, dtype=np.int64)
+    unexpanded = np.zeros(K, dtype=np.int64)
+    below = np.full(K, np.inf)
+    floors: list[np.ndarray | None] = []  # cumulative length floors, once a cut needs them
+    left = int(max_images)
+    chunk = max(1, 4_000_000 // max(S, 1))
+    for k in range(1, K + 1):
+        if k > 1 and len(images[-1]) == 0:  # no image of this order: none of a higher order either
+            images.append(np.zeros((0, k, 3)))
+            sequences.append(np.zeros((0, k), dtype=np.int64))
+            floors.append(np.zeros(0))
+            below[k - 1] = below[k - 2]
+            continue
         if k == 1:
             d_tx = n @ tx_m - off
             ok = np.where(two, np.abs(d_tx) > tol, d_tx > tol)  # TX must face a one-sided surface
-            seq = np.flatnonzero(ok)[:, None]
-            img = mirror(np.broadcast_to(tx_m, (len(seq), 3)), n[seq[:, 0]], off[seq[:, 0]])[:, None, :]
+            seq = np.flatnonzero(ok)[:, None].astype(np.int64)
+            chain = mirror(np.broadcast_to(tx_m, (len(seq), 3)), n[seq[:, 0]], off[seq[:, 0]])[:, None, :]
+            floor = None
+            if len(seq) > left:
+                floor = _chain_floor(scene, bounds, chain, seq)
+                seq, chain, floor, cut[0], below[0] = _keep_nearest(seq, chain, floor, left, np.inf)
         else:
             prev_chain, prev_seq = images[-1], sequences[-1]
-            prev_img = prev_chain[:, -1]
-            last = prev_seq[:, -1]
-            # Side of `last` the reflected ray travels into: where the source was, opposite the image.
-            d_last = np.einsum("ij,ij->i", prev_img, n[last]) - off[last]
-            travel_front = d_last < 0
-            new_img, new_seq = [], []
-            chunk = max(1, 4_000_000 // max(S, 1))
-            for start in range(0, len(prev_img), chunk):
-                sl = slice(start, start + chunk)
-                reach = np.where(travel_front[sl, None], scene.front_has[last[sl]], scene.back_has[last[sl]])
-                reach[np.arange(reach.shape[0]), last[sl]] = False
-                d_img = prev_img[sl] @ n.T - off  # (m, S): image against every next plane
-                reach &= np.where(two[None, :], np.abs(d_img) > tol, d_img > tol)
-                ni, si = np.nonzero(reach)
-                if len(ni):
-                    node = ni + start
-                    keep = ~_beam_excludes(prev_img[node], corners[last[node]], corners[si], 1e-9)
-                    node, si = node[keep], si[keep]
-                    new_seq.append(np.column_stack([prev_seq[node], si]))
-                    img_k = mirror(prev_img[node], n[si], off[si])
-                    new_img.append(np.concatenate([prev_chain[node], img_k[:, None, :]], axis=1))
-                if total + sum(len(x) for x in new_img) > max_images:
-                    break
-            seq = np.concatenate(new_seq) if new_seq else np.zeros((0, k), dtype=np.int64)
-            img = np.concatenate(new_img) if new_img else np.zeros((0, k, 3))
-        if total + len(img) > max_images:
-            warnings.warn(
-                f"image-source tree stopped at order {k - 1}: order {k} would exceed max_images={max_images} "
-                f"(paths of order >= {k} are not traced; lower max_order or raise max_images)",
-                stacklevel=2,
-            )
-            truncated = k
+            below[k - 1] = below[k - 2]  # a path missing one order down is missing its children too
+            parts: list[tuple[np.ndarray, np.ndarray]] = []
+            count = 0
+            rows = np.arange(len(prev_seq))
+            done = 0
+            if np.isinf(below[k - 2]):  # nothing cut yet: plain enumeration in tree order
+                while done < len(rows) and count <= left:
+                    _, sq, ch = _children(scene, bounds, prev_chain, prev_seq, rows[done:done + chunk], tol)
+                    parts.append((sq, ch))
+                    count += len(sq)
+                    done += chunk
+            if done >= len(rows) and count <= left:
+                seq = np.concatenate([p[0] for p in parts]) if parts else np.zeros((0, k), dtype=np.int64)
+                chain = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, k, 3))
+                floor = None
+            else:
+                seq, chain, floor, cut[k - 1], unexpanded[k - 1], below[k - 1] = _budgeted_order(
+                    scene, bounds, prev_chain, prev_seq, floors[-1], parts, rows[done:], left, below[k - 1], chunk,
+                    tol)
+        left -= len(seq)
+        images.append(chain)
+        sequences.append(seq)
+        floors.append(floor)
+    if np.isfinite(below).any():
+        lines = [f"order {k + 1}: {len(images[k])} images kept, {cut[k]} cut"
+                 + (f", {unexpanded[k]} images of order {k} not expanded" if unexpanded[k] else "")
+                 + f"; paths longer than {below[k]:.3f} m may be missing"
+                 for k in range(K) if np.isfinite(below[k])]
+        warnings.warn(f"image-source tree past max_images={max_images}: " + "; ".join(lines)
+                      + " (raise max_images or lower max_order)", stacklevel=2)
+    return ImageTree(tx_m=tx_m, images=tuple(images), sequences=tuple(sequences), cut=cut, unexpanded=unexpanded,
+                     complete_below_m=below, max_images=int(max_images))
+
+
+def _keep_nearest(seq, chain, floor, budget, below):
+    """The ``budget`` rows of smallest ``floor`` (in tree order), the number cut and the new bound."""
+    if len(seq) <= budget:
+        return seq, chain, floor, 0, below
+    part = np.argpartition(floor, budget)  # budget < len: the cut side is never empty
+    keep, drop = np.sort(part[:budget]), part[budget:]
+    return seq[keep], chain[keep], floor[keep], len(drop), min(below, float(floor[drop].min()))
+
+
+def _budgeted_order(scene, bounds, prev_chain, prev_seq, prev_floor, parts, rows, budget, below, chunk, tol):
+    """One order under a budget: parents nearest first, the children of smallest floor kept.
+
+    ``parts`` are children already generated (of parents not in ``rows``); returns
+    ``(seq, chain, floor, cut, unexpanded, complete_below_m)``.
+    """
+    if prev_floor is None:
+        prev_floor = _chain_floor(scene, bounds, prev_chain, prev_seq)
+    k = prev_seq.shape[1] + 1
+    seq = np.concatenate([p[0] for p in parts]) if parts else np.zeros((0, k), dtype=np.int64)
+    chain = np.concatenate([p[1] for p in parts]) if parts else np.zeros((0, k, 3))
+    floor = _chain_floor(scene, bounds, chain, seq)
+    seq, chain, floor, cut, below = _keep_nearest(seq, chain, floor, budget, below)
+    rows = rows[np.argsort(prev_floor[rows], kind="stable")]
+    done = 0
+    while done < len(rows):
+        # Children's floors are at least their parent's: once the kept set is full and the
+        # next parent's floor reaches its largest, no remaining child can enter it.
+        if len(seq) >= budget and (budget == 0 or prev_floor[rows[done]] >= floor.max()):
             break
-        total += len(img)
-        images.append(img)
-        sequences.append(seq.astype(np.int64))
-        if len(img) == 0:
-            # No image of this order: none of a higher order either.
-            for kk in range(k + 1, max_order + 1):
-                images.append(np.zeros((0, kk, 3)))
-                sequences.append(np.zeros((0, kk), dtype=np.int64))
-            break
-    return ImageTree(tx_m=tx_m, images=tuple(images), sequences=tuple(sequences), truncated_at=truncated)
+        node, sq, ch = _children(scene, bounds, prev_chain, prev_seq, rows[done:done + chunk], tol)
+        fl = np.maximum(prev_floor[node], length_floor_m(scene, bounds, ch[:, -1], sq[:, -1]))
+        seq, chain, floor = np.concatenate([seq, sq]), np.concatenate([chain, ch]), np.concatenate([floor, fl])
+        seq, chain, floor, c, below = _keep_nearest(seq, chain, floor, budget, below)
+        cut += c
+        done += chunk
+    unexpanded = len(rows) - min(done, len(rows))
+    if unexpanded:
+        below = min(below, float(prev_floor[rows[done]]))
+    order = np.lexsort(seq.T[::-1])  # tree order: by sequence
+    return seq[order], chain[order], floor[order], cut, unexpanded, below

@@ -20,6 +20,7 @@ from raytrack.geometry.building import Building
 from raytrack.materials import material_table
 from raytrack.tracing.field import compute_field
 from raytrack.tracing.cells import locate_points
+from raytrack.tracing.completeness import Completeness, completeness_of
 from raytrack.tracing.images import ImageTree, build_image_tree
 from raytrack.tracing.legs import CLEAR, QUERY, classify_legs
 from raytrack.tracing.occlusion import segment_hits
@@ -52,8 +53,10 @@ class TraceConfig:
     min_segment_m : float
         Paths with a shorter segment are degenerate and dropped.
     max_images : int
-        Bound on the virtual-source tree (it grows like S^order); beyond it the tree is
-        cut with a warning.
+        Bound on the virtual-source tree (it grows like S^order). Past it the images
+        that can only give the longest paths are cut, with a warning; what stays
+        complete is in :meth:`Tracer.completeness` (every path of an order shorter than
+        its ``complete_below_m`` is found).
     max_order_cap : int
         Highest ``max_order`` accepted at all.
     allow_outside : bool
@@ -121,14 +124,24 @@ class Tracer:
         self._trees: dict[tuple, ImageTree] = {}
         self._cache_size = cache_size
 
-    def image_tree(self, tx_m: np.ndarray, max_order: int | None = None, max_images: int | None = None) -> ImageTree:
-        """The (cached) virtual sources of ``tx_m``."""
+    def image_tree(self, tx_m: np.ndarray, max_order: int | None = None, max_images: int | None = None,
+                   rx_m: np.ndarray | None = None) -> ImageTree:
+        """The (cached) virtual sources of ``tx_m``.
+
+        ``rx_m`` (receivers outside the building's bounds, in an open scene) widens the
+        region a cut's completeness bound holds for; inside the bounds it changes nothing.
+        """
         order = self.config.max_order if max_order is None else max_order
         bound = self.config.max_images if max_images is None else max_images
-        key = (tuple(np.round(np.asarray(tx_m, dtype=np.float64), 12)), order, bound)
+        region = np.array(self.building.bounds_m, dtype=np.float64)
+        if rx_m is not None and len(rx_m):
+            rx = np.asarray(rx_m, dtype=np.float64).reshape(-1, 3)
+            region = np.stack([np.minimum(region[0], rx.min(axis=0)), np.maximum(region[1], rx.max(axis=0))])
+        key = (tuple(np.round(np.asarray(tx_m, dtype=np.float64), 12)), order, bound,
+               tuple(np.round(region.reshape(-1), 9)))
         tree = self._trees.get(key)
         if tree is None:
-            tree = build_image_tree(self.scene, tx_m, order, bound)
+            tree = build_image_tree(self.scene, tx_m, order, bound, region)
             if len(self._trees) >= self._cache_size:
                 self._trees.pop(next(iter(self._trees)))
             self._trees[key] = tree
@@ -156,7 +169,7 @@ class Tracer:
         tx_m, rx_m = self._check_points(tx_m, rx_m, cfg)
         frequency_hz = float(cfg.frequency_hz or self.building.frequency_hz)
         table = material_table(self.building.materials, frequency_hz)  # raises on out-of-range materials
-        tree = self.image_tree(tx_m, cfg.max_order, cfg.max_images) if cfg.max_order > 0 else None
+        tree = self.image_tree(tx_m, cfg.max_order, cfg.max_images, rx_m) if cfg.max_order > 0 else None
         ends = _Ends(tx_m, int(locate_points(self.scene.cells, tx_m[None])[0]), rx_m,
                      locate_points(self.scene.cells, rx_m))
         parts = [self._direct(ends, cfg)]
@@ -164,6 +177,18 @@ class Tracer:
             for k in range(1, tree.max_order + 1):
                 parts.extend(merge_coplanar(self.scene, self._reflected(tree, k, ends, cfg)))
         return compute_field(self.scene, tx_m, rx_m, parts, cfg, table, frequency_hz)
+
+    def completeness(self, tx_m: np.ndarray, rx_m: np.ndarray, **overrides: object) -> Completeness:
+        """Which orders :meth:`trace` with the same arguments traced completely.
+
+        Reads the (cached) image tree, so after a trace it costs nothing; an order whose
+        images were cut past ``max_images`` says from which path length on paths may be
+        missing (the same bound for every receiver in the building's bounds).
+        """
+        cfg = replace(self.config, **overrides) if overrides else self.config
+        tx_m, rx_m = self._check_points(tx_m, rx_m, cfg)
+        tree = self.image_tree(tx_m, cfg.max_order, cfg.max_images, rx_m) if cfg.max_order > 0 else None
+        return completeness_of(tree, cfg.max_images, len(rx_m))
 
     # -- validation of inputs ------------------------------------------------------------
     def _check_points(self, tx_m: np.ndarray, rx_m: np.ndarray, cfg: TraceConfig) -> tuple[np.ndarray, np.ndarray]:
