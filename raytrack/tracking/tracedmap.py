@@ -146,7 +146,8 @@ class TracedBiasMap:
         ix = np.floor((xy[:, 0] - self.origin_xy_m[0]) / self.cell_m).astype(np.int64)
         iy = np.floor((xy[:, 1] - self.origin_xy_m[1]) / self.cell_m).astype(np.int64)
         inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-        return np.clip(ix, 0, nx - 1) * ny + np.clip(iy, 0, ny - 1), inside
+        # minimum/maximum, not np.clip: clip's dtype checks cost more than the arithmetic here
+        return np.minimum(np.maximum(ix, 0), nx - 1) * ny + np.minimum(np.maximum(iy, 0), ny - 1), inside
 
     # -- LosPrior and DetectionPrior --------------------------------------------------
     def los_and_bias(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
