@@ -210,8 +210,14 @@ def link_components(paths: Paths, num_rx: int, radio: RadioConfig, noise_power: 
     """The multipath components of each receiver's noisy band-limited CIR (``cir_index`` = receiver).
 
     The CIR is the first-path detector's (raised cosine, roll-off 0.5, sampled at 2B) with
-    in-band noise of ``noise_power`` per sample, extracted with the default false-alarm rule.
+    in-band noise of ``noise_power`` per sample, extracted with the default false-alarm rule;
+    components before time zero are dropped.
     """
     cir = band_limited_cir(paths, bandwidth_hz=radio.bandwidth_hz, pulse="raised_cosine", rolloff=0.5,
                            num_rx=num_rx)
-    return extract_mpc(add_receiver_noise(cir, noise_power, rng), noise_power)
+    found = extract_mpc(add_receiver_noise(cir, noise_power, rng), noise_power)
+    # the record starts a pulse tail before time zero: a component there is noise, as a
+    # receiver that knows the transmit time would discard it
+    keep = found.delay_s >= 0.0
+    return MultipathComponents(found.cir_index[keep], found.delay_s[keep], found.amplitude[keep],
+                               found.delay_sigma_s[keep], found.snr_db[keep], found.num_cirs)

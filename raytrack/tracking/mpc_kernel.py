@@ -75,8 +75,8 @@ def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_
     weights : (4,) float64
         ``P`` of a clear direct path, a blocked one, a visible VA, and the factor of a
         vertical image (a blocked direct path has none).
-    extra2 : (2,) float64
-        Model variance added to a clear component (``σ_map²``) and to a blocked direct path.
+    extra2 : (3,) float64
+        Model variance added to a clear direct path, a blocked one and a reflection.
     clutter_density : float
         ``μ_c / T_max``.
     clutter_rate : float
@@ -124,7 +124,7 @@ def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_
                     wj = weights[2] if j == 0 else weights[2] * weights[3]
                     wsum += wj
                     if wj > 0.0 and l1 > l0:
-                        _add_component(acc, z, s2, l0, l1, math.sqrt(r2 + dz2[m, j]) * inv_c, wj, extra2[0],
+                        _add_component(acc, z, s2, l0, l1, math.sqrt(r2 + dz2[m, j]) * inv_c, wj, extra2[2],
                                        cutoff2, max_s2[c])
             total += -clutter_rate - wsum
             # Σ log λ_l as the log of a product (one log per CIR, not per component): every

@@ -119,6 +119,10 @@ class MultipathLikelihood:
     line_of_sight : LineOfSight, optional
         Of the same anchors: the direct path's wall test (default ``wall_map.crosses_wall``
         per anchor; a raster is faster).
+    direct_sigma_s : float, optional
+        Model σ of a clear direct path instead of ``map_sigma_s`` (a filter that weighs the
+        first path with its own density gives it a wide one: the component then is
+        explained, not counted twice).
     """
 
     virtual: VirtualAnchors
@@ -138,6 +142,12 @@ class MultipathLikelihood:
     vertical_mirrors_m: tuple[float, ...] = ()
     vertical_detection_factor: float = 0.7
     line_of_sight: LineOfSight | None = None
+    direct_sigma_s: float | None = None
+
+    @property
+    def direct_sigma(self) -> float:
+        """Model σ of a clear direct path: ``direct_sigma_s``, else ``map_sigma_s``."""
+        return self.map_sigma_s if self.direct_sigma_s is None else float(self.direct_sigma_s)
 
     def __post_init__(self) -> None:
         for name in ("detection_probability", "los_detection_probability", "blocked_detection_probability"):
@@ -148,6 +158,8 @@ class MultipathLikelihood:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"{name} must be positive and finite, got {v!r}")
+        if self.direct_sigma_s is not None and not (math.isfinite(self.direct_sigma_s) and self.direct_sigma_s >= 0):
+            raise InputError(f"direct_sigma_s must be finite and >= 0, got {self.direct_sigma_s!r}")
         if not (math.isfinite(self.map_sigma_s) and self.map_sigma_s >= 0):
             raise InputError(f"map_sigma_s must be finite and >= 0, got {self.map_sigma_s!r}")
         if self.mode not in ("hard", "soft"):
@@ -221,7 +233,7 @@ class MultipathLikelihood:
             raise InputError("a virtual anchor is nearer than its anchor: the virtual anchors are not of these anchors")
         blocked = self._blocked(p, np.array([int(anchor)]))[:, 0]
         w0 = np.where(blocked, self.blocked_detection_probability, self.los_detection_probability)
-        s0 = np.where(blocked, self.blocked_sigma_s, self.map_sigma_s)
+        s0 = np.where(blocked, self.blocked_sigma_s, self.direct_sigma)
         plan_m = np.column_stack([direct_m, va_m])
         weight = np.column_stack([w0, w])
         extra = np.column_stack([s0, np.full(view.delay_s.shape, self.map_sigma_s)])
@@ -303,6 +315,7 @@ class MultipathLikelihood:
                      np.ascontiguousarray(self.virtual.anchor_m[:, :2]), self.height_offsets_m2(),
                      np.ascontiguousarray(reach.position_m), va_start, visible, blocked, idx, comp_start,
                      np.ascontiguousarray(z[order]), np.ascontiguousarray(s[order] ** 2), weights,
-                     np.array([self.map_sigma_s**2, self.blocked_sigma_s**2]), self.clutter_rate / self.max_delay_s,
+                     np.array([self.direct_sigma**2, self.blocked_sigma_s**2, self.map_sigma_s**2]),
+                     self.clutter_rate / self.max_delay_s,
                      self.clutter_rate, CUTOFF_SIGMA**2, out)
         return out

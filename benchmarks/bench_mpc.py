@@ -1,0 +1,125 @@
+"""Multipath-assisted particle filter (``pf-mpc``) against the first-path map-aware one (``pf``).
+
+    python benchmarks/bench_mpc.py [--seconds 60] [--rate-hz 10] [--particles 5000]
+                                   [--single-maps office lcorridor] [--anchor A1]
+                                   [--bandwidths 1e9 5e8] [--all-maps mall lcorridor]
+                                   [--all-bandwidth 5e8] [--step-steps 100] [--seed 0] [--json]
+
+Three parts, every one through :func:`raytrack.simulation.scenario.run_scenario` (the same
+traced measurements, CIRs and trackers as ``raytrack simulate --measurements mpc``):
+
+1. **One anchor** (``--anchor`` on each ``--single-maps`` map, each ``--bandwidths``):
+   ``pf-mpc`` and ``pf`` with that anchor only. ``pf`` has one first-path range per epoch
+   (a circle; only the motion model and the map's walls and traced bias narrow it);
+   ``pf-mpc`` has the multipath components of the same CIR.
+2. **All anchors** (each ``--all-maps`` map, ``--all-bandwidth``): ``pf-mpc`` vs ``pf``.
+3. **Step time**: ``pf-mpc`` and ``pf`` at ``--particles`` on the office's 6 anchors
+   (order-1 virtual anchors, floor and ceiling images), the median of ``--step-steps``
+   warm steps (compilation excluded), wall-clock on this machine.
+
+Both filters get the same anchors, particles, motion model and constraints, and no
+post-processing. The map's default trajectory (capped at ``--seconds``); one seed.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+from dataclasses import replace
+
+import numpy as np
+
+from raytrack.geometry.floorplan import floor_plan
+from raytrack.io import load_building
+from raytrack.simulation.measurements import RadioConfig, simulate_measurements
+from raytrack.simulation.scenario import (
+    ScenarioConfig,
+    make_truth,
+    run_scenario,
+    scenario_bias_map,
+    scenario_tracker,
+    vertical_mirrors_m,
+)
+from raytrack.tracking.multipath import split_epochs
+
+
+def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float, args: argparse.Namespace) -> dict:
+    building = load_building(map_name)
+    cfg = ScenarioConfig(seconds=args.seconds, rate_hz=args.rate_hz, filters=("pf", "pf-mpc"), particles=args.particles,
+                         measurements="mpc", anchors=anchors, seed=args.seed,
+                         radio=replace(RadioConfig(), bandwidth_hz=bandwidth_hz))
+    t0 = time.perf_counter()
+    result = run_scenario(building, cfg)
+    comps = result.measurements.components
+    row = {"map": map_name, "anchors": "all" if anchors is None else ",".join(anchors), "bandwidth_hz": bandwidth_hz,
+           "epochs": result.measurements.num_epochs, "components_per_cir": float(np.mean(comps.counts())),
+           "nlos_links": float(np.mean(~result.measurements.los)), "wall_s": time.perf_counter() - t0}
+    for name, run in result.runs.items():
+        key = name.replace("-", "_")
+        row[f"{key}_rmse_m"] = run.metrics.rmse_m
+        row[f"{key}_median_m"] = run.metrics.median_m
+        row[f"{key}_p95_m"] = run.metrics.p95_m
+        row[f"{key}_ms_per_step"] = run.ms_per_step
+    return row
+
+
+def step_time(args: argparse.Namespace) -> dict:
+    building = load_building("office")
+    plan = floor_plan(building)
+    cfg = ScenarioConfig(seconds=(args.step_steps + 10) / args.rate_hz, rate_hz=args.rate_hz, particles=args.particles,
+                         filters=("pf", "pf-mpc"), measurements="mpc", seed=args.seed)
+    truth = make_truth(building, plan, cfg, np.random.default_rng(args.seed))
+    meas = simulate_measurements(building, truth.time_s, truth.position_m, np.random.default_rng(args.seed + 1),
+                                 radio=cfg.radio, multipath=True)
+    epochs = split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids))
+    bias = scenario_bias_map(building, plan, cfg, np.random.default_rng(args.seed + 2))
+    out = {"map": "office", "anchors": len(meas.anchor_ids), "particles": args.particles}
+    for name in ("pf", "pf-mpc"):
+        tracker = scenario_tracker(name, cfg, meas.anchors_m, building.tracking_height_m, plan, bias,
+                                   np.random.default_rng(args.seed + 3), mirrors_m=vertical_mirrors_m(building))
+        times = []
+        for k in range(meas.num_epochs):
+            t0 = time.perf_counter()
+            tracker.step(float(meas.time_s[k]), meas.toa_s[k], components=epochs[k] if name == "pf-mpc" else None)
+            times.append(time.perf_counter() - t0)
+        out[f"{name.replace('-', '_')}_ms_per_step"] = 1e3 * float(np.median(times[10:]))
+    return out
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__, formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--rate-hz", type=float, default=10.0)
+    ap.add_argument("--particles", type=int, default=5000)
+    ap.add_argument("--single-maps", nargs="*", default=["office", "lcorridor"])
+    ap.add_argument("--anchor", default="A1", help="the one anchor of part 1")
+    ap.add_argument("--bandwidths", type=float, nargs="*", default=[1e9, 5e8])
+    ap.add_argument("--all-maps", nargs="*", default=["mall", "lcorridor"])
+    ap.add_argument("--all-bandwidth", type=float, default=5e8)
+    ap.add_argument("--step-steps", type=int, default=100, help="timed steps of part 3 (0: skip it)")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--json", action="store_true", help="print JSON lines instead of tables")
+    args = ap.parse_args()
+
+    rows = [accuracy(m, (args.anchor,), b, args) for m in args.single_maps for b in args.bandwidths]
+    rows += [accuracy(m, None, args.all_bandwidth, args) for m in args.all_maps]
+    step = step_time(args) if args.step_steps > 0 else None
+    if args.json:
+        for r in rows + ([step] if step else []):
+            print(json.dumps(r))
+        return
+    print(f"{args.seconds:g} s at {args.rate_hz:g} Hz, {args.particles} particles, seed {args.seed}")
+    print(f"{'map':10} {'anchors':8} {'B MHz':>6} {'MPC/CIR':>7} {'NLOS':>5} {'pf RMSE':>8} {'pf-mpc RMSE':>11} "
+          f"{'pf med':>7} {'mpc med':>7} {'ratio':>6}")
+    for r in rows:
+        print(f"{r['map']:10} {r['anchors']:8} {r['bandwidth_hz'] / 1e6:6.0f} {r['components_per_cir']:7.1f} "
+              f"{100 * r['nlos_links']:4.0f}% {r['pf_rmse_m']:8.3f} {r['pf_mpc_rmse_m']:11.3f} {r['pf_median_m']:7.3f} "
+              f"{r['pf_mpc_median_m']:7.3f} {r['pf_mpc_rmse_m'] / r['pf_rmse_m']:6.2f}")
+    if step:
+        print(f"step time, office, {step['anchors']} anchors, {step['particles']} particles (median of warm steps): "
+              f"pf {step['pf_ms_per_step']:.1f} ms, pf-mpc {step['pf_mpc_ms_per_step']:.1f} ms")
+
+
+if __name__ == "__main__":
+    main()
