@@ -326,3 +326,19 @@ def test_default_material_and_frequency_from_sidecar(tmp_path, mixed_building):
     names = {m.name for m in b.materials}
     assert names == {"concrete", "glass", "door_wood"}, "usemtl ITU names resolve, the custom one via the sidecar"
     assert math.isclose(load_building(path, frequency_hz=9e9).frequency_hz, 9e9)
+
+
+def test_open_scene_flag_survives_the_sidecar_and_a_perturbed_world(tmp_path):
+    """An open scene (a single reflector) keeps allow_outside through save_sidecar and perturb_materials."""
+    from raytrack.simulation.world import perturb_materials
+
+    v, f = prism(box(0.0, 0.0, 4.0, 0.2), 0.0, 3.0)
+    raw = RawMesh(v, f, np.zeros(len(f), dtype=np.int64), ("reflector",), (itu_material("concrete", 0.2),), Path("r"))
+    building = assemble(raw, Sidecar(allow_outside=True))
+    assert building.allow_outside
+    path = save_ply(building, tmp_path / "reflector.ply")
+    save_sidecar(building, tmp_path / "reflector.toml")
+    assert "allow_outside = true" in (tmp_path / "reflector.toml").read_text()
+    assert load_building(path).allow_outside
+    world = perturb_materials(building, np.random.default_rng(0))
+    assert world.allow_outside and world.wall_model == building.wall_model

@@ -150,7 +150,7 @@ def sidecar_from_building(building: Building) -> Sidecar:
     return Sidecar(
         name=building.name, frequency_hz=building.frequency_hz,
         wall_model=building.wall_model if building.wall_model in ("thin", "solid") else "auto",
-        default_material=default, floor_height_m=building.floor_height_m,
+        allow_outside=True if building.allow_outside else None, default_material=default, floor_height_m=building.floor_height_m,
         tracking_height_m=building.tracking_height_m, default_trajectory=building.default_trajectory,
         materials=rules, anchors=tuple(building.anchors), trajectories=dict(building.trajectories),
     )

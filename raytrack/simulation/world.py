@@ -59,8 +59,10 @@ def _parts(building: Building) -> tuple[np.ndarray, np.ndarray, np.ndarray, list
 
 
 def _rebuild(building: Building, vertices, faces, face_part, names, materials, name: str) -> Building:
-    return make_building(vertices, faces, face_part, names, materials, name=name, wall_model="auto",
-                         anchors=building.anchors, trajectories=building.trajectories,
+    # the world keeps the map's reading of its bodies and its open-scene flag
+    model = building.wall_model if building.wall_model in ("thin", "solid") else "auto"
+    return make_building(vertices, faces, face_part, names, materials, name=name, wall_model=model,
+                         allow_outside=building.allow_outside, anchors=building.anchors, trajectories=building.trajectories,
                          default_trajectory=building.default_trajectory, floor_height_m=building.floor_height_m,
                          tracking_height_m=building.tracking_height_m, frequency_hz=building.frequency_hz,
                          source=building.source)
