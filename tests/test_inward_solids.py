@@ -114,3 +114,13 @@ def test_thin_model_leaves_the_winding_alone(tmp_path):
         b = load_building(path)
     assert b.wall_model == "thin" and b.surfaces.two_sided.all()
     assert "wound-inward" not in check_mesh(path).codes()
+
+
+def test_maps_check_reads_the_mesh_with_the_wall_model_asked_for(tmp_path, capsys):
+    """`maps check --wall-model thin` checks the file as `trace --wall-model thin` would load it."""
+    path = glb(tmp_path / "inward.glb", inward=True)
+    assert "wound-inward" in check_mesh(path).codes()
+    assert "wound-inward" not in check_mesh(path, wall_model="thin").codes()
+    assert main(["maps", "check", str(path), "--wall-model", "thin"]) == 0
+    assert "wound-inward" not in capsys.readouterr().out
+

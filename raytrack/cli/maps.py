@@ -78,6 +78,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                                    "  raytrack maps check hall.stl --repair hall_fixed.glb --json\n",
                             formatter_class=argparse.RawDescriptionHelpFormatter)
     q.add_argument("file", metavar="FILE", help="mesh file (or bundled map name)")
+    add_wall_model(q)
     q.add_argument("--repair", metavar="OUT", default=None, help="write a repaired GLB to OUT and check it")
     q.add_argument("--json", action="store_true", help="print the report as one JSON object")
     q.set_defaults(func=run_check)
@@ -156,7 +157,7 @@ def run_show(args: argparse.Namespace) -> int:
 def run_check(args: argparse.Namespace) -> int:
     from raytrack.io.check import check_mesh, repair
 
-    report = repair(args.file, Path(args.repair)) if args.repair else check_mesh(args.file)
+    report = repair(args.file, Path(args.repair)) if args.repair else check_mesh(args.file, wall_model=args.wall_model)
     if args.json:
         print(json.dumps(report.to_dict(), indent=2))
     else:

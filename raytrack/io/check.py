@@ -45,8 +45,11 @@ class _Source:
     building: Building | None = None
 
 
-def check_mesh(source: Source) -> CheckReport:
+def check_mesh(source: Source, *, wall_model: str | None = None) -> CheckReport:
     """Check a building file, a bundled map name, a :class:`Building` or a trimesh object.
+
+    ``wall_model`` reads closed bodies as ``load_building(..., wall_model=...)`` would (a
+    file's own sidecar otherwise); a :class:`Building` is checked as it was loaded.
 
     Raises
     ------
@@ -58,7 +61,7 @@ def check_mesh(source: Source) -> CheckReport:
     if src.building is not None:
         issues += building_issues(src.building)
     elif src.raw is not None:
-        issues = _with_load_issues(src.raw, issues)
+        issues = _with_load_issues(src.raw, issues, wall_model)
     return CheckReport(src.source, tuple(issues), len(src.faces), len(src.vertices), src.part_names)
 
 
@@ -114,8 +117,8 @@ def _read(source: Source) -> _Source:
     return _Source(raw.vertices, raw.faces, raw.face_part, raw.part_names, raw.part_hints, str(raw.source), raw=raw)
 
 
-def _with_load_issues(raw: RawMesh, issues: list[Issue]) -> list[Issue]:
-    """``issues`` and what assembling ``raw`` with its sidecar says (materials, carrier)."""
+def _with_load_issues(raw: RawMesh, issues: list[Issue], wall_model: str | None = None) -> list[Issue]:
+    """``issues`` and what assembling ``raw`` with its sidecar (and ``wall_model``) says (materials, carrier)."""
     has_errors = any(i.severity == "error" for i in issues)
     side = None
     found: list[Issue] = []
@@ -123,7 +126,7 @@ def _with_load_issues(raw: RawMesh, issues: list[Issue]) -> list[Issue]:
         side = sidecar_for(raw.source)
         with warnings.catch_warnings():
             warnings.simplefilter("ignore", RaytrackWarning)  # dropped and flipped faces are reported above
-            assemble(raw, side)
+            assemble(raw, side, wall_model=wall_model)
     except FrequencyRangeError as exc:
         found = [Issue("error", "frequency-range", str(exc), part=_part_in(str(exc)))]
     except MaterialError as exc:
@@ -137,7 +140,8 @@ def _with_load_issues(raw: RawMesh, issues: list[Issue]) -> list[Issue]:
     except RaytrackError as exc:
         if not has_errors:
             found = [Issue("error", "load-error", str(exc))]
-    if side is not None and side.wall_model == "thin":  # the loader leaves the winding of thin sheets alone
+    thin = wall_model == "thin" or (wall_model is None and side is not None and side.wall_model == "thin")
+    if thin:  # the loader leaves the winding of thin sheets alone
         issues = [i for i in issues if i.code != "wound-inward"]
     return issues + found
 
