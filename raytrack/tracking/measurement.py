@@ -23,6 +23,7 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
@@ -44,11 +45,19 @@ _TEN_OVER_LN10 = 10.0 / np.log(10.0)
 def ranges_m(xy: np.ndarray, anchors_m: np.ndarray, height_m: float) -> np.ndarray:
     """3D ranges ``(n, M)`` from targets at ``(x, y, height_m)`` (``xy`` is ``(n, 2)``) to anchors ``(M, 3)``."""
     xy = np.atleast_2d(np.asarray(xy, dtype=np.float64))
-    a = np.asarray(anchors_m, dtype=np.float64)
-    dx = xy[:, None, 0] - a[None, :, 0]
-    dy = xy[:, None, 1] - a[None, :, 1]
-    dz = height_m - a[:, 2]
-    return np.sqrt(dx * dx + dy * dy + dz * dz)
+    a = np.ascontiguousarray(anchors_m, dtype=np.float64)
+    out = np.empty((len(xy), len(a)))
+    _ranges(xy, a, float(height_m), out)  # one pass: numpy's (n, M) temporaries cost 3x the arithmetic
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _ranges(xy, a, h, out):  # pragma: no cover - compiled
+    for i in range(xy.shape[0]):
+        x, y = xy[i, 0], xy[i, 1]
+        for m in range(a.shape[0]):
+            dx, dy, dz = x - a[m, 0], y - a[m, 1], h - a[m, 2]
+            out[i, m] = np.sqrt(dx * dx + dy * dy + dz * dz)
 
 
 @dataclass(frozen=True, slots=True)
