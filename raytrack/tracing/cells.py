@@ -168,28 +168,44 @@ def build_free_cells(triangles_m: np.ndarray, face_surface: np.ndarray, normal: 
     f_c = box[f_leaf, f_side, f_ax]
     f_o1 = np.where(f_ax == 0, 1, 0)
     f_o2 = np.where(f_ax == 2, 1, 2)
-    on = (tri_axis[None, :] == f_ax[:, None]) & (np.abs(tri_coord[None, :] - f_c[:, None]) <= snap)
-    big = np.iinfo(np.int64).max
-    pid_lo = np.where(on, face_plane_id[None, :], big).min(axis=1)
-    pid_hi = np.where(on, face_plane_id[None, :], -1).max(axis=1)
-    face_plane = np.where(pid_hi < 0, -1, np.where(pid_lo == pid_hi, pid_lo, -2))
-    lo_a, hi_a = lo_t.T[f_ax], hi_t.T[f_ax]  # (6L, F) extents along each face's axis
-    # Triangles of other planes within the margin beyond the face, near the face's patch.
-    # (A triangle wholly on the leaf's side stays clear of a segment that keeps the margin
-    # from the other faces, so only triangles reaching beyond count.)
-    cf = f_c[:, None]
-    beyond = np.where(f_side[:, None] == 0, (hi_a >= cf - margin) & (lo_a < cf), (lo_a <= cf + margin) & (hi_a > cf))
+    # Every (leaf face, triangle) test below is per row: rows go in blocks so memory stays
+    # at ~block × F instead of 6 L × F (gigabytes for a furnished floor).
     reach = 2e-3 * scale_m  # grazing patches beyond this go to the ray tracer
     grow = reach + 2 * margin
+    face_plane = np.empty(6 * L, dtype=np.int64)
+    near_f, near_t, on_f, on_t = [], [], [], []
+    block = max(1, 4_000_000 // max(len(lo_t), 1))
+    big = np.iinfo(np.int64).max
 
-    def overlaps(o, pad, strict):
+    def overlaps(leaf_r, o, pad, strict):  # triangle boxes against leaf boxes (padded) on axes o
         lo_o, hi_o = lo_t.T[o], hi_t.T[o]
-        b_lo, b_hi = box[f_leaf, 0, o][:, None] - pad, box[f_leaf, 1, o][:, None] + pad
+        b_lo, b_hi = box[leaf_r, 0, o][:, None] - pad, box[leaf_r, 1, o][:, None] + pad
         return (lo_o < b_hi) & (hi_o > b_lo) if strict else (lo_o <= b_hi) & (hi_o >= b_lo)
 
-    near = beyond & (face_plane_id[None, :] != face_plane[:, None]) & overlaps(f_o1, grow, False) \
-        & overlaps(f_o2, grow, False)
-    fi, ti = np.nonzero(near)
+    for r0 in range(0, 6 * L, block):
+        r = slice(r0, min(r0 + block, 6 * L))
+        leaf_r, ax_r, c_r = f_leaf[r], f_ax[r], f_c[r][:, None]
+        on = (tri_axis[None, :] == ax_r[:, None]) & (np.abs(tri_coord[None, :] - c_r) <= snap)
+        pid_lo = np.where(on, face_plane_id[None, :], big).min(axis=1)
+        pid_hi = np.where(on, face_plane_id[None, :], -1).max(axis=1)
+        fp_r = np.where(pid_hi < 0, -1, np.where(pid_lo == pid_hi, pid_lo, -2))
+        face_plane[r] = fp_r
+        lo_a, hi_a = lo_t.T[ax_r], hi_t.T[ax_r]  # (block, F) extents along each face's axis
+        # Triangles of other planes within the margin beyond the face, near the face's patch.
+        # (A triangle wholly on the leaf's side stays clear of a segment that keeps the margin
+        # from the other faces, so only triangles reaching beyond count.)
+        beyond = np.where(f_side[r][:, None] == 0, (hi_a >= c_r - margin) & (lo_a < c_r),
+                          (lo_a <= c_r + margin) & (hi_a > c_r))
+        o1, o2 = f_o1[r], f_o2[r]
+        near = beyond & (face_plane_id[None, :] != fp_r[:, None]) & overlaps(leaf_r, o1, grow, False) \
+            & overlaps(leaf_r, o2, grow, False)
+        fi, ti = np.nonzero(near)
+        near_f.append(fi + r0)
+        near_t.append(ti)
+        fi, ti = np.nonzero(on & overlaps(leaf_r, o1, 0.0, True) & overlaps(leaf_r, o2, 0.0, True))
+        on_f.append(fi + r0)
+        on_t.append(ti)
+    fi, ti = np.concatenate(near_f), np.concatenate(near_t)
     rect = np.column_stack([lo_t[ti, f_o1[fi]] - margin, hi_t[ti, f_o1[fi]] + margin,
                             lo_t[ti, f_o2[fi]] - margin, hi_t[ti, f_o2[fi]] + margin])
     # Binned along the face's first other axis: a query reads the boxes near its point only.
@@ -209,7 +225,7 @@ def build_free_cells(triangles_m: np.ndarray, face_surface: np.ndarray, normal: 
     danger_m = rect[entry[order]]
     danger_start = np.concatenate([[0], np.cumsum(np.bincount(gbin, minlength=danger_first[-1]))]).astype(np.int64)
     # Surfaces on the face that overlap it: a segment leaving through them is stopped.
-    fi, ti = np.nonzero(on & overlaps(f_o1, 0.0, True) & overlaps(f_o2, 0.0, True))
+    fi, ti = np.concatenate(on_f), np.concatenate(on_t)
     pairs = np.unique(np.column_stack([fi, face_surface[ti]]), axis=0) if len(fi) else np.zeros((0, 2), np.int64)
     cover_surface = pairs[:, 1].astype(np.int64)
     cover_start = np.concatenate([[0], np.cumsum(np.bincount(pairs[:, 0], minlength=6 * L))]).astype(np.int64)
