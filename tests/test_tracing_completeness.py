@@ -11,7 +11,7 @@ from raytrack.cli import main
 from raytrack.geometry.floorplan import floor_plan, free_space_points
 from raytrack.io import load_building
 from raytrack.tracing import TraceConfig, Tracer
-from raytrack.tracing.images import _bounds, _chain_floor
+from raytrack.tracing.images import _beam_excludes, _beam_excludes_rows, _bounds, _chain_floor
 from tests.scenes import l_room, shoebox
 
 
@@ -151,3 +151,18 @@ def test_cli_trace_reports_an_incomplete_order(capsys):
     assert "order 3 INCOMPLETE" in captured.err and "INCOMPLETE" not in captured.out
     assert main(argv) == 0
     assert "completeness: all 3 reflection orders complete" in capsys.readouterr().out
+
+
+def test_compiled_beam_test_equals_the_numpy_one():
+    rng = np.random.default_rng(0)
+    m, S = 300, 200
+    image = rng.normal(size=(m, 3)) * 5
+    aperture = rng.normal(size=(m, 4, 3))
+    corners = rng.normal(size=(S, 4, 3)) * 3
+    corners[:5] = aperture[0]  # a candidate on the aperture itself: its corners lie on the side planes
+    ni, si = np.nonzero(rng.random((m, S)) < 0.5)
+    want = _beam_excludes(image[ni], aperture[ni], corners[si], 1e-9)
+    got = np.empty(len(ni), dtype=bool)
+    _beam_excludes_rows(image, aperture, ni, si, corners, 1e-9, got)
+    assert 0.05 < want.mean() < 0.95
+    np.testing.assert_array_equal(got, want)

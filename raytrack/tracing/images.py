@@ -22,6 +22,7 @@ import warnings
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from raytrack.tracing.scene import TraceScene
 
@@ -96,6 +97,9 @@ def _corners(scene: TraceScene) -> np.ndarray:
 
 def _beam_excludes(image: np.ndarray, aperture: np.ndarray, candidates: np.ndarray, tol: float) -> np.ndarray:
     """Whether a candidate's corners all lie outside one side plane of the beam.
+
+    The numpy statement of the test; the tree uses the compiled
+    :func:`_beam_excludes_rows`, which must agree with it pair for pair.
 
     Parameters
     ----------
@@ -176,13 +180,65 @@ def _children(scene: TraceScene, bounds: _Bounds, chain: np.ndarray, seq: np.nda
     reach[np.arange(len(rows)), last] = False
     d_img = img @ n.T - off  # (m, S): image against every next plane
     reach &= np.where(two[None, :], np.abs(d_img) > tol, d_img > tol)
-    ni, si = np.nonzero(reach)
-    keep = ~_beam_excludes(img[ni], bounds.corners[last[ni]], bounds.corners[si], 1e-9)
+    ni, si = np.nonzero(reach)  # row-major: grouped by parent
+    excluded = np.empty(len(ni), dtype=np.bool_)
+    _beam_excludes_rows(np.ascontiguousarray(img), np.ascontiguousarray(bounds.corners[last]), ni, si,
+                        bounds.corners, 1e-9, excluded)
+    keep = ~excluded
     ni, si = ni[keep], si[keep]
     node = rows[ni]
     new_seq = np.column_stack([seq[node], si]).astype(np.int64)
     new_img = mirror(img[ni], n[si], off[si])
     return node, new_seq, np.concatenate([chain[node], new_img[:, None, :]], axis=1)
+
+
+@njit(cache=True, nogil=True)
+def _beam_excludes_rows(image, aperture, row, col, corners, tol, out):  # pragma: no cover - compiled
+    """:func:`_beam_excludes` for pairs grouped by parent, the same arithmetic: pair p tests
+    ``corners[col[p]]`` against the beam of ``image[row[p]]`` through ``aperture[row[p]]``
+    (``row`` sorted), so the beam's four side planes are computed once per parent."""
+    n = row.shape[0]
+    side = np.empty((4, 3))
+    sgn = np.empty(4)
+    side_norm = np.empty(4)
+    rel = np.empty((4, 3))
+    rel_norm = np.empty(4)
+    prev = -1
+    for p in range(n):
+        i = row[p]
+        if i != prev:
+            prev = i
+            ix, iy, iz = image[i, 0], image[i, 1], image[i, 2]
+            cx = (((aperture[i, 0, 0] + aperture[i, 1, 0]) + aperture[i, 2, 0]) + aperture[i, 3, 0]) / 4.0 - ix
+            cy = (((aperture[i, 0, 1] + aperture[i, 1, 1]) + aperture[i, 2, 1]) + aperture[i, 3, 1]) / 4.0 - iy
+            cz = (((aperture[i, 0, 2] + aperture[i, 1, 2]) + aperture[i, 2, 2]) + aperture[i, 3, 2]) / 4.0 - iz
+            for e in range(4):
+                f = (e + 1) % 4
+                ax, ay, az = aperture[i, e, 0] - ix, aperture[i, e, 1] - iy, aperture[i, e, 2] - iz
+                bx, by, bz = aperture[i, f, 0] - ix, aperture[i, f, 1] - iy, aperture[i, f, 2] - iz
+                side[e, 0] = ay * bz - az * by  # plane through the apex and one aperture edge
+                side[e, 1] = az * bx - ax * bz
+                side[e, 2] = ax * by - ay * bx
+                d = (side[e, 0] * cx + side[e, 1] * cy) + side[e, 2] * cz
+                sgn[e] = -1.0 if d < 0 else 1.0
+                side_norm[e] = np.sqrt((side[e, 0] * side[e, 0] + side[e, 1] * side[e, 1]) + side[e, 2] * side[e, 2])
+        for c in range(4):
+            rel[c, 0] = corners[col[p], c, 0] - ix
+            rel[c, 1] = corners[col[p], c, 1] - iy
+            rel[c, 2] = corners[col[p], c, 2] - iz
+            rel_norm[c] = np.sqrt((rel[c, 0] * rel[c, 0] + rel[c, 1] * rel[c, 1]) + rel[c, 2] * rel[c, 2])
+        hit = False
+        for e in range(4):
+            outside = True
+            for c in range(4):
+                proj = ((side[e, 0] * rel[c, 0] + side[e, 1] * rel[c, 1]) + side[e, 2] * rel[c, 2]) * sgn[e]
+                if not proj / (side_norm[e] * rel_norm[c] + 1e-300) < -tol:
+                    outside = False
+                    break
+            if outside:
+                hit = True
+                break
+        out[p] = hit
 
 
 def build_image_tree(scene: TraceScene, tx_m: np.ndarray, max_order: int, max_images: int = 2_000_000,
