@@ -1,4 +1,4 @@
-"""Datasets of schema versions 1 and 2 (one file per table and episode) and 3 (shards) still load, as the current schema."""
+"""Datasets of schema versions 1 and 2 (one file per table and episode) and 3 (shards) load as the current schema."""
 
 from __future__ import annotations
 

@@ -30,8 +30,9 @@ SCHEMA_VERSION = 4
 """Bumped whenever a column is added, removed, renamed or changes meaning, or the layout changes.
 
 4: ``paths.doppler_hz`` (null when read from an older dataset); 3: interaction codes are
-Sionna RT's (a transmission is 4, versions 1 and 2 wrote 2), string columns are Arrow dictionaries, and files are shards of many episodes
-(:mod:`raytrack.datasets.layout`); 2: missing values are Arrow nulls (1 wrote NaN)."""
+Sionna RT's (a transmission is 4, versions 1 and 2 wrote 2), string columns are Arrow
+dictionaries, and files are shards of many episodes (:mod:`raytrack.datasets.layout`);
+2: missing values are Arrow nulls (1 wrote NaN)."""
 READABLE_SCHEMA_VERSIONS = (1, 2, 3, 4)
 """What :func:`~raytrack.datasets.load` reads; older versions are brought to the current
 schema on read (:mod:`raytrack.datasets.legacy`)."""

@@ -1,0 +1,156 @@
+"""Doppler (radial-velocity) measurements of each anchor's direct path, for the trackers' velocity.
+
+A tag at ``p = (x, y, height_m)`` moving with ``v = (vx, vy, 0)`` sees the direct path of
+a static anchor at ``a`` shifted by
+
+    f_D = v · û / λ,   û = (a − p) / |a − p|,   λ = c / f                           (1)
+
+(positive when the tag approaches the anchor), the sign and geometry of
+:func:`raytrack.channel.doppler.doppler_hz` for the direct path with the anchor as the
+transmitter. Position and velocity enter together: at a known position the shifts of
+two or more anchors in different directions fix the horizontal velocity, which TOA
+alone leaves to the motion model.
+
+The measurement density per anchor (:class:`DopplerModel`) is Gaussian,
+
+    p(z | x) = N(z − f_D(x); 0, σ²),                                              (2)
+
+or robust, mixed with a uniform outlier component over ``±outlier_range_hz`` (a shift
+measured on a reflection instead of the direct path, a frequency-offset glitch):
+
+    p(z | x) = (1 − ε) N(z − f_D(x); 0, σ²) + ε 1{|z| ≤ W} / (2 W).                 (3)
+
+A through-wall direct path is shifted by eq. (1) up to a slab term of order
+thickness/range (:mod:`raytrack.channel.doppler`), well inside a σ of a few Hz.
+"""
+
+from __future__ import annotations
+
+import math
+import numbers
+from dataclasses import dataclass
+
+import numpy as np
+
+from raytrack.constants import SPEED_OF_LIGHT_M_S
+from raytrack.errors import InputError
+from raytrack.tracking.noise import gaussian_logpdf
+
+
+@dataclass(frozen=True, slots=True)
+class DopplerModel:
+    """What weighs a Doppler measurement: carrier, noise and outliers.
+
+    Parameters
+    ----------
+    frequency_hz : float
+        Carrier of the measured shifts.
+    sigma_hz : float
+        Standard deviation of the measurement noise, eq. (2).
+    outlier_probability : float
+        ε of eq. (3); 0 gives the plain Gaussian.
+    outlier_range_hz : float
+        W of eq. (3): outliers spread uniformly over ``[−W, W]``.
+    """
+
+    frequency_hz: float
+    sigma_hz: float
+    outlier_probability: float = 0.0
+    outlier_range_hz: float = 200.0
+
+    def __post_init__(self) -> None:
+        for name in ("frequency_hz", "sigma_hz", "outlier_range_hz"):
+            value = getattr(self, name)
+            if not (isinstance(value, numbers.Real) and math.isfinite(value) and value > 0):
+                raise InputError(f"DopplerModel.{name} must be a positive finite number, got {value!r}")
+        if not 0.0 <= self.outlier_probability < 1.0:
+            raise InputError(f"DopplerModel.outlier_probability must lie in [0, 1), got {self.outlier_probability!r}")
+
+    @property
+    def wavelength_m(self) -> float:
+        return SPEED_OF_LIGHT_M_S / self.frequency_hz
+
+
+def predicted_doppler_hz(states: np.ndarray, anchors_m: np.ndarray, height_m: float, frequency_hz: float
+                         ) -> np.ndarray:
+    """Eq. (1): ``(n, M)`` shift of each anchor's direct path for each state.
+
+    Parameters
+    ----------
+    states : (n, 4) float64
+        ``[x, y, vx, vy]`` in m and m/s.
+    anchors_m : (M, 3) float64
+    height_m : float
+        Height of the tag's antenna.
+    frequency_hz : float
+
+    Returns
+    -------
+    (n, M) float64
+        Hz, positive when the tag approaches the anchor.
+    """
+    x = _states(states)
+    a = _anchors(anchors_m)
+    dx = a[None, :, 0] - x[:, None, 0]  # û ∝ a − p
+    dy = a[None, :, 1] - x[:, None, 1]
+    dz = a[None, :, 2] - float(height_m)
+    r = np.sqrt(dx * dx + dy * dy + dz * dz)
+    if np.any(r == 0):
+        raise InputError("a state lies on an anchor: the direction to it is undefined")
+    return (x[:, None, 2] * dx + x[:, None, 3] * dy) / (r * (SPEED_OF_LIGHT_M_S / float(frequency_hz)))  # v·û/λ
+
+
+def doppler_log_likelihood(states: np.ndarray, doppler_hz: np.ndarray, anchors_m: np.ndarray, height_m: float,
+                           model: DopplerModel) -> np.ndarray:
+    """``(n,)`` log-likelihood of one epoch's measured shifts, eq. (2) or (3), summed over anchors.
+
+    Parameters
+    ----------
+    states : (n, 4) float64
+        ``[x, y, vx, vy]`` hypotheses (particles).
+    doppler_hz : (M,) float64
+        Measured shift of each anchor's direct path; NaN where an anchor reported none
+        (it adds nothing).
+    anchors_m : (M, 3) float64
+    height_m : float
+    model : DopplerModel
+
+    Returns
+    -------
+    (n,) float64
+        Log-density in log(1/Hz) units, summed over the anchors that measured.
+    """
+    z = np.asarray(doppler_hz, dtype=np.float64)
+    a = _anchors(anchors_m)
+    if z.shape != (len(a),):
+        raise InputError(f"doppler_hz must be ({len(a)},), one per anchor, got shape {z.shape}")
+    if np.any(np.isinf(z)):
+        raise InputError("doppler_hz must be finite or NaN (no measurement)")
+    seen = np.flatnonzero(np.isfinite(z))
+    x = _states(states)
+    if len(seen) == 0:
+        return np.zeros(len(x))
+    residual = z[seen][None, :] - predicted_doppler_hz(x, a[seen], height_m, model.frequency_hz)
+    log_p = gaussian_logpdf(residual, model.sigma_hz)  # eq. (2)
+    eps = model.outlier_probability
+    if eps > 0:  # eq. (3), as log-add-exp of the two components; no outlier beyond ±W
+        w = model.outlier_range_hz
+        log_u = np.where(np.abs(z[seen]) <= w, math.log(eps / (2.0 * w)), -np.inf)
+        log_p = np.logaddexp(log_p + math.log1p(-eps), log_u[None, :])
+    return log_p.sum(axis=1)
+
+
+def _states(states: np.ndarray) -> np.ndarray:
+    x = np.asarray(states, dtype=np.float64)
+    if x.ndim != 2 or x.shape[1] != 4:
+        raise InputError(f"states must be (n, 4) [x, y, vx, vy], got shape {x.shape}")
+    if not np.all(np.isfinite(x)):
+        raise InputError(f"states: row {int(np.flatnonzero(~np.isfinite(x).all(axis=1))[0])} is not finite")
+    return x
+
+
+def _anchors(anchors_m: np.ndarray) -> np.ndarray:
+    a = np.asarray(anchors_m, dtype=np.float64)
+    if a.ndim != 2 or a.shape[1] != 3 or not np.all(np.isfinite(a)):
+        raise InputError(f"anchors_m must be (M, 3) finite metres, got shape {a.shape}")
+    return a
