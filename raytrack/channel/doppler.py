@@ -169,14 +169,24 @@ def _unit(d: np.ndarray) -> np.ndarray:
 def _excess_delay_rate(paths: Paths, pts: np.ndarray, k: np.ndarray, v_tx: np.ndarray, v_rx: np.ndarray,
                        slabs: Slabs) -> np.ndarray:
     """``(N,)`` d(excess_delay_s)/dt in s/s: eq. (2)'s sum over each path's penetrated walls."""
+    out = np.zeros(len(paths))
+    rows = np.flatnonzero((paths.interaction == TRANSMISSION).any(axis=1))
+    if len(rows) == 0:
+        return out
+    sub = paths.select(rows)  # only paths through walls: the rest have no slab delay
+    out[rows] = _slab_rate(sub, rows, pts[rows], k[rows], v_tx, v_rx[rows], slabs)
+    return out
+
+
+def _slab_rate(paths: Paths, index: np.ndarray, pts: np.ndarray, k: np.ndarray, v_tx: np.ndarray,
+               v_rx: np.ndarray, slabs: Slabs) -> np.ndarray:
+    """:func:`_excess_delay_rate` of paths that all cross a wall (``v_rx`` per path; ``index``: their
+    numbers in the caller's paths, for messages)."""
     kind, surf = paths.interaction, paths.surface
     trans = kind == TRANSMISSION
-    out = np.zeros(len(paths))
-    if not trans.any():
-        return out
-    bad = np.flatnonzero(trans.any(axis=1) & ((kind != NONE) & ~trans & (kind != REFLECTION)).any(axis=1))
+    bad = np.flatnonzero(((kind != NONE) & ~trans & (kind != REFLECTION)).any(axis=1))
     if len(bad):
-        raise InputError(f"path {int(bad[0])} crosses a wall and has a non-specular interaction: its slab delay "
+        raise InputError(f"path {int(index[bad[0]])} crosses a wall and has a non-specular interaction: its slab delay "
                          "rate needs the velocity of that interaction point, which is not modelled")
     if int(surf.max()) >= len(slabs.thickness_m):
         raise InputError(f"slabs describe {len(slabs.thickness_m)} surfaces, the paths meet surface {int(surf.max())}")
@@ -197,18 +207,16 @@ def _excess_delay_rate(paths: Paths, pts: np.ndarray, k: np.ndarray, v_tx: np.nd
     d, eps = slabs.thickness_m[s], slabs.permittivity[s]
     root = np.sqrt(eps - (1.0 - cos * cos))
     excess = d / SPEED_OF_LIGHT_M_S * (root - cos)  # Δτ = (d/c)(√(ε' − sin²θ) − cos θ)
-    total = np.zeros(len(paths))
-    np.add.at(total, i, excess)
+    total = np.bincount(i, weights=excess, minlength=len(paths))
     scale = np.maximum(np.abs(paths.excess_delay_s), 1e-300)
     off = np.flatnonzero(np.abs(total - paths.excess_delay_s) > _EXCESS_RTOL * scale + 1e-21)
     if len(off):
         p = int(off[0])
-        raise InputError(f"slabs do not describe the walls of path {p}: its slab delay is {total[p]:.6g} s from "
+        raise InputError(f"slabs do not describe the walls of path {int(index[p])}: its slab delay is {total[p]:.6g} s from "
                          f"them, {paths.excess_delay_s[p]:.6g} s in the paths (another building or carrier?)")
     dcos = np.where(np.abs(un) > _MIN_COS, np.sign(un) * np.einsum("nj,nj->n", nrm, du), 0.0)
     rate = d / SPEED_OF_LIGHT_M_S * (cos / root - 1.0) * dcos  # dΔτ/dt
-    np.add.at(out, i, rate)
-    return out
+    return np.bincount(i, weights=rate, minlength=len(paths))
 
 
 def _leg_ends(paths: Paths, pts: np.ndarray, k: np.ndarray, v_tx: np.ndarray, v_rx: np.ndarray,
