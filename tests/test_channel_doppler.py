@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.optimize import brentq
 
 from raytrack.channel import baseband_cir
 from raytrack.channel.doppler import Slabs, doppler_hz, sampling_times_s, time_varying_cir
@@ -12,7 +13,9 @@ from raytrack.errors import InputError
 from raytrack.io import load_building
 from raytrack.tracing import TraceConfig, Tracer
 from raytrack.tracing.diffraction import trace_diffraction
+from raytrack.materials import itu_material
 from raytrack.tracing.paths import NONE, REFLECTION, Paths
+from tests.scenes import quads_building
 
 DT_S = 1e-4
 """Half-step of the central difference (0.1 mm at 1 m/s): truncation and round-off both ~1e-10 relative."""
@@ -275,3 +278,33 @@ def test_time_varying_cir_refuses_bad_shapes(moved_traces):
     with pytest.raises(InputError, match="num_time_steps"):
         sampling_times_s(0, 1.0)
     np.testing.assert_allclose(sampling_times_s(4, 2.0), [0.0, 0.5, 1.0, 1.5])
+
+
+def test_slab_term_follows_the_refracted_ray():
+    """A concrete slab 0.3 m thick between the ends: the exact refracted ray (Snell at both faces, the slab
+    leg at c/n) shifts as eq. (2) says to O((d/L)²); eq. (1) is off by O(d/L)."""
+    d = 0.3
+    corners = np.array([[5, -20, -20], [5, 20, -20], [5, 20, 20], [5, -20, 20]], dtype=np.float64)
+    wall = quads_building([corners], [itu_material("concrete", d)], wall_model="thin")
+    tracer = Tracer(wall, TraceConfig(max_order=0, allow_outside=True))
+    slabs = Slabs.of_building(wall)
+    n = float(np.sqrt(slabs.permittivity[0]))
+    tx, v = np.zeros(3), np.array([0.6, -1.0, 0.3])
+
+    def refracted_delay_s(rx):
+        # plane-parallel slab across x: air over x − d, the slab over d; s = sin θ in air
+        x, y = rx[0], np.hypot(rx[1], rx[2])
+        lateral = lambda s: (x - d) * s / np.sqrt(1 - s * s) + d * (s / n) / np.sqrt(1 - (s / n) ** 2) - y
+        s = brentq(lateral, 0.0, 1 - 1e-15, xtol=1e-15)
+        return ((x - d) / np.sqrt(1 - s * s) + n * d / np.sqrt(1 - (s / n) ** 2)) / SPEED_OF_LIGHT_M_S
+
+    for y in (0.5, 3.0, 6.0, 10.0):
+        rx = np.array([10.0, y, 0.7])
+        p = tracer.trace(tx, rx[None])
+        assert len(p) == 1 and p.num_transmissions[0] == 1
+        exact = -p.frequency_hz * (refracted_delay_s(rx + v * DT_S) - refracted_delay_s(rx - v * DT_S)) / (2 * DT_S)
+        scale = np.linalg.norm(v) * p.frequency_hz / SPEED_OF_LIGHT_M_S  # the largest shift |v| / λ
+        with_slab = abs(doppler_hz(p, np.zeros(3), v, slabs=slabs)[0] - exact) / scale
+        geometric = abs(doppler_hz(p, np.zeros(3), v)[0] - exact) / scale
+        assert with_slab < 1e-3 and with_slab < geometric / 20, (
+            f"rx y = {y}: eq. (2) off the refracted ray by {with_slab:.2e} of |v|/λ, eq. (1) by {geometric:.2e}")

@@ -20,7 +20,10 @@ angle θ at which the leg meets the wall. Given the walls (:class:`Slabs`),
     dΔτ/dt = (d/c) (cos θ / √(ε' − sin²θ) − 1) · d cos θ / dt,
 
 so that f_D = −f d(delay_s)/dt exactly for every path the tracer returns (Sionna's thin
-walls add no delay and its shift is eq. 1). The leg's turning rate d k̂/dt = (I − k̂k̂ᵀ)
+walls add no delay and its shift is eq. 1). The slab delay is the first-order (in d/L)
+delay of the refracted ray, so eq. (2) is that ray's shift to O((d/L)²) and eq. (1) only
+to O(d/L): behind 0.3 m of concrete 10 m away, 1e-4 against 1e-2 of |v|/λ
+(``tests/test_channel_doppler.py``). The leg's turning rate d k̂/dt = (I − k̂k̂ᵀ)
 (v_b − v_a) / |b − a| needs the velocities of the leg's ends; a reflection point's is
 carried through the chain of images (:func:`_reflection_point_velocities`).
 
