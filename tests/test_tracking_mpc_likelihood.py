@@ -130,3 +130,35 @@ def test_compiled_epoch_pass_matches_the_dense_reference(rng):
             + like.log_likelihood(xy, 1, z1))
     assert np.any(like._blocked(xy, np.array([0]))), "the inner wall blocks no direct path"
     np.testing.assert_allclose(got, want, rtol=1e-10, atol=1e-9)
+
+
+def test_unresolved_components_merge_into_one(rng):
+    # the compiled pass and the dense reference agree with merging on; two reflections
+    # 0.1 ns apart measured once cost no miss beyond the merged component's
+    walls = np.vstack([WALLS, [[[3.0, 1.5], [3.0, 4.0]]]])
+    refl = reflectors(walls, np.arange(len(walls)))
+    wall_map = SegmentWalls(walls, np.array([[0.0, 0.0], [LX, LY]]))
+    like = MultipathLikelihood(virtual_anchors(refl, ANCHOR), refl, wall_map, tag_height_m=1.2,
+                               vertical_mirrors_m=(0.0, 3.0), sigma_s=0.3e-9, resolution_s=2e-9)
+    xy = np.column_stack([rng.uniform(0.1, LX - 0.1, 300), rng.uniform(0.1, LY - 0.1, 300)])
+    z = np.sort(rng.uniform(5e-9, 40e-9, 6))
+    mpc = MultipathComponents(np.zeros(6, np.int64), z, np.ones(6, complex), np.full(6, np.nan), np.full(6, np.nan), 1)
+    np.testing.assert_allclose(like.epoch_log_likelihood(xy, mpc, np.array([0])), like.log_likelihood(xy, 0, z),
+                               rtol=1e-10, atol=1e-9)
+    # anchor (1, 2) and tag (4, 2) in the plain room: the reflections off x = 0, y = 0 and
+    # y = 4 all travel 5 m, the one off x = 6 7 m, the direct path 3 m
+    refl = reflectors(WALLS, np.arange(4))
+    room_map = SegmentWalls(WALLS, np.array([[0.0, 0.0], [LX, LY]]))
+    va = virtual_anchors(refl, np.array([[1.0, 2.0, 1.2]]))
+    kw = dict(detection_probability=0.6, los_detection_probability=0.9, clutter_rate=1.0)
+    apart = MultipathLikelihood(va, refl, room_map, **kw)
+    merged = MultipathLikelihood(va, refl, room_map, resolution_s=0.5e-9, **kw)
+    p = np.array([[4.0, 2.0]])
+    np.testing.assert_allclose(apart.log_likelihood(p, 0, [])[0], -1.0 - 0.9 - 4 * 0.6, rtol=1e-12)
+    np.testing.assert_allclose(merged.log_likelihood(p, 0, [])[0], -1.0 - 0.9 - 0.6 - (1 - 0.4**3), rtol=1e-12)
+    # one component at 5 m: the merged run explains it with P = 1 − 0.4³, not three misses
+    z = [5.0 / C]
+    gauss = 1.0 / (math.hypot(apart.sigma_s, apart.map_sigma_s) * math.sqrt(2 * math.pi))
+    np.testing.assert_allclose(merged.log_likelihood(p, 0, z)[0],
+                               -1.0 - 0.9 - 0.6 - (1 - 0.4**3) + math.log(1.0 / 200e-9 + (1 - 0.4**3) * gauss),
+                               rtol=1e-9)

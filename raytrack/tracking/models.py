@@ -41,6 +41,7 @@ from raytrack.tracking.tracedmap import TracedBiasMap
 
 if TYPE_CHECKING:
     from raytrack.geometry.floorplan import FloorPlan
+    from raytrack.channel.cir import pulse_period_s
     from raytrack.tracking.mpc_likelihood import MultipathLikelihood
 
 LikelihoodKind = Literal["traced", "floorplan", "mixture"]
@@ -136,8 +137,9 @@ def make_multipath_likelihood(
     height_m : float
         The tag's height (3-D delays).
     bandwidth_hz : float
-        The receiver's; sets ``map_sigma_s = MAP_SIGMA_PERIODS / bandwidth_hz`` and the
-        delay σ of a component that reports none (unless ``options`` give them).
+        The receiver's; sets ``map_sigma_s = MAP_SIGMA_PERIODS / bandwidth_hz``, the
+        delay σ of a component that reports none and ``resolution_s`` (the raised-cosine
+        pulse period, ``1.5 / bandwidth_hz``), unless ``options`` give them.
     vertical_mirrors_m : tuple of float
         Floor and ceiling heights (their reflections are expected components).
     los_raster_m : float or None
@@ -145,6 +147,7 @@ def make_multipath_likelihood(
     **options
         Further :class:`~raytrack.tracking.mpc_likelihood.MultipathLikelihood` fields.
     """
+    from raytrack.channel.cir import pulse_period_s
     from raytrack.tracking.mpc_likelihood import MultipathLikelihood
     from raytrack.tracking.reflectors import reflectors_of
     from raytrack.tracking.virtual_anchors import virtual_anchors
@@ -154,7 +157,8 @@ def make_multipath_likelihood(
     anchors = np.asarray(anchors_m, dtype=np.float64).reshape(-1, 3)
     refl = reflectors_of(plan)
     los = FloorPlanLos(plan, anchors, raster_m=los_raster_m)
+    # the receiver's pulse (the simulator's and extract_mpc's raised cosine) resolves paths a period apart
     settings = {"map_sigma_s": MAP_SIGMA_PERIODS / bandwidth_hz, "sigma_s": MAP_SIGMA_PERIODS / bandwidth_hz,
-                **options}
+                "resolution_s": pulse_period_s(bandwidth_hz, "raised_cosine", 0.5), **options}
     return MultipathLikelihood(virtual_anchors(refl, anchors), refl, plan, tag_height_m=float(height_m),
                                vertical_mirrors_m=tuple(vertical_mirrors_m), line_of_sight=los, **settings)

@@ -52,8 +52,52 @@ def _add_component(acc, z, s2, l0, l1, tau, weight, extra2, cutoff2, max_s2):
 
 
 @njit(cache=True, nogil=True)
+def _sort_by_delay(tau, w, e2, k):
+    """Insertion sort of the first ``k`` expected components by delay (k is a few dozen)."""
+    for a in range(1, k):
+        t, ww, ee = tau[a], w[a], e2[a]
+        b = a - 1
+        while b >= 0 and tau[b] > t:
+            tau[b + 1], w[b + 1], e2[b + 1] = tau[b], w[b], e2[b]
+            b -= 1
+        tau[b + 1], w[b + 1], e2[b + 1] = t, ww, ee
+
+
+@njit(cache=True, nogil=True)
+def _merge_unresolved(tau, w, e2, k, resolution_s):
+    """Merge runs of sorted components less than ``resolution_s`` apart (in place); returns the new count.
+
+    A run is one component: detected when any of its paths is, ``P = 1 − Π(1 − P_k)``, at
+    the ``P``-weighted mean delay, with the run's delay spread added to its model variance.
+    """
+    out = 0
+    a = 0
+    while a < k:
+        b = a + 1
+        while b < k and tau[b] - tau[b - 1] < resolution_s:
+            b += 1
+        if b == a + 1:
+            tau[out], w[out], e2[out] = tau[a], w[a], e2[a]
+        else:
+            miss, sw, st, se = 1.0, 0.0, 0.0, 0.0
+            for j in range(a, b):
+                miss *= 1.0 - w[j]
+                sw += w[j]
+                st += w[j] * tau[j]
+                se += w[j] * e2[j]
+            mean = st / sw
+            spread = 0.0
+            for j in range(a, b):
+                spread += w[j] * (tau[j] - mean) ** 2
+            tau[out], w[out], e2[out] = mean, 1.0 - miss, (se + spread) / sw
+        out += 1
+        a = b
+    return out
+
+
+@njit(cache=True, nogil=True)
 def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_anchor, comp_start, z, s2,
-                 weights, extra2, clutter_density, clutter_rate, cutoff2, out):
+                 weights, extra2, resolution_s, clutter_density, clutter_rate, cutoff2, out):
     """Eq. (2) summed over the CIRs of one epoch, for every hypothesis (adds to ``out``).
 
     Parameters
@@ -77,6 +121,8 @@ def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_
         vertical image (a blocked direct path has none).
     extra2 : (3,) float64
         Model variance added to a clear direct path, a blocked one and a reflection.
+    resolution_s : float
+        Expected components closer than this are one (:func:`_merge_unresolved`); 0: never.
     clutter_density : float
         ``μ_c / T_max``.
     clutter_rate : float
@@ -89,32 +135,34 @@ def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_
     J = dz2.shape[1]
     C = cir_anchor.shape[0]
     inv_c = 1.0 / SPEED_OF_LIGHT_M_S
-    max_len = 1
+    max_len, max_k = 1, 1
     max_s2 = np.zeros(C)
     for c in range(C):
         max_len = max(max_len, comp_start[c + 1] - comp_start[c])
+        m = cir_anchor[c]
+        max_k = max(max_k, J * (1 + va_start[m + 1] - va_start[m]))
         for l in range(comp_start[c], comp_start[c + 1]):
             max_s2[c] = max(max_s2[c], s2[l])
     acc = np.empty(max_len)
+    tau, w, e2 = np.empty(max_k), np.empty(max_k), np.empty(max_k)
     for i in range(n):
         total = 0.0
         for c in range(C):
             m = cir_anchor[c]
             l0, l1 = comp_start[c], comp_start[c + 1]
-            for l in range(l1 - l0):
-                acc[l] = clutter_density
+            # the expected components of this hypothesis and CIR
             if blocked[i, m]:
                 w0, e0 = weights[1], extra2[1]
             else:
                 w0, e0 = weights[0], extra2[0]
+            k = 0
             dx, dy = px[i] - anchor_xy[m, 0], py[i] - anchor_xy[m, 1]
             r2 = dx * dx + dy * dy
-            wsum = 0.0
             for j in range(J):
                 wj = w0 if j == 0 else (0.0 if blocked[i, m] else w0 * weights[3])
-                wsum += wj
-                if wj > 0.0 and l1 > l0:
-                    _add_component(acc, z, s2, l0, l1, math.sqrt(r2 + dz2[m, j]) * inv_c, wj, e0, cutoff2, max_s2[c])
+                if wj > 0.0:
+                    tau[k], w[k], e2[k] = math.sqrt(r2 + dz2[m, j]) * inv_c, wj, e0
+                    k += 1
             for v in range(va_start[m], va_start[m + 1]):
                 if not visible[i, v]:
                     continue
@@ -122,10 +170,20 @@ def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_
                 r2 = dx * dx + dy * dy
                 for j in range(J):
                     wj = weights[2] if j == 0 else weights[2] * weights[3]
-                    wsum += wj
-                    if wj > 0.0 and l1 > l0:
-                        _add_component(acc, z, s2, l0, l1, math.sqrt(r2 + dz2[m, j]) * inv_c, wj, extra2[2],
-                                       cutoff2, max_s2[c])
+                    if wj > 0.0:
+                        tau[k], w[k], e2[k] = math.sqrt(r2 + dz2[m, j]) * inv_c, wj, extra2[2]
+                        k += 1
+            if resolution_s > 0.0 and k > 1:
+                _sort_by_delay(tau, w, e2, k)
+                k = _merge_unresolved(tau, w, e2, k, resolution_s)
+            # eq. (2): the missed mass, then the intensity at each measured component
+            wsum = 0.0
+            for l in range(l1 - l0):
+                acc[l] = clutter_density
+            for a in range(k):
+                wsum += w[a]
+                if l1 > l0:
+                    _add_component(acc, z, s2, l0, l1, tau[a], w[a], e2[a], cutoff2, max_s2[c])
             total += -clutter_rate - wsum
             # Σ log λ_l as the log of a product (one log per CIR, not per component): every
             # λ_l ≥ the clutter floor, and the product is flushed before it could overflow
@@ -137,3 +195,28 @@ def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_
                     prod = 1.0
             total += math.log(prod)
         out[i] += total
+
+
+@njit(cache=True, nogil=True)
+def merge_rows(tau, w, e2, resolution_s):
+    """:func:`_merge_unresolved` on each row of dense ``(n, K)`` expected components (in place).
+
+    Components of weight 0 are dropped first; a row's merged components come first, the
+    rest of the row is padded with weight 0 (and delay 0).
+    """
+    n, K = tau.shape
+    rt, rw, re = np.empty(K), np.empty(K), np.empty(K)
+    for i in range(n):
+        k = 0
+        for a in range(K):
+            if w[i, a] > 0.0:
+                rt[k], rw[k], re[k] = tau[i, a], w[i, a], e2[i, a]
+                k += 1
+        if k > 1:
+            _sort_by_delay(rt, rw, re, k)
+            k = _merge_unresolved(rt, rw, re, k, resolution_s)
+        for a in range(K):
+            if a < k:
+                tau[i, a], w[i, a], e2[i, a] = rt[a], rw[a], re[a]
+            else:
+                tau[i, a], w[i, a], e2[i, a] = 0.0, 0.0, 0.0

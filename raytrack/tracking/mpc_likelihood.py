@@ -47,6 +47,12 @@ a building are left to the clutter term, where a wrong hypothesis can claim them
 direct path through a wall has none: its images cross the wall at a steeper incidence,
 weaker still (and a tracer that lets only the direct path through walls has none).
 
+Resolution: paths closer than about a pulse period reach the receiver as one component
+(:func:`raytrack.channel.mpc.extract_mpc` finds one), which the Poisson form would count
+as one detection and one miss. With ``resolution_s`` the expected components of a
+hypothesis that lie closer than that are merged first, into one that is detected when
+any of them is (``1 − Π(1 − P_k)``) at their ``P``-weighted mean delay.
+
 The hard form of :meth:`MultipathLikelihood.epoch_log_likelihood` runs in one compiled
 pass over hypotheses and CIRs (:mod:`~raytrack.tracking.mpc_kernel`); the soft form
 and :meth:`~MultipathLikelihood.log_likelihood` evaluate :meth:`~MultipathLikelihood.expected`
@@ -64,7 +70,7 @@ import numpy as np
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
 from raytrack.tracking.constraints import WallMap
-from raytrack.tracking.mpc_kernel import CUTOFF_SIGMA, epoch_kernel
+from raytrack.tracking.mpc_kernel import CUTOFF_SIGMA, epoch_kernel, merge_rows
 from raytrack.tracking.virtual_anchors import Reflectors, VirtualAnchors, reflection_softness, visibility
 
 if TYPE_CHECKING:
@@ -119,6 +125,10 @@ class MultipathLikelihood:
     line_of_sight : LineOfSight, optional
         Of the same anchors: the direct path's wall test (default ``wall_map.crosses_wall``
         per anchor; a raster is faster).
+    resolution_s : float
+        Expected components closer than this (e.g. the pulse period) are one component:
+        detected with ``1 − Π(1 − P_k)`` at their ``P``-weighted mean delay, their spread
+        added to the model variance; 0 keeps every component apart.
     direct_sigma_s : float, optional
         Model σ of a clear direct path instead of ``map_sigma_s`` (a filter that weighs the
         first path with its own density gives it a wide one: the component then is
@@ -143,6 +153,7 @@ class MultipathLikelihood:
     vertical_detection_factor: float = 0.7
     line_of_sight: LineOfSight | None = None
     direct_sigma_s: float | None = None
+    resolution_s: float = 0.0
 
     @property
     def direct_sigma(self) -> float:
@@ -158,6 +169,8 @@ class MultipathLikelihood:
             v = getattr(self, name)
             if not (math.isfinite(v) and v > 0):
                 raise InputError(f"{name} must be positive and finite, got {v!r}")
+        if not (math.isfinite(self.resolution_s) and self.resolution_s >= 0):
+            raise InputError(f"resolution_s must be finite and >= 0, got {self.resolution_s!r}")
         if self.direct_sigma_s is not None and not (math.isfinite(self.direct_sigma_s) and self.direct_sigma_s >= 0):
             raise InputError(f"direct_sigma_s must be finite and >= 0, got {self.direct_sigma_s!r}")
         if not (math.isfinite(self.map_sigma_s) and self.map_sigma_s >= 0):
@@ -255,6 +268,10 @@ class MultipathLikelihood:
             raise InputError("measured delays must be finite and >= 0")
         s = np.where(np.isfinite(s) & (s > 0), s, self.sigma_s)
         tau, w, extra = self.expected(xy, anchor)
+        if self.resolution_s > 0:  # unresolved expected components are one
+            tau, w, e2 = np.array(tau), np.array(w), np.array(extra) ** 2
+            merge_rows(tau, w, e2, float(self.resolution_s))
+            extra = np.sqrt(e2)
         var = s[None, None, :] ** 2 + extra[:, :, None] ** 2  # (n, K, L)
         log_n = -0.5 * (z[None, None, :] - tau[:, :, None]) ** 2 / var - 0.5 * np.log(var) - _LOG_SQRT_2PI
         with np.errstate(divide="ignore"):
@@ -316,6 +333,6 @@ class MultipathLikelihood:
                      np.ascontiguousarray(reach.position_m), va_start, visible, blocked, idx, comp_start,
                      np.ascontiguousarray(z[order]), np.ascontiguousarray(s[order] ** 2), weights,
                      np.array([self.direct_sigma**2, self.blocked_sigma_s**2, self.map_sigma_s**2]),
-                     self.clutter_rate / self.max_delay_s,
+                     float(self.resolution_s), self.clutter_rate / self.max_delay_s,
                      self.clutter_rate, CUTOFF_SIGMA**2, out)
         return out
