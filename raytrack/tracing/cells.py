@@ -168,43 +168,57 @@ def build_free_cells(triangles_m: np.ndarray, face_surface: np.ndarray, normal: 
     f_c = box[f_leaf, f_side, f_ax]
     f_o1 = np.where(f_ax == 0, 1, 0)
     f_o2 = np.where(f_ax == 2, 1, 2)
-    # Every (leaf face, triangle) test below is per row: rows go in blocks so memory stays
-    # at ~block × F instead of 6 L × F (gigabytes for a furnished floor).
     reach = 2e-3 * scale_m  # grazing patches beyond this go to the ray tracer
     grow = reach + 2 * margin
-    face_plane = np.empty(6 * L, dtype=np.int64)
+    # Plane id of the triangles on each face's plane (anywhere on it): per axis the
+    # triangles sorted by coordinate, a slice per face, then the exact test.
+    face_plane = np.full(6 * L, -1, dtype=np.int64)
+    for a in range(3):
+        tri = np.flatnonzero(tri_axis == a)
+        tri = tri[np.argsort(tri_coord[tri], kind="stable")]
+        coord = tri_coord[tri]
+        rows = np.flatnonzero(f_ax == a)
+        i0 = np.searchsorted(coord, f_c[rows] - 2 * snap, side="left")
+        i1 = np.searchsorted(coord, f_c[rows] + 2 * snap, side="right")
+        for row, j0, j1 in zip(rows, i0, i1):
+            if j1 > j0:
+                sel = tri[j0:j1][np.abs(coord[j0:j1] - f_c[row]) <= snap]
+                if len(sel):
+                    pid = face_plane_id[sel]
+                    face_plane[row] = pid[0] if pid.min() == pid.max() else -2
+    # The (leaf face, triangle) tests, per leaf against the triangles that come within
+    # `grow` of its box (every test below implies that), not 6 L x F dense arrays.
     near_f, near_t, on_f, on_t = [], [], [], []
-    block = max(1, 4_000_000 // max(len(lo_t), 1))
-    big = np.iinfo(np.int64).max
-
-    def overlaps(leaf_r, o, pad, strict):  # triangle boxes against leaf boxes (padded) on axes o
-        lo_o, hi_o = lo_t.T[o], hi_t.T[o]
-        b_lo, b_hi = box[leaf_r, 0, o][:, None] - pad, box[leaf_r, 1, o][:, None] + pad
-        return (lo_o < b_hi) & (hi_o > b_lo) if strict else (lo_o <= b_hi) & (hi_o >= b_lo)
-
-    for r0 in range(0, 6 * L, block):
-        r = slice(r0, min(r0 + block, 6 * L))
-        leaf_r, ax_r, c_r = f_leaf[r], f_ax[r], f_c[r][:, None]
-        on = (tri_axis[None, :] == ax_r[:, None]) & (np.abs(tri_coord[None, :] - c_r) <= snap)
-        pid_lo = np.where(on, face_plane_id[None, :], big).min(axis=1)
-        pid_hi = np.where(on, face_plane_id[None, :], -1).max(axis=1)
-        fp_r = np.where(pid_hi < 0, -1, np.where(pid_lo == pid_hi, pid_lo, -2))
-        face_plane[r] = fp_r
-        lo_a, hi_a = lo_t.T[ax_r], hi_t.T[ax_r]  # (block, F) extents along each face's axis
+    for leaf in range(L):
+        cand = np.flatnonzero(np.all(lo_t <= box[leaf, 1] + grow, axis=1) & np.all(hi_t >= box[leaf, 0] - grow, axis=1))
+        if len(cand) == 0:
+            continue
+        r = slice(6 * leaf, 6 * leaf + 6)
+        ax_r, c_r, fp_r = f_ax[r], f_c[r][:, None], face_plane[r]
+        lo_c, hi_c, pid_c = lo_t[cand], hi_t[cand], face_plane_id[cand]
+        on = (tri_axis[cand][None, :] == ax_r[:, None]) & (np.abs(tri_coord[cand][None, :] - c_r) <= snap)
+        lo_a, hi_a = lo_c.T[ax_r], hi_c.T[ax_r]  # (6, n) extents along each face's axis
         # Triangles of other planes within the margin beyond the face, near the face's patch.
         # (A triangle wholly on the leaf's side stays clear of a segment that keeps the margin
         # from the other faces, so only triangles reaching beyond count.)
         beyond = np.where(f_side[r][:, None] == 0, (hi_a >= c_r - margin) & (lo_a < c_r),
                           (lo_a <= c_r + margin) & (hi_a > c_r))
+
+        def overlaps(o, pad, strict):  # triangle boxes against the leaf box (padded) on axes o
+            lo_o, hi_o = lo_c.T[o], hi_c.T[o]
+            b_lo, b_hi = box[leaf, 0, o][:, None] - pad, box[leaf, 1, o][:, None] + pad
+            return (lo_o < b_hi) & (hi_o > b_lo) if strict else (lo_o <= b_hi) & (hi_o >= b_lo)
+
         o1, o2 = f_o1[r], f_o2[r]
-        near = beyond & (face_plane_id[None, :] != fp_r[:, None]) & overlaps(leaf_r, o1, grow, False) \
-            & overlaps(leaf_r, o2, grow, False)
+        near = beyond & (pid_c[None, :] != fp_r[:, None]) & overlaps(o1, grow, False) & overlaps(o2, grow, False)
         fi, ti = np.nonzero(near)
-        near_f.append(fi + r0)
-        near_t.append(ti)
-        fi, ti = np.nonzero(on & overlaps(leaf_r, o1, 0.0, True) & overlaps(leaf_r, o2, 0.0, True))
-        on_f.append(fi + r0)
-        on_t.append(ti)
+        near_f.append(fi + 6 * leaf)
+        near_t.append(cand[ti])
+        fi, ti = np.nonzero(on & overlaps(o1, 0.0, True) & overlaps(o2, 0.0, True))
+        on_f.append(fi + 6 * leaf)
+        on_t.append(cand[ti])
+    empty_i = np.zeros(0, dtype=np.int64)
+    near_f, near_t, on_f, on_t = ([empty_i] + x for x in (near_f, near_t, on_f, on_t))
     fi, ti = np.concatenate(near_f), np.concatenate(near_t)
     rect = np.column_stack([lo_t[ti, f_o1[fi]] - margin, hi_t[ti, f_o1[fi]] + margin,
                             lo_t[ti, f_o2[fi]] - margin, hi_t[ti, f_o2[fi]] + margin])

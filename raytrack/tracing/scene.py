@@ -12,6 +12,7 @@ from dataclasses import dataclass
 import numpy as np
 import shapely
 import trimesh
+from numba import njit
 
 from raytrack.errors import GeometryError
 from raytrack.geometry.building import Building
@@ -197,6 +198,21 @@ class TraceScene:
         return surface >= 0, surface
 
 
+@njit(cache=True, nogil=True)
+def _sides_of_planes(points, run_start, run_surface, normal, offset, tol, front, back):  # pragma: no cover
+    """``front[a, s]`` / ``back[a, s]``: a corner of surface s lies beyond ``tol`` in front of / behind plane a."""
+    for a in range(normal.shape[0]):
+        nx, ny, nz, off = normal[a, 0], normal[a, 1], normal[a, 2], offset[a]
+        for r in range(run_surface.shape[0]):
+            hi, lo = -np.inf, np.inf
+            for p in range(run_start[r], run_start[r + 1]):
+                d = points[p, 0] * nx + points[p, 1] * ny + points[p, 2] * nz - off
+                hi = max(hi, d)
+                lo = min(lo, d)
+            front[a, run_surface[r]] = hi > tol
+            back[a, run_surface[r]] = lo < -tol
+
+
 def build_trace_scene(building: Building) -> TraceScene:
     """Precompute the tracer's building-dependent data (planes, polygons, embree scene)."""
     s = building.surfaces
@@ -225,10 +241,12 @@ def build_trace_scene(building: Building) -> TraceScene:
     tol = 1e-7 * scale
     front = np.zeros((S, S), dtype=bool)
     back = np.zeros((S, S), dtype=bool)
-    for a in range(S):  # S is hundreds: one vectorised pass per plane
-        dist = pair_points @ s.normal[a] - s.offset_m[a]
-        front[a, pair_surface[dist > tol]] = True
-        back[a, pair_surface[dist < -tol]] = True
+    # Each surface's farthest corner on either side of every plane, in one compiled pass
+    # (pairs are sorted by surface, so a surface's corners are one run).
+    starts = np.flatnonzero(np.r_[True, pair_surface[1:] != pair_surface[:-1]])
+    _sides_of_planes(np.ascontiguousarray(pair_points, dtype=np.float64), np.r_[starts, len(pair_points)],
+                     pair_surface[starts], np.ascontiguousarray(s.normal, dtype=np.float64),
+                     np.asarray(s.offset_m, dtype=np.float64), tol, front, back)
 
     # Canonical orientation (first non-zero normal component positive) then quantise.
     first = np.argmax(np.abs(s.normal) > 1e-9, axis=1)
