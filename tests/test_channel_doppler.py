@@ -186,6 +186,18 @@ def test_los_sees_relative_motion_only(office):
     assert np.abs(together[p.order == 1]).max() > 1.0
 
 
+def test_sionna_form_from_the_angles(moved_traces):
+    """Eq. (1) with Sionna's k̂_0 = r̂(AoD), k̂_n = −r̂(AoA), from the paths' angle columns."""
+    p0, _, _, v_tx, v_rx, _ = moved_traces
+
+    def r_hat(theta, phi):
+        return np.column_stack([np.sin(theta) * np.cos(phi), np.sin(theta) * np.sin(phi), np.cos(theta)])
+
+    k_0, k_n = r_hat(p0.aod_theta_rad, p0.aod_phi_rad), -r_hat(p0.aoa_theta_rad, p0.aoa_phi_rad)
+    sionna = (k_0 @ v_tx - np.einsum("nj,nj->n", v_rx[p0.rx_index], k_n)) * p0.frequency_hz / SPEED_OF_LIGHT_M_S
+    np.testing.assert_allclose(doppler_hz(p0, v_tx, v_rx), sionna, rtol=1e-9, atol=1e-9 * np.abs(sionna).max())
+
+
 def test_linear_in_velocities_and_frequency(moved_traces):
     p0, _, _, v_tx, v_rx, slabs = moved_traces
     both = doppler_hz(p0, v_tx, v_rx, slabs=slabs)

@@ -6,10 +6,13 @@ the receiver (from the receiver back along the last leg, as ``aoa_*``),
 
     f_D = (v_tx · k̂_tx + v_rx · k̂_rx) / λ,   λ = c / f                            (1)
 
-positive when the ends approach each other along the path. Eq. (1) is −f dτ/dt of the
-geometric delay L/c of a path whose interaction points stay on fixed surfaces: by
-Fermat's principle the length is stationary in the reflection and diffraction points,
-so only the end legs count (dL/dt = v_rx·(−k̂_rx) − v_tx·k̂_tx).
+positive when the ends approach each other along the path (Sionna's ``Paths.doppler``,
+f_Δ = (v_0ᵀk̂_0 − v_(n+1)ᵀk̂_n)/λ with k̂_0 = r̂(θ_T, φ_T) and k̂_n = −r̂(θ_R, φ_R), for
+static scene objects). The directions are taken from the interaction points, which
+the angles were computed from. Eq. (1) is −f dτ/dt of the geometric delay L/c of a path
+whose interaction points stay on fixed surfaces: by Fermat's principle the length is
+stationary in the reflection and diffraction points, so only the end legs count
+(dL/dt = v_rx·(−k̂_rx) − v_tx·k̂_tx).
 
 A path through a slab is also delayed by ``excess_delay_s``, Δτ = (d/c)(√(ε' − sin²θ) −
 cos θ) per wall (:func:`raytrack.em.fresnel.slab_excess_delay_s`), which changes with the
