@@ -3,7 +3,7 @@
 ``raytrack dataset MAP ... --out DIR --episodes N`` (or :func:`run_dataset`) simulates
 episodes — a map, its anchors, a physically valid trajectory and, per epoch and
 anchor, TOA, RSS, LOS/NLOS labels, true distance, first-path excess delay, walls
-crossed and every traced path — on one machine or a Dask cluster, and writes them as
+crossed and every traced path with its Doppler shift — on one machine or a Dask cluster, and writes them as
 Parquet shards of many episodes per table, split into train/validation/test
 (:mod:`raytrack.datasets.layout`), with ``dataset.json`` (configuration, versions, map
 digests, seeds, splits, shards) and a dataset card (``README.md``, with Hugging Face

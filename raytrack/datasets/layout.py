@@ -1,6 +1,6 @@
 """Where a dataset's rows live: train/validation/test splits and shards of many episodes.
 
-Layout of a dataset folder ``DIR`` (schema version 3)::
+Layout of a dataset folder ``DIR`` (schema versions 3 and 4)::
 
     DIR/TABLE/SPLIT-KKKKK-of-NNNNN.parquet   shard K of the N of one split, one per table
     DIR/dataset.json                          manifest (raytrack.datasets.manifest)

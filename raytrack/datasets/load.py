@@ -59,7 +59,7 @@ class Dataset:
 
     @property
     def shards(self) -> tuple[Shard, ...]:
-        """The shards of a schema version 3 dataset (empty for the one-file-per-episode layout)."""
+        """The shards of a dataset of schema version 3 or later (empty for the one-file-per-episode layout)."""
         return _shards(self.manifest)
 
     def split(self, name: str) -> tuple[int, ...]:
