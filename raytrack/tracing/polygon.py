@@ -88,6 +88,17 @@ def index_polygons(polygons, cells_per_edge: float = 8.0, max_cells: int = 128,
         edges = [np.column_stack([xy[:-1], xy[1:]]) for xy in rings if len(xy) >= 2]
         seg = np.concatenate(edges) if edges else np.zeros((0, 4))
         u0, v0, u1, v1 = poly.bounds if not poly.is_empty else (0.0, 0.0, 0.0, 0.0)
+        if plain is not None and plain[i] and len(seg):
+            # One cell, every edge in its one row: what the general branch below gives, without
+            # its per-edge work (thousands of facets of a furnished floor are plain).
+            frame[i] = (u0, v0, 1.0 / (u1 - u0) if u1 > u0 else 0.0, 1.0 / (v1 - v0) if v1 > v0 else 0.0)
+            shape[i] = (n_cells, 1, 1, n_rows)
+            rows.append(np.array([len(seg)], dtype=np.int64))
+            parts.append(seg[np.argsort(-np.maximum(seg[:, 0], seg[:, 2]), kind="stable")])
+            cells.append(np.array([NEAR_EDGE], dtype=np.uint8))
+            n_cells += 1
+            n_rows += 1
+            continue
         g = int(np.clip(np.ceil(cells_per_edge * np.sqrt(len(seg))), 1, max_cells))
         if plain is not None and plain[i]:
             g = 1
