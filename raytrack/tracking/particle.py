@@ -476,8 +476,8 @@ class ParticleFilter:
             if self.multipath is None:
                 raise InputError("step got multipath components but the filter has no multipath term")
             toa = components.without_first_paths(toa)  # the term covers their direct paths
-        num_used = int(np.isfinite(toa).sum() + (0 if rss is None or self.model.rss is None else np.isfinite(rss).sum())
-                       + (0 if components is None else components.components.num_cirs))
+        num_toa = int(np.isfinite(toa).sum() + (0 if rss is None or self.model.rss is None else np.isfinite(rss).sum()))
+        num_used = num_toa + (0 if components is None else components.components.num_cirs)
 
         initialised = self.particles is None
         if initialised:
@@ -498,7 +498,7 @@ class ParticleFilter:
         if num_used or self.model.missed is not None or components is not None:
             lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
                                                likelihood, self._adaptive)
-            if self.model.noise is not None and likelihood is None and num_used and w_prior is not None:
+            if self.model.noise is not None and likelihood is None and num_toa and w_prior is not None:
                 # the levels are scored on the TOA part: the multipath term has no noise level
                 pick = self._resample(w_prior, self.rng, min(self.model.noise.subsample, len(lw)))
                 level_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa, rss,
