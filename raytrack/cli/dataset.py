@@ -12,7 +12,7 @@ models. An episode is a map, its anchors, a trajectory that a person could walk
 (inside free space, never through a wall, within --v-max-m-s and --a-max-m-s2) and,
 per epoch and anchor: TOA, RSS, the LOS/NLOS label, the true distance, the first-path
 excess delay, the walls crossed and every traced path (delay, gain, order, angles,
-surfaces, materials); with --with-cir also the band-limited CIR.
+Doppler shift, surfaces, materials); with --with-cir also the band-limited CIR.
 
 Output in DIR (readable with pandas, polars, DuckDB or Hugging Face datasets, no
 raytrack needed):
