@@ -14,6 +14,12 @@ Sequences that cannot be a physical path are pruned before any receiver is seen:
 * a next surface with no part on the side the reflected ray travels into;
 * a next surface entirely outside the beam from the image through the previous
   surface's aperture (separating-plane test on bounding rectangles; conservative).
+
+The tree is bounded by ``max_images``. An order that would pass it is not dropped: its
+images are ranked by a lower bound on the length of any path through them
+(:func:`length_floor_m`), the nearest kept, and the tree records per order how many were
+cut and the length below which the order is still complete (``complete_below_m``), so a
+trace can say which orders may lack paths, and only paths longer than that.
 """
 
 from __future__ import annotations
