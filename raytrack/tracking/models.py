@@ -41,7 +41,6 @@ from raytrack.tracking.tracedmap import TracedBiasMap
 
 if TYPE_CHECKING:
     from raytrack.geometry.floorplan import FloorPlan
-    from raytrack.channel.cir import pulse_period_s
     from raytrack.tracking.mpc_likelihood import MultipathLikelihood
 
 LikelihoodKind = Literal["traced", "floorplan", "mixture"]
@@ -117,6 +116,13 @@ about a pulse period merge into one component whose delay lies between them, an 
 single-pulse Cramér–Rao σ of :func:`~raytrack.channel.mpc.extract_mpc` does not include."""
 
 
+CLUTTER_PER_CIR = 2.0
+"""False components expected per CIR by the multipath term: the order-2 reflections it does not
+model and the extractor's ghosts of merged pairs (1 → 2 lowered pf-mpc's RMSE on the
+lcorridor, all anchors, 500 MHz, from 0.69 to 0.55 m and on the office, A1, 1 GHz, from
+0.76 to 0.68 m at the seed where both held the track; 20 s runs)."""
+
+
 def make_multipath_likelihood(
     plan: "FloorPlan",
     anchors_m: np.ndarray,
@@ -139,7 +145,8 @@ def make_multipath_likelihood(
     bandwidth_hz : float
         The receiver's; sets ``map_sigma_s = MAP_SIGMA_PERIODS / bandwidth_hz``, the
         delay σ of a component that reports none and ``resolution_s`` (the raised-cosine
-        pulse period, ``1.5 / bandwidth_hz``), unless ``options`` give them.
+        pulse period, ``1.5 / bandwidth_hz``), unless ``options`` give them; the clutter
+        rate is :data:`CLUTTER_PER_CIR`.
     vertical_mirrors_m : tuple of float
         Floor and ceiling heights (their reflections are expected components).
     los_raster_m : float or None
@@ -159,6 +166,7 @@ def make_multipath_likelihood(
     los = FloorPlanLos(plan, anchors, raster_m=los_raster_m)
     # the receiver's pulse (the simulator's and extract_mpc's raised cosine) resolves paths a period apart
     settings = {"map_sigma_s": MAP_SIGMA_PERIODS / bandwidth_hz, "sigma_s": MAP_SIGMA_PERIODS / bandwidth_hz,
-                "resolution_s": pulse_period_s(bandwidth_hz, "raised_cosine", 0.5), **options}
+                "resolution_s": pulse_period_s(bandwidth_hz, "raised_cosine", 0.5), "clutter_rate": CLUTTER_PER_CIR,
+                **options}
     return MultipathLikelihood(virtual_anchors(refl, anchors), refl, plan, tag_height_m=float(height_m),
                                vertical_mirrors_m=tuple(vertical_mirrors_m), line_of_sight=los, **settings)
