@@ -3,7 +3,7 @@
     python benchmarks/bench_mpc.py [--seconds 60] [--rate-hz 10] [--particles 5000]
                                    [--single-maps office lcorridor] [--anchor A1]
                                    [--bandwidths 1e9 5e8] [--all-maps mall lcorridor]
-                                   [--all-bandwidth 5e8] [--step-steps 100] [--seed 0] [--json]
+                                   [--all-bandwidth 5e8] [--step-steps 100] [--seeds 0] [--json]
 
 Three parts, every one through :func:`raytrack.simulation.scenario.run_scenario` (the same
 traced measurements, CIRs and trackers as ``raytrack simulate --measurements mpc``):
@@ -18,7 +18,9 @@ traced measurements, CIRs and trackers as ``raytrack simulate --measurements mpc
    warm steps (compilation excluded), wall-clock on this machine.
 
 Both filters get the same anchors, particles, motion model and constraints, and no
-post-processing. The map's default trajectory (capped at ``--seconds``); one seed.
+post-processing. The map's default trajectory (capped at ``--seconds``); each of ``--seeds``
+(measurement noise and particles; the one-anchor runs vary most between seeds: a track
+lost in a room the anchor does not see may not be found again), the mean RMSE reported.
 """
 
 from __future__ import annotations
@@ -44,15 +46,17 @@ from raytrack.simulation.scenario import (
 from raytrack.tracking.multipath import split_epochs
 
 
-def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float, args: argparse.Namespace) -> dict:
+def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float, args: argparse.Namespace,
+             seed: int) -> dict:
     building = load_building(map_name)
     cfg = ScenarioConfig(seconds=args.seconds, rate_hz=args.rate_hz, filters=("pf", "pf-mpc"), particles=args.particles,
-                         measurements="mpc", anchors=anchors, seed=args.seed,
+                         measurements="mpc", anchors=anchors, seed=seed,
                          radio=replace(RadioConfig(), bandwidth_hz=bandwidth_hz))
     t0 = time.perf_counter()
     result = run_scenario(building, cfg)
     comps = result.measurements.components
     row = {"map": map_name, "anchors": "all" if anchors is None else ",".join(anchors), "bandwidth_hz": bandwidth_hz,
+           "seed": seed,
            "epochs": result.measurements.num_epochs, "components_per_cir": float(np.mean(comps.counts())),
            "nlos_links": float(np.mean(~result.measurements.los)), "wall_s": time.perf_counter() - t0}
     for name, run in result.runs.items():
@@ -62,6 +66,18 @@ def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float
         row[f"{key}_p95_m"] = run.metrics.p95_m
         row[f"{key}_ms_per_step"] = run.ms_per_step
     return row
+
+
+def mean_over_seeds(rows: list[dict]) -> dict:
+    """One row: the numbers averaged over the seeds, the RMSEs of each seed kept as lists."""
+    out = {k: v for k, v in rows[0].items() if isinstance(v, str) or k == "bandwidth_hz"}
+    for k in rows[0]:
+        if k not in out and k != "seed":
+            out[k] = float(np.mean([r[k] for r in rows]))
+    out["seeds"] = [r["seed"] for r in rows]
+    for key in ("pf_rmse_m", "pf_mpc_rmse_m"):
+        out[f"{key}_each"] = [round(r[key], 3) for r in rows]
+    return out
 
 
 def step_time(args: argparse.Namespace) -> dict:
@@ -98,24 +114,28 @@ def main() -> None:
     ap.add_argument("--all-maps", nargs="*", default=["mall", "lcorridor"])
     ap.add_argument("--all-bandwidth", type=float, default=5e8)
     ap.add_argument("--step-steps", type=int, default=100, help="timed steps of part 3 (0: skip it)")
-    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--json", action="store_true", help="print JSON lines instead of tables")
     args = ap.parse_args()
 
-    rows = [accuracy(m, (args.anchor,), b, args) for m in args.single_maps for b in args.bandwidths]
-    rows += [accuracy(m, None, args.all_bandwidth, args) for m in args.all_maps]
+    cases = [(m, (args.anchor,), b) for m in args.single_maps for b in args.bandwidths]
+    cases += [(m, None, args.all_bandwidth) for m in args.all_maps]
+    rows = [mean_over_seeds([accuracy(m, a, b, args, seed) for seed in args.seeds]) for m, a, b in cases]
+    args.seed = args.seeds[0]
     step = step_time(args) if args.step_steps > 0 else None
     if args.json:
         for r in rows + ([step] if step else []):
             print(json.dumps(r))
         return
-    print(f"{args.seconds:g} s at {args.rate_hz:g} Hz, {args.particles} particles, seed {args.seed}")
+    print(f"{args.seconds:g} s at {args.rate_hz:g} Hz, {args.particles} particles, seeds {args.seeds} "
+          "(RMSE and median: means over the seeds)")
     print(f"{'map':10} {'anchors':8} {'B MHz':>6} {'MPC/CIR':>7} {'NLOS':>5} {'pf RMSE':>8} {'pf-mpc RMSE':>11} "
           f"{'pf med':>7} {'mpc med':>7} {'ratio':>6}")
     for r in rows:
         print(f"{r['map']:10} {r['anchors']:8} {r['bandwidth_hz'] / 1e6:6.0f} {r['components_per_cir']:7.1f} "
               f"{100 * r['nlos_links']:4.0f}% {r['pf_rmse_m']:8.3f} {r['pf_mpc_rmse_m']:11.3f} {r['pf_median_m']:7.3f} "
-              f"{r['pf_mpc_median_m']:7.3f} {r['pf_mpc_rmse_m'] / r['pf_rmse_m']:6.2f}")
+              f"{r['pf_mpc_median_m']:7.3f} {r['pf_mpc_rmse_m'] / r['pf_rmse_m']:6.2f}   "
+              f"pf {r['pf_rmse_m_each']} pf-mpc {r['pf_mpc_rmse_m_each']}")
     if step:
         print(f"step time, office, {step['anchors']} anchors, {step['particles']} particles (median of warm steps): "
               f"pf {step['pf_ms_per_step']:.1f} ms, pf-mpc {step['pf_mpc_ms_per_step']:.1f} ms")

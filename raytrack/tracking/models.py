@@ -116,11 +116,11 @@ about a pulse period merge into one component whose delay lies between them, an 
 single-pulse Cramér–Rao σ of :func:`~raytrack.channel.mpc.extract_mpc` does not include."""
 
 
-CLUTTER_PER_CIR = 2.0
-"""False components expected per CIR by the multipath term: the order-2 reflections it does not
-model and the extractor's ghosts of merged pairs (1 → 2 lowered pf-mpc's RMSE on the
-lcorridor, all anchors, 500 MHz, from 0.69 to 0.55 m and on the office, A1, 1 GHz, from
-0.76 to 0.68 m at the seed where both held the track; 20 s runs)."""
+CLUTTER_PER_CIR = 1.0
+"""False components expected per CIR by the multipath term (the order-2 reflections it does not
+model, the extractor's ghosts of merged pairs). 2 lowered pf-mpc's RMSE with all anchors
+(lcorridor, 500 MHz, 60 s: 0.43 → 0.39 m) but lost the single-anchor office track
+(A1, 1 GHz: 0.99 → 2.95 m); benchmarks/bench_mpc.py."""
 
 
 def make_multipath_likelihood(
