@@ -128,3 +128,21 @@ def test_bad_blending_settings_are_refused():
         _row_map([0.0, 1.0], weight=-0.1)
     with pytest.raises(InputError, match="connected"):
         _row_map([0.0, 1.0], connected=np.ones((4, 3, 1), dtype=bool))
+
+
+def test_the_kernel_is_student_t_with_the_kernel_variance():
+    """Eq. (1) against scipy's t distribution: 5 degrees of freedom, variance sigma_k^2."""
+    from scipy import stats
+
+    from raytrack.tracking.noise import mixture_logpdf
+    from raytrack.tracking.tracedkernels import KERNEL_DOF
+
+    bias = np.array([[[1e-9, 3e-9]]])  # one anchor, one cell, two samples
+    tm = tabulate_traced_map(np.zeros(2), 0.5, bias, np.zeros((1, 1, 1), bool), np.full((1, 1, 1), 2), SIGMA_S, 0.03)
+    grid = tm.grid_start_s + tm.grid_step_s * np.arange(tm.log_density.shape[2])
+    scale = SIGMA_S * np.sqrt((KERNEL_DOF - 2) / KERNEL_DOF)
+    kde = 0.5 * sum(stats.t.pdf(grid, KERNEL_DOF, loc=b, scale=scale) for b in (1e-9, 3e-9))
+    f = tm.fallback
+    free = np.exp(mixture_logpdf(grid, f.sigma_s, f.p_los, f.nlos_bias_mean_s, f.nlos_shape))
+    np.testing.assert_allclose(np.exp(tm.log_density[0, 0].astype(np.float64)), 0.97 * kde + 0.03 * free, rtol=1e-5)
+    assert stats.t.var(KERNEL_DOF, scale=scale) == pytest.approx(SIGMA_S**2)

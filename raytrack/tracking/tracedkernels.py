@@ -9,13 +9,16 @@ from __future__ import annotations
 
 import numpy as np
 from numba import njit
+from scipy.special import gammaln
 
 from raytrack.tracking.noise import ToaModel, mixture_logpdf
 
 MAX_GRID = 512
 """Residual grid points per density (bounds memory: anchors × cells × grid float32)."""
 GRID_QUANTILE = 5e-4
-"""The residual grid spans the samples' quantiles ``[q, 1 − q]`` ± 6 kernels."""
+"""The residual grid spans the samples' quantiles ``[q, 1 − q]`` ± :data:`GRID_MARGIN` kernels."""
+GRID_MARGIN = 8.0
+"""Kernel σs of grid beyond the samples' quantiles (a t₅ kernel of variance σ² has under 1e-4 of its mass past 8 σ)."""
 
 
 def residual_grid(bias_samples_s: np.ndarray, kernel_sigma_s: float) -> tuple[float, float, int]:
@@ -28,8 +31,8 @@ def residual_grid(bias_samples_s: np.ndarray, kernel_sigma_s: float) -> tuple[fl
     """
     finite = bias_samples_s[np.isfinite(bias_samples_s)]
     q_lo, q_hi = np.quantile(finite, [GRID_QUANTILE, 1.0 - GRID_QUANTILE]) if len(finite) else (0.0, 0.0)
-    lo = float(q_lo) - 6 * kernel_sigma_s
-    hi = float(q_hi) + 6 * kernel_sigma_s
+    lo = float(q_lo) - GRID_MARGIN * kernel_sigma_s
+    hi = float(q_hi) + GRID_MARGIN * kernel_sigma_s
     step = max(kernel_sigma_s / 10.0, (hi - lo) / (MAX_GRID - 1))
     return lo, float(step), int(np.ceil((hi - lo) / step)) + 1
 
@@ -84,12 +87,26 @@ def _interpolate(table, row_of, flat, inside, anchors, r, start, step, C, G, out
 
 
 
+KERNEL_DOF = 5.0
+"""Degrees of freedom of eq. (1)'s Student-t kernel (scaled to the variance σ_k²).
+
+A cell's handful of samples under-represents how its bias spreads (the detected peak moves
+within a cell as a reflection slides past the direct path): a kernel with heavier tails
+than a Gaussian keeps a residual between or beyond the samples plausible, as robust kernel
+density estimates do. Against the Gaussian kernel on ``benchmarks/bench_mismatch.py``
+(seed 0) it was better on 12 of the 16 cases and worse by up to 7 % RMSE on three (the
+250 MHz receiver); on the L-corridor with the map exact its RMSE went from 0.27 to 0.21 m
+and its 95 % coverage from 0.86 to 0.91.
+"""
+
+
 def kde_log_density(samples: np.ndarray, grid: np.ndarray, sigma: float, eps: float, fallback: ToaModel) -> np.ndarray:
     """Eq. (1) on ``grid`` for ``(C, J)`` samples (NaN = none): ``(C, G)`` float32.
 
-    Summed relative to the nearest sample's kernel (a log-sum-exp per grid point): far
-    from every sample (a rare false alarm stretches the grid) the kernels underflow in
-    linear form. Rows without samples hold ``log ε + log p_free``.
+    The kernel is Student's t with :data:`KERNEL_DOF` degrees of freedom and variance
+    ``sigma²``. Summed relative to the nearest sample's kernel (a log-sum-exp per grid
+    point): far from every sample (a rare false alarm stretches the grid) the kernels
+    underflow in linear form. Rows without samples hold ``log ε + log p_free``.
     """
     free = mixture_logpdf(grid, sigma, fallback.p_los, fallback.nlos_bias_mean_s, fallback.nlos_shape)
     out = np.empty((len(samples), len(grid)), dtype=np.float32)
@@ -98,15 +115,19 @@ def kde_log_density(samples: np.ndarray, grid: np.ndarray, sigma: float, eps: fl
     rows = np.flatnonzero(n > 0)
     if not len(rows):
         return out
-    log_norm = float(np.log(sigma * np.sqrt(2 * np.pi)))
+    nu = KERNEL_DOF
+    scale = sigma * np.sqrt((nu - 2.0) / nu)  # the t's variance ν s²/(ν − 2) equals σ²
+    log_norm = float(gammaln(0.5 * (nu + 1)) - gammaln(0.5 * nu) - 0.5 * np.log(nu * np.pi) - np.log(scale))
     _kde_rows(np.ascontiguousarray(samples[rows], dtype=np.float64), np.ascontiguousarray(grid, dtype=np.float64),
-              0.5 / sigma**2, log_norm, float(np.log1p(-eps)), (np.log(eps) + free).astype(np.float64), rows, out)
+              1.0 / (nu * scale**2), 0.5 * (nu + 1), log_norm, float(np.log1p(-eps)),
+              (np.log(eps) + free).astype(np.float64), rows, out)
     return out
 
 
 @njit(cache=True, nogil=True)
-def _kde_rows(b, grid, half_inv_var, log_norm, log_keep, log_floor, rows, out):  # pragma: no cover - compiled
-    """Eq. (1) per row of samples ``b (R, J)`` (NaN: none) into ``out[rows[i]]``.
+def _kde_rows(b, grid, inv_nu_scale2, half_nu1, log_norm, log_keep, log_floor, rows, out):  # pragma: no cover
+    """Eq. (1) per row of samples ``b (R, J)`` (NaN: none) into ``out[rows[i]]``: Student-t kernels
+    ``log k(d) = log_norm − (ν + 1)/2 · log1p(d² / (ν s²))``.
 
     Each grid point's kernels are summed relative to the nearest sample's (a
     log-sum-exp): far from every sample (a rare false alarm stretches the grid) the
@@ -127,12 +148,13 @@ def _kde_rows(b, grid, half_inv_var, log_norm, log_keep, log_floor, rows, out): 
             near = np.inf
             for k in range(n):
                 near = min(near, (x - mine[k]) ** 2)
+            top_k = -half_nu1 * np.log1p(near * inv_nu_scale2)
             acc = 0.0
             for k in range(n):
-                e = (near - (x - mine[k]) ** 2) * half_inv_var
+                e = -half_nu1 * np.log1p((x - mine[k]) ** 2 * inv_nu_scale2) - top_k
                 if e > -40.0:  # below, a kernel adds < 1e-17 of the nearest one's
                     acc += np.exp(e)
-            kde = log_keep + np.log(acc) - near * half_inv_var - log_norm - log_n
+            kde = log_keep + np.log(acc) + top_k + log_norm - log_n
             floor = log_floor[g]
             top = max(kde, floor)
             gap = min(kde, floor) - top

@@ -5,11 +5,12 @@ builder) give, for several points of every cell of a raster over the free space,
 ``b = τ̂ − d/c`` the receiver would report there — or no report at all. This module turns
 those samples into the map the particle filter weighs hypotheses with:
 
-    p(r | cell) = (1 − ε) · (1/J) Σ_j N(r; b_j, σ_k²) + ε · p_free(r)              (1)
+    p(r | cell) = (1 − ε) · (1/J) Σ_j t₅(r; b_j, σ_k²) + ε · p_free(r)              (1)
 
-a Gaussian kernel density of the detected biases (σ_k: the timing noise the simulation
-does not model) with ``p_free``, the map-free LOS/NLOS mixture, as a floor for what the map
-misses. Tabulated on a residual grid, eq. (1) costs one gather per particle and anchor.
+a kernel density of the detected biases (σ_k: the timing noise the simulation does not
+model; the kernel is Student's t with 5 degrees of freedom and variance σ_k², see
+:data:`~raytrack.tracking.tracedkernels.KERNEL_DOF`) with ``p_free``, the map-free
+LOS/NLOS mixture, as a floor for what the map misses. Tabulated on a residual grid, eq. (1) costs one gather per particle and anchor.
 
 The bias changes inside a cell faster than a 0.5 m raster resolves (a reflection a pulse
 length behind the direct path moves the detected peak; a shadow edge crosses the cell), and
@@ -220,7 +221,7 @@ def tabulate_traced_map(
     connected: np.ndarray | None = None,
     spatial_weight: float = 0.0,
 ) -> TracedBiasMap:
-    """Eq. (1), blended by eq. (2), tabulated from traced samples on a residual grid spanning them ± 6 kernels.
+    """Eq. (1), blended by eq. (2), tabulated from traced samples on a residual grid spanning them ± 8 kernels.
 
     Parameters
     ----------
