@@ -95,8 +95,8 @@ within a cell as a reflection slides past the direct path): a kernel with heavie
 than a Gaussian keeps a residual between or beyond the samples plausible, as robust kernel
 density estimates do. Against the Gaussian kernel on ``benchmarks/bench_mismatch.py``
 (seed 0) it was better on 12 of the 16 cases and worse by up to 7 % RMSE on three (the
-250 MHz receiver); on the L-corridor with the map exact its RMSE went from 0.27 to 0.21 m
-and its 95 % coverage from 0.86 to 0.91.
+250 MHz receiver); on the L-corridor with the map exact its RMSE went from 0.27 to 0.22 m
+and its 95 % coverage from 0.86 to 0.90.
 """
 
 
