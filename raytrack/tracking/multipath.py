@@ -12,11 +12,14 @@ into epochs.
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
 
-from raytrack.channel.mpc import MultipathComponents
 from raytrack.errors import InputError
+
+if TYPE_CHECKING:  # importing raytrack.channel loads the tracer: the trackers need only the type
+    from raytrack.channel.mpc import MultipathComponents
 
 
 @dataclass(frozen=True, slots=True)
@@ -63,6 +66,8 @@ def split_epochs(components: MultipathComponents, num_epochs: int, num_anchors: 
         ``num_cirs = num_epochs × num_anchors``.
     num_epochs, num_anchors : int
     """
+    from raytrack.channel.mpc import MultipathComponents
+
     e, m = int(num_epochs), int(num_anchors)
     if components.num_cirs != e * m:
         raise InputError(f"components cover {components.num_cirs} CIRs, not {e} epochs x {m} anchors")
