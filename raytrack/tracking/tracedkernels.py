@@ -148,13 +148,12 @@ def _kde_rows(b, grid, inv_nu_scale2, half_nu1, log_norm, log_keep, log_floor, r
             near = np.inf
             for k in range(n):
                 near = min(near, (x - mine[k]) ** 2)
-            top_k = -half_nu1 * np.log1p(near * inv_nu_scale2)
+            q_near = 1.0 + near * inv_nu_scale2
             acc = 0.0
-            for k in range(n):
-                e = -half_nu1 * np.log1p((x - mine[k]) ** 2 * inv_nu_scale2) - top_k
-                if e > -40.0:  # below, a kernel adds < 1e-17 of the nearest one's
-                    acc += np.exp(e)
-            kde = log_keep + np.log(acc) + top_k + log_norm - log_n
+            for k in range(n):  # k(d_k) / k(d_near) = (q_near / q_k)^((ν+1)/2): no log or exp per sample
+                ratio = q_near / (1.0 + (x - mine[k]) ** 2 * inv_nu_scale2)
+                acc += ratio * ratio * ratio if half_nu1 == 3.0 else ratio ** half_nu1
+            kde = log_keep + np.log(acc) - half_nu1 * np.log(q_near) + log_norm - log_n
             floor = log_floor[g]
             top = max(kde, floor)
             gap = min(kde, floor) - top
