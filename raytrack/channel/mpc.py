@@ -69,7 +69,6 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-from scipy.signal import fftconvolve
 
 from raytrack.channel.cir import _TAIL_PERIODS, BandLimitedCIR, pulse_period_s, pulse_shape
 from raytrack.errors import InputError
@@ -293,6 +292,8 @@ def extract_mpc(
     kappa = detection_threshold(false_alarm_probability, t / fit.fs, beta)
     scale = sigma2 * fit.fs / fit.b  # var<w, p_τ> / <p_τ, p_τ>, eq. (2)
     floor = 10.0 ** (-dynamic_range_db / 10.0)
+
+    from scipy.signal import fftconvolve  # here: scipy.signal costs 0.6 s to import, and raytrack.channel loads this module
 
     # Matched filter on the sample grid: the pulse is even, so correlation = convolution.
     q = pulse_shape(fit.offsets / fit.fs, fit.b, fit.pulse, fit.rolloff)  # type: ignore[arg-type]
