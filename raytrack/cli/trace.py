@@ -25,6 +25,10 @@ from every face; --wall-model thin reads every surface as a two-sided sheet, as 
 does. A TX/RX outside the map's bounding box is refused unless --allow-outside (or the
 sidecar's allow_outside = true) says the scene is open.
 
+The tracer's building data (planes, polygon index, free cells) is cached in
+$RAYTRACK_CACHE_DIR/scenes (default ~/.cache/raytrack/scenes), keyed by a digest of the
+geometry and raytrack's version; a changed mesh, or a file that does not load, builds afresh.
+
 An order whose image-source tree passes --max-images is traced for its shortest
 candidate paths only; the table's last line (stderr with the other formats) names each
 such order and the path length from which its paths may be missing.
@@ -113,12 +117,14 @@ def run(args: argparse.Namespace) -> int:
     from raytrack.io import load_building
     from raytrack.io.trace_output import receiver_columns, receiver_records
     from raytrack.tracing import Tracer, TraceConfig
+    from raytrack.tracing.scenecache import cached_trace_scene
 
     building = load_building(args.map, frequency_hz=args.frequency_hz, wall_model=args.wall_model)
     budget = {} if args.max_images is None else {"max_images": args.max_images}
     cfg = TraceConfig(max_order=args.max_order, frequency_hz=args.frequency_hz, transmission=args.transmission,
                       allow_outside=args.allow_outside, **budget)
-    tracer = Tracer(building, cfg)
+    scene, _ = cached_trace_scene(building)  # keyed by the geometry: a new or changed mesh builds afresh
+    tracer = Tracer(building, cfg, scene=scene)
     with warnings.catch_warnings():  # the report below says it, per order
         warnings.filterwarnings("ignore", message="image-source tree past max_images")
         paths = tracer.trace(np.array(args.tx), np.array(args.rx))

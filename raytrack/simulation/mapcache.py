@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import hashlib
 import json
-import os
 import warnings
 import zipfile
 from collections.abc import Callable
@@ -30,6 +29,7 @@ import numpy as np
 
 from raytrack import __version__
 from raytrack.atomic import atomic_file
+from raytrack.cachedir import cache_dir
 from raytrack.catalog import map_digest
 from raytrack.errors import InputError
 from raytrack.geometry.building import Building
@@ -75,11 +75,7 @@ class TracedMapSpec:
 
 def default_cache_dir() -> Path:
     """``$RAYTRACK_CACHE_DIR``, else ``$XDG_CACHE_HOME/raytrack``, else ``~/.cache/raytrack``; then ``traced-maps``."""
-    root = os.environ.get("RAYTRACK_CACHE_DIR")
-    if root:
-        return Path(root).expanduser() / "traced-maps"
-    base = os.environ.get("XDG_CACHE_HOME") or str(Path.home() / ".cache")
-    return Path(base).expanduser() / "raytrack" / "traced-maps"
+    return cache_dir("traced-maps")
 
 
 def cache_key(mesh_path: str | Path, anchors_m: np.ndarray, height_m: float, spec: TracedMapSpec) -> str:

@@ -213,6 +213,30 @@ def _sides_of_planes(points, run_start, run_surface, normal, offset, tol, front,
             back[a, run_surface[r]] = lo < -tol
 
 
+def occlusion_parts(building: Building) -> tuple[np.ndarray, object, trimesh.Trimesh | None]:
+    """``(center, embree scene, solid mesh)``: the per-process parts of a :class:`TraceScene`
+    (Embree's scene cannot be stored; :mod:`raytrack.tracing.scenecache` rebuilds them)."""
+    mesh = building.mesh
+    verts = mesh.vertices
+    center = mesh.bounds.mean(axis=0)
+    if not HAS_EMBREE:  # pragma: no cover
+        raise GeometryError("embreex is required for occlusion queries (pip install embreex)")
+    scene = _embree_scene.EmbreeScene()
+    tris = (verts - center)[mesh.faces].astype(np.float32)
+    _embree_mesh.TriangleMesh(scene, tris)
+    solid = ~np.asarray(building.surfaces.two_sided, dtype=bool)
+    solid_faces = solid[np.asarray(building.face_surface, dtype=np.int64)]
+    solid_mesh = None
+    if solid_faces.any():
+        solid_mesh = trimesh.Trimesh(verts, mesh.faces[solid_faces], process=False, validate=False)
+        if not solid_mesh.is_watertight:
+            warnings.warn(
+                f"{building.name}: solid surfaces do not form closed bodies; inside-wall checks may be unreliable",
+                stacklevel=3,
+            )
+    return center, scene, solid_mesh
+
+
 def build_trace_scene(building: Building) -> TraceScene:
     """Precompute the tracer's building-dependent data (planes, polygons, embree scene)."""
     s = building.surfaces
@@ -254,23 +278,8 @@ def build_trace_scene(building: Building) -> TraceScene:
     key = np.column_stack([s.normal * flip[:, None] / 1e-7, s.offset_m * flip / (1e-7 * scale)])
     _, plane_id = np.unique(np.round(key).astype(np.int64), axis=0, return_inverse=True)
 
-    center = mesh.bounds.mean(axis=0)
-    if not HAS_EMBREE:  # pragma: no cover
-        raise GeometryError("embreex is required for occlusion queries (pip install embreex)")
-    scene = _embree_scene.EmbreeScene()
-    tris = (verts - center)[mesh.faces].astype(np.float32)
-    _embree_mesh.TriangleMesh(scene, tris)
-
+    center, scene, solid_mesh = occlusion_parts(building)
     solid = ~np.asarray(s.two_sided, dtype=bool)
-    solid_faces = solid[face_surface]
-    solid_mesh = None
-    if solid_faces.any():
-        solid_mesh = trimesh.Trimesh(verts, mesh.faces[solid_faces], process=False, validate=False)
-        if not solid_mesh.is_watertight:
-            warnings.warn(
-                f"{building.name}: solid surfaces do not form closed bodies; inside-wall checks may be unreliable",
-                stacklevel=2,
-            )
     return TraceScene(
         building=building, normal=s.normal, offset_m=s.offset_m, two_sided=np.asarray(s.two_sided, dtype=bool),
         uv_min=uv_min, uv_max=uv_max, is_rectangle=is_rect, front_has=front, back_has=back,

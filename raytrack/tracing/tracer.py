@@ -117,10 +117,14 @@ class Tracer:
     receiver batches from one anchor costs only the per-receiver stages.
     """
 
-    def __init__(self, building: Building, config: TraceConfig | None = None, cache_size: int = 16):
+    def __init__(self, building: Building, config: TraceConfig | None = None, cache_size: int = 16,
+                 scene: TraceScene | None = None):
+        if scene is not None and scene.building is not building:
+            raise InputError("Tracer: scene was built for another Building object")
         self.building = building
         self.config = config or TraceConfig()
-        self.scene: TraceScene = build_trace_scene(building)
+        # a scene from raytrack.tracing.scenecache skips the build (the CLI's cached scenes)
+        self.scene: TraceScene = build_trace_scene(building) if scene is None else scene
         self._trees: dict[tuple, ImageTree] = {}
         self._cache_size = cache_size
 
