@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from raytrack.cli.arguments import particle_count, positive_finite
+from raytrack.cli.arguments import add_allow_outside, add_wall_model, particle_count, positive_finite
 from raytrack.cli.plural import plural
 from raytrack.errors import InputError
 
@@ -63,6 +63,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("simulate", help=HELP, description=DESCRIPTION, epilog=EPILOG,
                        formatter_class=argparse.RawDescriptionHelpFormatter)
     p.add_argument("map", metavar="MAP", help="bundled map name (see `raytrack maps list`) or mesh file")
+    add_wall_model(p)
+    add_allow_outside(p)
     p.add_argument("--trajectory", default=None, metavar="KIND",
                    help="circle | waypoints | random-walk | NAME of a map trajectory (default: the map's)")
     p.add_argument("--seconds", type=positive_finite("seconds"), default=None, metavar="T",
@@ -118,7 +120,9 @@ def run(args: argparse.Namespace) -> int:
     from raytrack.simulation.scenario import ScenarioConfig, run_scenario
 
     t_start = time.perf_counter()
-    building = load_building(args.map)
+    building = load_building(args.map, wall_model=args.wall_model)
+    if args.allow_outside:  # the map's own flag, as its sidecar's allow_outside = true would set it
+        building = replace(building, allow_outside=True)
     if args.rrd is None and not args.no_rrd:
         args.rrd = f"{building.name}.rrd"
     if args.no_rrd:

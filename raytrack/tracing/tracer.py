@@ -217,7 +217,7 @@ class Tracer:
             raise GeometryError(
                 f"{who} at {pts[i].tolist()} m is outside the building {self.building.name!r} "
                 f"(bounds {lo.tolist()} – {hi.tolist()} m; an open scene takes allow_outside=True, "
-                "`raytrack trace --allow-outside`, or allow_outside = true in its sidecar)"
+                "--allow-outside on the command line, or allow_outside = true in its sidecar)"
             )
         on, surf = self.scene.on_surface(pts, cfg.min_segment_m)
         if on.any():
