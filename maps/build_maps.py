@@ -21,7 +21,6 @@ tracer benchmark rather than a sample): it goes to the cache folder
 from __future__ import annotations
 
 import argparse
-import os
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -29,6 +28,7 @@ import numpy as np
 import shapely
 from shapely.geometry import Point, Polygon, box
 
+from raytrack.cachedir import cache_dir
 from raytrack.geometry.building import Anchor, Trajectory
 from raytrack.geometry.furnish import OFFICE_FURNITURE, furnish, material_rules
 from raytrack.geometry.extrude import (
@@ -235,10 +235,7 @@ def office_furnished(seed: int = 0) -> tuple[Plan, dict]:
 
 def furnished_dir() -> Path:
     """``$RAYTRACK_CACHE_DIR/maps``, else ``$XDG_CACHE_HOME/raytrack/maps``, else ``~/.cache/raytrack/maps``."""
-    root = os.environ.get("RAYTRACK_CACHE_DIR")
-    if root:
-        return Path(root).expanduser() / "maps"
-    return Path(os.environ.get("XDG_CACHE_HOME") or Path.home() / ".cache").expanduser() / "raytrack" / "maps"
+    return cache_dir("maps")
 
 
 def build_furnished(out_dir: Path | None = None, seed: int = 0) -> Path:

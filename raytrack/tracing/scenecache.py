@@ -84,16 +84,16 @@ def _read(path: Path, key: str, building: Building) -> TraceScene:
             continue
         if f.name in _PARTS:
             cls = _PARTS[f.name]
-            kwargs[f.name] = cls(**{g.name: _scalar(data[f"{f.name}.{g.name}"], g.type) for g in fields(cls)})
+            kwargs[f.name] = cls(**{g.name: _scalar(data[f"{f.name}.{g.name}"]) for g in fields(cls)})
         else:
-            kwargs[f.name] = _scalar(data[f.name], f.type)
+            kwargs[f.name] = _scalar(data[f.name])
     center, embree, solid_mesh = occlusion_parts(building)
     return TraceScene(building=building, _center=center, _embree=embree, _solid_mesh=solid_mesh, **kwargs)
 
 
-def _scalar(value: np.ndarray, annotation: object) -> object:
-    """0-d arrays back to the float a field declares; arrays as stored."""
-    return float(value) if str(annotation) == "float" else value
+def _scalar(value: np.ndarray) -> object:
+    """A 0-d array back to the Python number it was stored from (``scale_m``, the cells' margins); arrays as stored."""
+    return value.item() if value.ndim == 0 else value
 
 
 def cached_trace_scene(building: Building, folder: str | Path | None = None) -> tuple[TraceScene, str]:

@@ -3,7 +3,8 @@
 The static scene (building, floor plan, anchors) and every style (colours, radii,
 labels of truth and estimates) are logged once; each epoch gets the truth, every
 tracker's estimate and ellipse, the newest segment of its trail (the blueprint shows the
-last ``trail_length`` of them: pass ``default_blueprint(trails=result.runs)``), a particle cloud (a strided subset of
+last :data:`~raytrack.viz.blueprint.TRAIL_STEPS` of them: pass
+``default_blueprint(trails=result.runs)``), a particle cloud (a strided subset of
 at most ``max_particles``, coloured by weight: the full clouds are most of a file), the
 traced paths of each anchor to the target and its power-delay profile (cleared when the
 link has no path, so no stale chart stays on screen). The error/ESS/NEES series go as
