@@ -400,7 +400,7 @@ def read_mpc(path: str | Path, anchor_ids: Sequence[str]) -> MpcTable:
     """
     # The row and number conventions of the tracker's CSV files; imported here so that
     # importing raytrack.channel does not load the trackers.
-    from raytrack.tracking.csvio import CsvWarning, _number, _open_rows, _row_errors, _short
+    from raytrack.tracking.csvio import CsvWarning, _number, _open_rows, _row_errors, _time_and_anchor
 
     path = Path(path)
     index = {a: m for m, a in enumerate(anchor_ids)}
@@ -410,13 +410,7 @@ def read_mpc(path: str | Path, anchor_ids: Sequence[str]) -> MpcTable:
     with fh, _row_errors(path, reader):  # type: ignore[attr-defined]
         for rec in reader:
             row = reader.line_num
-            t = _number(rec.get("time_s"), path, row, "time_s", allow_missing=False)
-            if not math.isfinite(t):
-                raise InputError(f"{path}: row {row}: time_s {t} is not finite")
-            aid = (rec.get("anchor_id") or "").strip()
-            if aid not in index:
-                raise InputError(f"{path}: row {row}: unknown anchor id {_short(aid)} "
-                                 f"(the anchors are {', '.join(anchor_ids)})")
+            t, aid = _time_and_anchor(rec, path, row, anchor_ids, index)
             if not times or t != times[-1]:
                 if times and t < times[-1]:
                     raise InputError(f"{path}: row {row}: time_s {t} goes back from {times[-1]}; "

@@ -132,6 +132,18 @@ def _short(text: str, limit: int = 60) -> str:
     return repr(text if len(text) <= limit else text[: limit - 3] + "...")
 
 
+def _time_and_anchor(rec: dict, path: Path, row: int, anchor_ids: Sequence[str],
+                     index: dict[str, int]) -> tuple[float, str]:
+    """A row's finite ``time_s`` and known ``anchor_id`` (the first two columns of every per-epoch file)."""
+    t = _number(rec.get("time_s"), path, row, "time_s", allow_missing=False)
+    if not math.isfinite(t):
+        raise InputError(f"{path}: row {row}: time_s {t} is not finite")
+    aid = (rec.get("anchor_id") or "").strip()
+    if aid not in index:
+        raise InputError(f"{path}: row {row}: unknown anchor id {_short(aid)} (the anchors are {', '.join(anchor_ids)})")
+    return t, aid
+
+
 def _number(text: str | None, path: Path, row: int, column: str, *, allow_missing: bool) -> float:
     s = (text or "").strip()
     if s == "" or s.lower() in ("nan", "na"):
@@ -206,13 +218,7 @@ def read_measurements(path: str | Path, anchor_ids: Sequence[str]) -> Measuremen
     with fh, _row_errors(path, reader):  # type: ignore[attr-defined]
         for rec in reader:
             row = reader.line_num
-            t = _number(rec.get("time_s"), path, row, "time_s", allow_missing=False)
-            if not math.isfinite(t):
-                raise InputError(f"{path}: row {row}: time_s {t} is not finite")
-            aid = (rec.get("anchor_id") or "").strip()
-            if aid not in index:
-                known = ", ".join(anchor_ids)
-                raise InputError(f"{path}: row {row}: unknown anchor id {_short(aid)} (the anchors are {known})")
+            t, aid = _time_and_anchor(rec, path, row, anchor_ids, index)
             if not times or t != times[-1]:
                 if times and t < times[-1]:
                     raise InputError(
