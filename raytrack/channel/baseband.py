@@ -19,11 +19,10 @@ flat (one entry per path, receiver in ``paths.rx_index``), not Sionna's padded t
 
 from __future__ import annotations
 
-import math
 
 import numpy as np
 
-from raytrack.channel.cir import checked_num_rx, frequency_response
+from raytrack.channel.cir import checked_count, checked_num_rx, checked_positive, frequency_response
 from raytrack.errors import InputError
 from raytrack.tracing.paths import Paths
 
@@ -76,13 +75,8 @@ def baseband_subcarrier_frequencies(num_subcarriers: int, subcarrier_spacing_hz:
     ``−K/2 … K/2 − 1``, K odd ``−(K−1)/2 … (K−1)/2`` spacings. Add the carrier for the
     absolute grid of :func:`~raytrack.channel.cir.subcarrier_frequencies` (Δf = B/K).
     """
-    k = int(num_subcarriers)
-    if k < 1 or k != num_subcarriers:
-        raise InputError(f"num_subcarriers must be a positive integer, got {num_subcarriers!r}")
-    df = float(subcarrier_spacing_hz)
-    if not (math.isfinite(df) and df > 0):
-        raise InputError(f"subcarrier_spacing_hz must be a positive finite number, got {subcarrier_spacing_hz!r}")
-    return (np.arange(k) - k // 2) * df
+    k = checked_count(num_subcarriers, "num_subcarriers")
+    return (np.arange(k) - k // 2) * checked_positive(subcarrier_spacing_hz, "subcarrier_spacing_hz")
 
 
 def baseband_cfr(paths: Paths, frequencies_hz: np.ndarray, *, normalize_delays: bool = True,

@@ -61,11 +61,20 @@ def checked_num_rx(paths: Paths, num_rx: int | None) -> int:
     return n
 
 
-def _positive(value: float, name: str) -> float:
+def checked_positive(value: float, name: str) -> float:
+    """``value`` as a float, or an InputError naming ``name`` unless it is positive and finite."""
     v = float(value)
     if not (math.isfinite(v) and v > 0):
         raise InputError(f"{name} must be a positive finite number, got {value!r}")
     return v
+
+
+def checked_count(value: int, name: str) -> int:
+    """``value`` as an int, or an InputError naming ``name`` unless it is a positive integer."""
+    k = int(value)
+    if k < 1 or k != value:
+        raise InputError(f"{name} must be a positive integer, got {value!r}")
+    return k
 
 
 def pulse_period_s(bandwidth_hz: float, pulse: Pulse = "sinc", rolloff: float = 0.25) -> float:
@@ -75,7 +84,7 @@ def pulse_period_s(bandwidth_hz: float, pulse: Pulse = "sinc", rolloff: float = 
     on ``|f| ≤ B/2``; the raised cosine's symbol period is ``(1 + β) / B`` so that its
     spectrum, too, ends at ``|f| = B/2``.
     """
-    b = _positive(bandwidth_hz, "bandwidth_hz")
+    b = checked_positive(bandwidth_hz, "bandwidth_hz")
     if pulse == "sinc":
         return 1.0 / b
     if pulse == "raised_cosine":
@@ -237,8 +246,8 @@ def band_limited_cir(
     BandLimitedCIR
     """
     r = checked_num_rx(paths, num_rx)
-    b = _positive(bandwidth_hz, "bandwidth_hz")
-    fs = 2.0 * b if sample_rate_hz is None else _positive(sample_rate_hz, "sample_rate_hz")
+    b = checked_positive(bandwidth_hz, "bandwidth_hz")
+    fs = 2.0 * b if sample_rate_hz is None else checked_positive(sample_rate_hz, "sample_rate_hz")
     if fs < b * (1.0 - 1e-12):
         raise InputError(f"sample_rate_hz ({fs:g}) must be at least bandwidth_hz ({b:g})")
     period = pulse_period_s(b, pulse, rolloff)
@@ -252,7 +261,7 @@ def band_limited_cir(
     if duration_s is None:
         num_t = math.ceil((t_last + tail) * fs) - k0 + 1
     else:
-        num_t = max(1, math.ceil(_positive(duration_s, "duration_s") * fs))
+        num_t = max(1, math.ceil(checked_positive(duration_s, "duration_s") * fs))
     time_s = (k0 + np.arange(num_t)) / fs
 
     _, amplitude = taps(paths)
@@ -286,11 +295,9 @@ def subcarrier_frequencies(carrier_hz: float, bandwidth_hz: float, num_subcarrie
     returns the same grid *without* ``f_c`` (baseband):
     :func:`~raytrack.channel.baseband.baseband_subcarrier_frequencies`.
     """
-    fc = _positive(carrier_hz, "carrier_hz")
-    b = _positive(bandwidth_hz, "bandwidth_hz")
-    k = int(num_subcarriers)
-    if k < 1 or k != num_subcarriers:
-        raise InputError(f"num_subcarriers must be a positive integer, got {num_subcarriers!r}")
+    fc = checked_positive(carrier_hz, "carrier_hz")
+    b = checked_positive(bandwidth_hz, "bandwidth_hz")
+    k = checked_count(num_subcarriers, "num_subcarriers")
     return fc + (np.arange(k) - k // 2) * (b / k)
 
 

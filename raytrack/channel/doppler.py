@@ -44,6 +44,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from raytrack.channel.baseband import baseband_cir
+from raytrack.channel.cir import checked_count, checked_positive
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
 from raytrack.geometry.building import Building
@@ -289,13 +290,8 @@ def _reflection_point_velocities(tx: np.ndarray, v_tx: np.ndarray, rx: np.ndarra
 
 def sampling_times_s(num_time_steps: int, sampling_frequency_hz: float) -> np.ndarray:
     """``(T,)`` times ``k / sampling_frequency_hz``, k = 0..T−1 (Sionna's ``cir`` time steps)."""
-    t = int(num_time_steps)
-    if t < 1 or t != num_time_steps:
-        raise InputError(f"num_time_steps must be a positive integer, got {num_time_steps!r}")
-    fs = float(sampling_frequency_hz)
-    if not (math.isfinite(fs) and fs > 0):
-        raise InputError(f"sampling_frequency_hz must be a positive finite number, got {sampling_frequency_hz!r}")
-    return np.arange(t) / fs
+    t = checked_count(num_time_steps, "num_time_steps")
+    return np.arange(t) / checked_positive(sampling_frequency_hz, "sampling_frequency_hz")
 
 
 def time_varying_cir(paths: Paths, doppler: np.ndarray, times_s: np.ndarray, rx: int | None = None, *,

@@ -70,7 +70,7 @@ from typing import Sequence
 
 import numpy as np
 
-from raytrack.channel.cir import _TAIL_PERIODS, BandLimitedCIR, pulse_period_s, pulse_shape
+from raytrack.channel.cir import _TAIL_PERIODS, BandLimitedCIR, checked_count, pulse_period_s, pulse_shape
 from raytrack.errors import InputError
 
 _STEPS = (0.5, 0.1, 0.02, 0.004)  # parabolic refinement steps, in samples
@@ -278,8 +278,7 @@ def extract_mpc(
         else np.asarray(noise_power, dtype=np.float64)
     if sigma2.shape != (r,) or not np.all(np.isfinite(sigma2) & (sigma2 >= 0)):
         raise InputError(f"noise_power must be finite, >= 0, a scalar or of shape ({r},); got {np.shape(noise_power)}")
-    if int(max_components) != max_components or max_components < 1:
-        raise InputError(f"max_components must be a positive integer, got {max_components!r}")
+    checked_count(max_components, "max_components")
     if not (math.isfinite(dynamic_range_db) and dynamic_range_db > 0):
         raise InputError(f"dynamic_range_db must be positive and finite, got {dynamic_range_db!r}")
     if int(sweeps) != sweeps or sweeps < 0:
