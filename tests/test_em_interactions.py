@@ -31,12 +31,12 @@ def test_raytrack_names_are_the_same_members():
     assert NONE is InteractionType.NONE and int(NONE) == 0
     assert TRACED == (InteractionType.SPECULAR, InteractionType.REFRACTION)
     # Text outputs keep raytrack's words; lookups by plain int work (IntEnum hashes as int).
-    assert INTERACTION_NAMES == {0: "none", 1: "reflection", 4: "transmission"}
+    assert INTERACTION_NAMES == {0: "none", 1: "reflection", 4: "transmission", 8: "diffraction"}
 
 
 def test_bad_code_message_names_sionna_kinds():
     assert "DIFFUSE, not traced" in bad_code_message(0, 1, 2)
-    assert "DIFFRACTION, not traced" in bad_code_message(0, 1, 8)
+    assert "DIFFRACTION, not traced by the specular chain" in bad_code_message(0, 1, 8)
     assert "= 3:" in bad_code_message(0, 1, 3)
 
 

@@ -3,14 +3,16 @@
 :class:`InteractionType` has the names and values of Sionna RT 2.2's
 ``sionna.rt.constants.InteractionType`` (bit flags: NONE 0, SPECULAR 1, DIFFUSE 2,
 REFRACTION 4, DIFFRACTION 8), so ``Paths.interaction`` reads like Sionna's
-``Paths.interactions``. raytrack produces three of them: ``NONE`` (padding after a
-path's last interaction), ``SPECULAR`` (a specular reflection) and ``REFRACTION`` (a
+``Paths.interactions``. raytrack produces four of them: ``NONE`` (padding after a
+path's last interaction), ``SPECULAR`` (a specular reflection), ``REFRACTION`` (a
 transmission straight through a wall: like Sionna's thin-wall refraction it bends no
-ray). ``DIFFUSE`` and ``DIFFRACTION`` are named so that Sionna data can be read; the
-field functions reject them.
+ray) and ``DIFFRACTION`` (an edge diffraction, :mod:`raytrack.tracing.diffraction`,
+whose field :mod:`raytrack.em.utd` computes). ``DIFFUSE`` is named so that Sionna data
+can be read. The specular field functions (:mod:`raytrack.em.jones`) take only
+:data:`TRACED`.
 
 Text outputs (``raytrack trace`` JSON/NDJSON/Parquet, the CLI table) name the kinds by
-:data:`INTERACTION_NAMES` ("reflection", "transmission"), not by code.
+:data:`INTERACTION_NAMES` ("reflection", "transmission", "diffraction"), not by code.
 """
 
 from __future__ import annotations
@@ -37,15 +39,15 @@ DIFFRACTION = InteractionType.DIFFRACTION
 """An edge diffraction (:mod:`raytrack.tracing.diffraction`, UTD)."""
 
 TRACED = (InteractionType.SPECULAR, InteractionType.REFRACTION)
-"""The kinds raytrack traces and computes fields for."""
+"""The kinds of the specular chain (image method and :mod:`raytrack.em.jones`)."""
 
-INTERACTION_NAMES = {NONE: "none", REFLECTION: "reflection", TRANSMISSION: "transmission"}
-"""Code → the name text outputs use."""
+INTERACTION_NAMES = {NONE: "none", REFLECTION: "reflection", TRANSMISSION: "transmission",
+                     DIFFRACTION: "diffraction"}
+"""Code → the name text outputs use, for every kind raytrack traces (``TraceConfig(diffraction=True)``
+adds edge-diffracted paths to a trace)."""
 
-ALL_INTERACTION_NAMES = {**INTERACTION_NAMES, DIFFRACTION: "diffraction"}
-"""Code → name of every kind raytrack computes, edge diffraction included. The specular
-tracer's outputs use :data:`INTERACTION_NAMES`; diffracted paths come from
-:func:`raytrack.tracing.diffraction.trace_diffraction`, outside the main trace so far."""
+ALL_INTERACTION_NAMES = INTERACTION_NAMES
+"""The same table (kept under its earlier name)."""
 
 CODES_HELP = "codes are 0 (NONE, padding), 1 (SPECULAR: reflection), 4 (REFRACTION: transmission)"
 
@@ -53,7 +55,9 @@ CODES_HELP = "codes are 0 (NONE, padding), 1 (SPECULAR: reflection), 4 (REFRACTI
 def bad_code_message(i: int, j: int, code: int) -> str:
     """The error for an interaction code the field functions do not take."""
     try:
-        what = f" ({InteractionType(int(code)).name}, not traced by raytrack)"
+        kind = InteractionType(int(code))
+        what = (" (DIFFRACTION, not traced by the specular chain: an edge's field is raytrack.em.utd's)"
+                if kind == InteractionType.DIFFRACTION else f" ({kind.name}, not traced by raytrack)")
     except ValueError:
         what = ""
     return f"interaction[{i}, {j}] = {int(code)}{what}: {CODES_HELP}"

@@ -255,6 +255,16 @@ def trace_diffraction(
     near = np.flatnonzero(np.linalg.norm(rx - tx, axis=1) < cfg.min_segment_m)
     if len(near):
         raise InputError(f"rx {int(near[0])} coincides with the transmitter at {tx.tolist()} m")
+    return diffracted_paths(scene, tx, rx, f, cfg)
+
+
+def diffracted_paths(scene: TraceScene, tx_m: np.ndarray, rx_m: np.ndarray, frequency_hz: float,
+                     config: TraceConfig) -> Paths:
+    """The tracer's diffraction stage: every first-order diffracted path, inputs already checked.
+
+    The wedges are :func:`~raytrack.tracing.wedges.wedges_of` ``(scene)``, extracted once
+    per scene. ``tx_m`` (3,), ``rx_m`` (R, 3) float64.
+    """
     wedges = wedges_of(scene)
-    points = find_diffraction_points(scene, wedges, tx, rx, cfg.min_segment_m, cfg.chunk)
-    return diffraction_paths(scene, wedges, points, tx, rx, f, cfg)
+    points = find_diffraction_points(scene, wedges, tx_m, rx_m, config.min_segment_m, config.chunk)
+    return diffraction_paths(scene, wedges, points, tx_m, rx_m, frequency_hz, config)

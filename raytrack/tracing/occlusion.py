@@ -21,6 +21,8 @@ the walk's. (Most segments of a trace never get here: ``legs`` decides them firs
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 
 from raytrack.tracing.scene import TraceScene
@@ -159,3 +161,51 @@ def segments_clear(
     """``(n,) bool``: the segment a → b meets no face besides its own end surfaces."""
     _, _, more = segment_hits(scene, a_m, b_m, start_surface, end_surface, 0, eps_m)
     return ~more
+
+
+@dataclass(frozen=True, slots=True)
+class Penetration:
+    """The walls each of n segments passes through (the tracer's transmissions)."""
+
+    valid: np.ndarray  # (n,) bool: at most t_max walls and nothing else in the way
+    count: np.ndarray  # (n,) walls penetrated
+    surface: np.ndarray  # (n, t) surfaces penetrated, in order, -1 padded
+    points_m: np.ndarray  # (n, t, 3)
+
+
+def penetrations(scene: TraceScene, a: np.ndarray, b: np.ndarray, sa: np.ndarray, sb: np.ndarray, t_max: int,
+                 clear: np.ndarray) -> Penetration:
+    """Walls a segment passes through: thin surfaces once, solid bodies at their entry face.
+
+    ``a``, ``b`` (n, 3) float64 segment ends on surfaces ``sa``, ``sb`` (n,) (−1: a free end);
+    at most ``t_max`` walls may be penetrated.
+
+    ``clear`` marks segments known to meet nothing (they are not queried).
+    """
+    n = len(a)
+    raw = 2 * t_max + 1  # a solid wall is met twice (entry and exit face)
+    faces = np.full((n, raw), -1, dtype=np.int64)
+    t = np.full((n, raw), np.nan)
+    more = np.zeros(n, dtype=bool)
+    ask = np.flatnonzero(~clear)
+    if len(ask):
+        faces[ask], t[ask], more[ask] = segment_hits(scene, a[ask], b[ask], sa[ask], sb[ask], raw)
+    w = max(t_max, 1)
+    surface = np.full((n, w), -1, dtype=np.int64)
+    points = np.full((n, w, 3), np.nan)
+    hit = faces >= 0
+    s = np.where(hit, scene.face_surface[np.maximum(faces, 0)], -1)
+    d = b - a
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
+    dn = np.einsum("nj,nhj->nh", d, scene.normal[np.maximum(s, 0)])
+    # Exit faces of solids do not count: the wall was counted where the ray entered it.
+    counted = hit & (~scene.solid_surface[np.maximum(s, 0)] | (dn < 0))
+    count = counted.sum(axis=1)
+    valid = ~more & (count <= t_max)
+    if t_max > 0 and counted.any():
+        order = np.argsort(~counted, axis=1, kind="stable")[:, :w]
+        take = np.take_along_axis(counted, order, axis=1)
+        surface = np.where(take, np.take_along_axis(s, order, axis=1), -1)
+        tt = np.take_along_axis(t, order, axis=1)
+        points = np.where(take[..., None], a[:, None, :] + tt[..., None] * d[:, None, :], np.nan)
+    return Penetration(valid=valid, count=count, surface=surface, points_m=points)

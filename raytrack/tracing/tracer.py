@@ -3,8 +3,10 @@
 Stages (each its own module): virtual sources of the TX (``images``, cached per TX) →
 exact reflection points per receiver (``specular``) → occlusion and wall penetration
 (``legs`` decides most legs from the building's empty ``cells``, ``occlusion`` asks the
-ray tracer about the rest) → polarimetric field (``raytrack.em``). ``trace`` is the one
-obvious call; :class:`Tracer` keeps the per-building and per-TX caches between calls.
+ray tracer about the rest) → polarimetric field (``raytrack.em``); with
+``diffraction=True`` the first-order edge-diffracted paths (``diffraction``, on the
+building's ``wedges``) are added. ``trace`` is the one obvious call; :class:`Tracer`
+keeps the per-building and per-TX caches between calls.
 """
 
 from __future__ import annotations
@@ -23,8 +25,8 @@ from raytrack.tracing.cells import locate_points
 from raytrack.tracing.completeness import Completeness, completeness_of
 from raytrack.tracing.images import ImageTree, build_image_tree
 from raytrack.tracing.legs import CLEAR, QUERY, classify_legs
-from raytrack.tracing.occlusion import segment_hits
-from raytrack.tracing.paths import NONE, REFLECTION, TRANSMISSION, Paths
+from raytrack.tracing.occlusion import penetrations, segment_hits
+from raytrack.tracing.paths import NONE, REFLECTION, TRANSMISSION, Paths, concatenate
 from raytrack.tracing.repeats import merge_coplanar
 from raytrack.tracing.scene import TraceScene, build_trace_scene
 from raytrack.tracing.specular import backtrack
@@ -66,6 +68,11 @@ class TraceConfig:
         accepts them either way.
     chunk : int
         Candidate (image, receiver) pairs processed per batch: bounds memory.
+    diffraction : bool
+        Also trace the first-order edge-diffracted paths TX → edge → RX (UTD,
+        :mod:`raytrack.tracing.diffraction`; interaction ``DIFFRACTION``, walls opaque to
+        them). Off by default, so that results and benchmark figures traced without it
+        stay as they were.
     """
 
     max_order: int = 2
@@ -82,6 +89,7 @@ class TraceConfig:
     max_order_cap: int = 6
     allow_outside: bool = False
     chunk: int = 1_000_000
+    diffraction: bool = False
 
     def __post_init__(self) -> None:
         if not isinstance(self.max_order, (int, np.integer)) or self.max_order < 0:
@@ -99,6 +107,8 @@ class TraceConfig:
             raise InputError(f"frequency_hz must be positive and finite, got {self.frequency_hz!r}")
         if not self.min_segment_m > 0:
             raise InputError(f"min_segment_m must be > 0, got {self.min_segment_m}")
+        if not isinstance(self.diffraction, (bool, np.bool_)):
+            raise InputError(f"diffraction must be True or False, got {self.diffraction!r}")
 
     @property
     def width(self) -> int:
@@ -180,7 +190,13 @@ class Tracer:
         if tree is not None:
             for k in range(1, tree.max_order + 1):
                 parts.extend(merge_coplanar(self.scene, self._reflected(tree, k, ends, cfg)))
-        return compute_field(self.scene, tx_m, rx_m, parts, cfg, table, frequency_hz)
+        paths = compute_field(self.scene, tx_m, rx_m, parts, cfg, table, frequency_hz)
+        if not cfg.diffraction:
+            return paths
+        # imported here: UTD's Fresnel integral loads scipy.special, which a specular trace never needs
+        from raytrack.tracing.diffraction import diffracted_paths
+
+        return concatenate([paths, diffracted_paths(self.scene, tx_m, rx_m, frequency_hz, cfg)])
 
     def completeness(self, tx_m: np.ndarray, rx_m: np.ndarray, **overrides: object) -> Completeness:
         """Which orders :meth:`trace` with the same arguments traced completely.
@@ -248,7 +264,7 @@ class Tracer:
         t_max = 0 if cfg.transmission == "none" else cfg.max_transmissions
         _, status = classify_legs(self.scene, tx, ends.tx_leaf, rx, ends.rx_leaf, np.arange(R), np.zeros((R, 0, 3)),
                                   np.zeros((R, 0), dtype=np.int64), cfg.min_segment_m, False)
-        trans = _penetrations(self.scene, a, rx, np.full(R, -1), np.full(R, -1), t_max, status[:, 0] == CLEAR)
+        trans = penetrations(self.scene, a, rx, np.full(R, -1), np.full(R, -1), t_max, status[:, 0] == CLEAR)
         ok = trans.valid
         rows = np.flatnonzero(ok)
         w = max(t_max, 1)
@@ -298,7 +314,7 @@ class Tracer:
                 b = verts[:, 1:].reshape(-1, 3)
                 sa = ends_s[:, :-1].reshape(-1)
                 sb = ends_s[:, 1:].reshape(-1)
-                trans = _penetrations(self.scene, a, b, sa, sb, t_max, status[idx].reshape(-1) == CLEAR)
+                trans = penetrations(self.scene, a, b, sa, sb, t_max, status[idx].reshape(-1) == CLEAR)
                 per_path_valid = trans.valid.reshape(m, k + 1).all(axis=1)
                 n_trans = trans.count.reshape(m, k + 1).sum(axis=1)
                 per_path_valid &= n_trans <= t_max
@@ -339,49 +355,6 @@ class PathSet:
     virtual_tx_m: np.ndarray  # (m, 3)
 
 
-@dataclass(frozen=True, slots=True)
-class _Penetration:
-    valid: np.ndarray  # (n,) bool: at most t_max walls and nothing else in the way
-    count: np.ndarray  # (n,) walls penetrated
-    surface: np.ndarray  # (n, t) surfaces penetrated, in order, -1 padded
-    points_m: np.ndarray  # (n, t, 3)
-
-
-def _penetrations(scene: TraceScene, a: np.ndarray, b: np.ndarray, sa: np.ndarray, sb: np.ndarray, t_max: int,
-                  clear: np.ndarray) -> _Penetration:
-    """Walls a segment passes through: thin surfaces once, solid bodies at their entry face.
-
-    ``clear`` marks segments known to meet nothing (they are not queried).
-    """
-    n = len(a)
-    raw = 2 * t_max + 1  # a solid wall is met twice (entry and exit face)
-    faces = np.full((n, raw), -1, dtype=np.int64)
-    t = np.full((n, raw), np.nan)
-    more = np.zeros(n, dtype=bool)
-    ask = np.flatnonzero(~clear)
-    if len(ask):
-        faces[ask], t[ask], more[ask] = segment_hits(scene, a[ask], b[ask], sa[ask], sb[ask], raw)
-    w = max(t_max, 1)
-    surface = np.full((n, w), -1, dtype=np.int64)
-    points = np.full((n, w, 3), np.nan)
-    hit = faces >= 0
-    s = np.where(hit, scene.face_surface[np.maximum(faces, 0)], -1)
-    d = b - a
-    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-300)
-    dn = np.einsum("nj,nhj->nh", d, scene.normal[np.maximum(s, 0)])
-    # Exit faces of solids do not count: the wall was counted where the ray entered it.
-    counted = hit & (~scene.solid_surface[np.maximum(s, 0)] | (dn < 0))
-    count = counted.sum(axis=1)
-    valid = ~more & (count <= t_max)
-    if t_max > 0 and counted.any():
-        order = np.argsort(~counted, axis=1, kind="stable")[:, :w]
-        take = np.take_along_axis(counted, order, axis=1)
-        surface = np.where(take, np.take_along_axis(s, order, axis=1), -1)
-        tt = np.take_along_axis(t, order, axis=1)
-        points = np.where(take[..., None], a[:, None, :] + tt[..., None] * d[:, None, :], np.nan)
-    return _Penetration(valid=valid, count=count, surface=surface, points_m=points)
-
-
 def _interleave(refl_surface, refl_points, trans_surface, trans_points):
     """Merge reflections with the transmissions of each leg into one ordered sequence."""
     m, k = refl_surface.shape
@@ -410,7 +383,7 @@ def _interleave(refl_surface, refl_points, trans_surface, trans_points):
 
 
 def trace(building: Building, tx_m: np.ndarray, rx_m: np.ndarray, **config: object) -> Paths:
-    """Trace all specular (and penetrating) paths from ``tx_m`` to each receiver.
+    """Trace all specular (and penetrating, and with ``diffraction=True`` diffracted) paths to each receiver.
 
     A convenience over :class:`Tracer` for one-off calls; keyword arguments are
     :class:`TraceConfig` fields (``max_order=2``, ``frequency_hz=...``, ...).
