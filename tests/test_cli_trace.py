@@ -86,8 +86,8 @@ def test_json_equals_the_in_process_trace(name, capsys):
     building = load_building(name)
     paths = trace(building, tx, rx, max_order=2)
 
-    assert list(doc) == ["map", "frequency_hz", "tx_m", "rx_m", "max_order", "paths", "receivers"]
-    assert doc["map"] == building.name and doc["max_order"] == 2
+    assert list(doc) == ["map", "frequency_hz", "tx_m", "rx_m", "max_order", "diffraction", "paths", "receivers"]
+    assert doc["map"] == building.name and doc["max_order"] == 2 and doc["diffraction"] is False
     assert doc["frequency_hz"] == paths.frequency_hz
     np.testing.assert_array_equal(doc["tx_m"], tx)
     np.testing.assert_array_equal(doc["rx_m"], rx)
@@ -139,7 +139,7 @@ def test_ndjson_and_parquet_hold_the_json_content(tmp_path, capsys):
     lines = text.splitlines()
     assert len(lines) == 1 + len(doc["paths"]) and text.endswith("\n")
     first = json.loads(lines[0])
-    assert list(first) == ["map", "frequency_hz", "tx_m", "rx_m", "max_order", "receivers"]
+    assert list(first) == ["map", "frequency_hz", "tx_m", "rx_m", "max_order", "diffraction", "receivers"]
     assert trace_output.read_ndjson(text) == doc
 
     out = tmp_path / "paths.parquet"
@@ -266,7 +266,8 @@ def test_help_documents_every_key_and_layout(capsys):
     with pytest.raises(SystemExit):
         main(["trace", "--help"])
     text = capsys.readouterr().out
-    for key in ["map", "max_order", "frequency_hz", "tx_m", "rx_m", *PATH_KEYS, *RECEIVER_KEYS, "toa_s"]:
+    for key in ["map", "max_order", "diffraction", "frequency_hz", "tx_m", "rx_m", *PATH_KEYS, *RECEIVER_KEYS,
+                "toa_s"]:
         assert f'"{key}"' in text, key
     for word in ["ndjson", "parquet", "--out", "atomically", "metadata key \"raytrack\""]:
         assert word in text, word

@@ -115,3 +115,10 @@ def add_allow_outside(parser: argparse.ArgumentParser) -> None:
                         help="accept a TX/RX outside the map's bounding box (an open scene: a reflector, a floor "
                              "and a wall, a wedge, a street); a map's sidecar may say allow_outside = true")
 
+
+
+def add_diffraction(parser: argparse.ArgumentParser) -> None:
+    """``--diffraction``: ``TraceConfig(diffraction=True)``, the first-order edge-diffracted paths too."""
+    parser.add_argument("--diffraction", action="store_true",
+                        help="also trace the first-order edge-diffracted paths TX -> edge -> RX (UTD; walls are "
+                             "opaque to them); off by default")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import argparse
 import time
 
-from raytrack.cli.arguments import add_allow_outside, add_wall_model, particle_count, positive_finite
+from raytrack.cli.arguments import add_allow_outside, add_diffraction, add_wall_model, particle_count, positive_finite
 from raytrack.cli.plural import plural
 from raytrack.errors import InputError
 
@@ -16,9 +16,11 @@ Simulate a target walking through a building and track it:
   1. ground truth from a trajectory (the map's default walk, a circle, a random walk
      that never crosses a wall, or one of the map's named trajectories);
   2. for every anchor and epoch, every specular path traced through the building
-     (exact image-source method, walls penetrated by the direct path), the first path
-     detected on the noisy band-limited CIR (UWB: 6.5 GHz, 500 MHz) — so NLOS bias
-     comes from the physics — and the RSS;
+     (exact image-source method, walls penetrated by the direct path; with
+     --diffraction also the first-order edge-diffracted paths, which may arrive first
+     around a corner), the first path detected on the noisy band-limited CIR (UWB:
+     6.5 GHz, 500 MHz) — so NLOS bias comes from the physics — and the RSS; the pf's
+     traced map is built with the same paths;
   3. the chosen trackers run on those measurements;
   4. a metrics table per tracker: RMSE, p95, max error, largest step-to-step jump,
      share of steps implying a speed above v_max, estimate-path wall crossings,
@@ -81,6 +83,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bandwidth-hz", type=positive_finite("hertz"), default=None, metavar="B",
                    help="receiver bandwidth (default 5e8)")
     p.add_argument("--max-order", type=int, default=2, metavar="K", help="reflections traced (default 2)")
+    add_diffraction(p)
     p.add_argument("--particles", type=particle_count, default=4000, metavar="N", help="particles per filter (default 4000)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every random draw (default 0)")
     p.add_argument("--rrd", default=None, metavar="FILE",
@@ -134,7 +137,7 @@ def run(args: argparse.Namespace) -> int:
         if "pf-mpc" in filters and args.measurements != "mpc":
             raise InputError("--filters: pf-mpc needs the multipath components: add --measurements mpc")
     anchors = None if args.anchors is None else _anchor_ids(args.anchors, building)
-    radio = replace(RadioConfig(), max_order=args.max_order)
+    radio = replace(RadioConfig(), max_order=args.max_order, diffraction=args.diffraction)
     if args.bandwidth_hz is not None:
         radio = replace(radio, bandwidth_hz=args.bandwidth_hz)
     cfg = ScenarioConfig(trajectory=args.trajectory, seconds=args.seconds, rate_hz=args.rate_hz, filters=filters,

@@ -9,16 +9,18 @@ from pathlib import Path
 
 import numpy as np
 
-from raytrack.cli.arguments import add_allow_outside, add_wall_model, check_output, map_inputs
+from raytrack.cli.arguments import add_allow_outside, add_diffraction, add_wall_model, check_output, map_inputs
 from raytrack.cli.plural import plural
 from raytrack.errors import InputError
 
-HELP = "trace the specular paths between a transmitter and receivers"
+HELP = "trace the specular (and, with --diffraction, edge-diffracted) paths between a transmitter and receivers"
 DESCRIPTION = """\
 Trace every specular path (up to --max-order reflections) from the transmitter to each
 receiver with the exact image-source method, plus the direct path through walls
-(attenuated by the ITU-R P.2040 slab of each wall). Coordinates are metres in the map's
-frame (see `raytrack maps show MAP` for its bounds).
+(attenuated by the ITU-R P.2040 slab of each wall). --diffraction adds the first-order
+edge-diffracted paths (TX -> a point on an edge -> RX, UTD with lossy faces; walls are
+opaque to them). Coordinates are metres in the map's frame (see `raytrack maps show MAP`
+for its bounds).
 
 A closed body is a solid (a wall, a pillar) unless it is a room shell at least 2 m deep
 from every face; --wall-model thin reads every surface as a two-sided sheet, as Sionna RT
@@ -42,14 +44,15 @@ json).
 
   json     one object (--json is short for --format json):
              {"map": NAME, "frequency_hz": F, "tx_m": [x, y, z],
-              "rx_m": [[x, y, z], ...], "max_order": K,
+              "rx_m": [[x, y, z], ...], "max_order": K, "diffraction": BOOL,
               "paths": [{"rx_index", "order", "interactions", "surfaces", "materials",
                          "vertices_m", "length_m", "delay_s", "gain_re", "gain_im",
                          "power_db", "aod_theta_rad", "aod_phi_rad", "aoa_theta_rad",
                          "aoa_phi_rad", "los", "num_transmissions"}, ...],
               "receivers": [{"rx_index", "num_paths", "los", "first_delay_s",
                              "total_power_db", "rms_delay_spread_s", "toa_s"}, ...]}
-  ndjson   line 1: {"map", "frequency_hz", "tx_m", "rx_m", "max_order", "receivers"}
+  ndjson   line 1: {"map", "frequency_hz", "tx_m", "rx_m", "max_order", "diffraction",
+            "receivers"}
            (the json object without "paths"), then one line per path: the object
            of "paths" above
   parquet  (needs --out) one row per path, one column per key of "paths" above
@@ -57,8 +60,10 @@ json).
            the ndjson line-1 object is JSON under the file's metadata key "raytrack"
 
 "paths" are in trace order, each with its receiver's rx_index. "interactions" lists
-"reflection"/"transmission" from TX to RX, "surfaces" the surface ids, "materials" their
-material names, "vertices_m" the interaction points. gain_re/gain_im are the complex
+"reflection"/"transmission"/"diffraction" from TX to RX, "surfaces" the surface ids,
+"materials" their material names, "vertices_m" the interaction points (for a diffraction,
+the point on the edge; its surface is the wedge's 0-face). "diffraction" says whether
+diffracted paths were traced at all. gain_re/gain_im are the complex
 amplitude of the path without the propagation phase exp(-j2πfτ) (Sionna RT's
 convention); angles are zenith/azimuth in radians, the arrival angle pointing from the
 RX back along the ray. "toa_s" (noise-free first-path TOA) appears with --bandwidth-hz.
@@ -72,6 +77,7 @@ examples:
   raytrack trace box.xml --wall-model thin --tx 1 -2 1.7 --rx 3 2 1.1 --max-order 3
   raytrack trace floor_wall.xml --allow-outside --tx 1.2 -0.6 1.5 --rx 1.6 0.9 1.1
   raytrack trace office --tx 2 2 2.5 --rx 10 6 1.2 --rx 15 3 1.2 --max-order 3 --json
+  raytrack trace lcorridor --tx 1 1.25 2.5 --rx 18.75 9 1.2 --diffraction
   raytrack trace office --tx 2 2 2.5 --rx 10 6 1.2 --out paths.parquet
 """
 
@@ -95,6 +101,7 @@ def register(sub: argparse._SubParsersAction) -> None:
                    help="also report the first-path TOA a receiver of this bandwidth measures (noise-free)")
     p.add_argument("--transmission", choices=("direct", "all", "none"), default="direct",
                    help="which segments may pass through walls (default: direct path only)")
+    add_diffraction(p)
     add_wall_model(p)
     add_allow_outside(p)
     fmt = p.add_mutually_exclusive_group()
@@ -122,7 +129,7 @@ def run(args: argparse.Namespace) -> int:
     building = load_building(args.map, frequency_hz=args.frequency_hz, wall_model=args.wall_model)
     budget = {} if args.max_images is None else {"max_images": args.max_images}
     cfg = TraceConfig(max_order=args.max_order, frequency_hz=args.frequency_hz, transmission=args.transmission,
-                      allow_outside=args.allow_outside, **budget)
+                      allow_outside=args.allow_outside, diffraction=args.diffraction, **budget)
     scene, _ = cached_trace_scene(building)  # keyed by the geometry: a new or changed mesh builds afresh
     tracer = Tracer(building, cfg, scene=scene)
     with warnings.catch_warnings():  # the report below says it, per order
@@ -133,12 +140,12 @@ def run(args: argparse.Namespace) -> int:
     if args.rrd:
         record_trace(args.rrd, building, paths)
     if fmt is None:
-        print_table(building, paths, receiver_records(receivers), args.max_order)
+        print_table(building, paths, receiver_records(receivers), args.max_order, args.diffraction)
         print(f"\ncompleteness: {report.describe()}")
         return 0
     if not report.is_complete:  # stdout carries the data: the warning goes beside it
         print(f"raytrack trace: {report.describe()}", file=sys.stderr)
-    write_output(fmt, args.out, building, paths, receivers, args.max_order)
+    write_output(fmt, args.out, building, paths, receivers, args.max_order, args.diffraction)
     if args.out is not None:
         print(f"wrote {plural(len(paths), 'path')} for {plural(paths.num_rx, 'receiver')} to {args.out} ({fmt})")
     return 0
@@ -154,12 +161,13 @@ def output_format(args: argparse.Namespace) -> str | None:
     return fmt
 
 
-def write_output(fmt: str, out: str | None, building, paths, receivers: dict, max_order: int) -> None:
+def write_output(fmt: str, out: str | None, building, paths, receivers: dict, max_order: int,
+                 diffraction: bool = False) -> None:
     """Encode in ``fmt`` to stdout, or atomically (and fsynced) to ``out``."""
     from raytrack.atomic import atomic_file
     from raytrack.io.trace_output import WRITERS, header
 
-    head = header(building.name, paths, max_order)
+    head = header(building.name, paths, max_order, diffraction)
     materials = [m.name for m in building.materials]
     writer = WRITERS[fmt]
     if out is None:
@@ -186,11 +194,11 @@ class _TextSink:
         self._text.flush()
 
 
-def print_table(building, paths, receivers: list[dict], max_order: int) -> None:
+def print_table(building, paths, receivers: list[dict], max_order: int, diffraction: bool = False) -> None:
     from raytrack.tracing import INTERACTION_NAMES
 
     print(f"{building.name}: {plural(len(paths), 'path')}, f = {paths.frequency_hz / 1e9:g} GHz, "
-          f"max order {max_order}")
+          f"max order {max_order}" + (", edge diffraction" if diffraction else ""))
     order = np.argsort(paths.rx_index, kind="stable")
     bounds = np.searchsorted(paths.rx_index[order], np.arange(paths.num_rx + 1))
     for r, summary in enumerate(receivers):

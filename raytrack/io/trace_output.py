@@ -2,7 +2,7 @@
 
 Every layout carries the same content (README, "``raytrack trace --json``"):
 
-* a *header* ``{"map", "frequency_hz", "tx_m", "rx_m", "max_order"}``;
+* a *header* ``{"map", "frequency_hz", "tx_m", "rx_m", "max_order", "diffraction"}``;
 * one *path record* per row of :class:`~raytrack.tracing.Paths`, in its order, with the
   keys :data:`PATH_KEYS`;
 * one *receiver record* per receiver, with the keys :data:`RECEIVER_KEYS` (plus ``toa_s``
@@ -36,7 +36,7 @@ import orjson
 
 from raytrack.tracing.paths import INTERACTION_NAMES, NONE, Paths
 
-HEADER_KEYS = ("map", "frequency_hz", "tx_m", "rx_m", "max_order")
+HEADER_KEYS = ("map", "frequency_hz", "tx_m", "rx_m", "max_order", "diffraction")
 PATH_KEYS = (
     "rx_index", "order", "interactions", "surfaces", "materials", "vertices_m", "length_m", "delay_s",
     "gain_re", "gain_im", "power_db", "aod_theta_rad", "aod_phi_rad", "aoa_theta_rad", "aoa_phi_rad",
@@ -53,11 +53,12 @@ _OPT = orjson.OPT_SERIALIZE_NUMPY
 # ----------------------------------------------------------------------------- content
 
 
-def header(map_name: str, paths: Paths, max_order: int) -> dict:
-    """The header object: map name, carrier, TX, receivers, highest reflection order."""
+def header(map_name: str, paths: Paths, max_order: int, diffraction: bool = False) -> dict:
+    """The header object: map name, carrier, TX, receivers, highest reflection order, whether
+    edge-diffracted paths were traced."""
     return {
         "map": map_name, "frequency_hz": float(paths.frequency_hz), "tx_m": paths.tx_m.tolist(),
-        "rx_m": paths.rx_m.tolist(), "max_order": int(max_order),
+        "rx_m": paths.rx_m.tolist(), "max_order": int(max_order), "diffraction": bool(diffraction),
     }
 
 

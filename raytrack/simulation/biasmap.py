@@ -111,7 +111,8 @@ def traced_bias_map(
     bias = np.full((M, C * J), np.nan)
     los = np.zeros((M, C * J), dtype=bool)
     tried = np.zeros((M, C * J), dtype=bool)
-    cfg = TraceConfig(max_order=radio.max_order, frequency_hz=radio.frequency_hz, transmission=radio.transmission)
+    cfg = TraceConfig(max_order=radio.max_order, frequency_hz=radio.frequency_hz, transmission=radio.transmission,
+                      diffraction=radio.diffraction)
     noise = radio.noise_power_relative()
     pts = np.column_stack([xy, np.full(len(xy), h)])
     shared: Tracer | None = None  # one scene, an image tree cached per anchor
@@ -122,7 +123,7 @@ def traced_bias_map(
         if tracer is None:
             shared = shared or Tracer(building, cfg, cache_size=max(16, M))
             tracer = shared
-        paths = tracer.trace(anchor_m, pts[idx])
+        paths = tracer.trace(anchor_m, pts[idx], diffraction=radio.diffraction)  # the radio decides, not the tracer
         level = {"noise_power": noise} if snr_db is None else {"snr_db": float(snr_db)}
         toa = measure_toa(paths, len(idx), bandwidth_hz=radio.bandwidth_hz, rng=rng, method=radio.detection,  # type: ignore[arg-type]
                           threshold_db=radio.threshold_db, **level)

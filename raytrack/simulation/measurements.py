@@ -60,6 +60,9 @@ class RadioConfig:
     toa_jitter_s : float
         Extra zero-mean Gaussian TOA noise (clock and processing jitter of a real
         receiver) added to every detected arrival.
+    diffraction : bool
+        Also trace the first-order edge-diffracted paths (``TraceConfig.diffraction``),
+        so that a first arrival around a corner may be a diffracted one. Off by default.
     """
 
     frequency_hz: float | None = None
@@ -74,6 +77,7 @@ class RadioConfig:
     threshold_db: float = 12.0
     transmission: str = "direct"
     toa_jitter_s: float = 0.0
+    diffraction: bool = False
 
     def noise_power_relative(self) -> float:
         """Noise power per sample relative to the transmit power (the unit of |gain|²)."""
@@ -165,7 +169,8 @@ def simulate_measurements(
     T, M = len(time_s), len(anchors)
     if pos.shape != (T, 3):
         raise InputError(f"positions_m must be ({T}, 3), got {pos.shape}")
-    cfg = TraceConfig(max_order=radio.max_order, frequency_hz=radio.frequency_hz, transmission=radio.transmission)
+    cfg = TraceConfig(max_order=radio.max_order, frequency_hz=radio.frequency_hz, transmission=radio.transmission,
+                      diffraction=radio.diffraction)
     noise = radio.noise_power_relative()
     out = {k: np.zeros((T, M)) for k in ("toa", "rss", "dist", "excess", "snr")}
     los = np.zeros((T, M), dtype=bool)
@@ -174,7 +179,7 @@ def simulate_measurements(
     found: list[MultipathComponents] = []
     for m, anchor in enumerate(anchors):
         tracer = (tracers or {}).get(anchor.id) or Tracer(building, cfg)
-        paths = tracer.trace(anchor.position_m, pos)
+        paths = tracer.trace(anchor.position_m, pos, diffraction=radio.diffraction)  # the radio decides, not the tracer
         all_paths.append(paths)
         toa = measure_toa(paths, T, bandwidth_hz=radio.bandwidth_hz, rng=rng, noise_power=noise,
                           method=radio.detection, threshold_db=radio.threshold_db)  # type: ignore[arg-type]
