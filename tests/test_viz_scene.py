@@ -180,3 +180,29 @@ def test_empty_paths_clear_the_entity(tmp_path):
         log_paths(rec, none, "A1")
     rows = component_rows(path, "world/paths/A1", "LineStrips3D:strips")
     assert [len(r) for r in rows] == [len(paths), 0], [len(r) for r in rows]
+
+
+def test_diffracted_paths_have_their_own_colour(tmp_path):
+    from raytrack.em.interactions import DIFFRACTION
+    from raytrack.io import load_building
+
+    b = load_building("lcorridor")  # behind its corner, A1 reaches the receiver by the edge and reflections
+    paths = trace(b, np.array([1.0, 1.25, 2.5]), np.array([[18.0, 3.5, 1.2]]), max_order=2, diffraction=True)
+    diffracted = np.any(paths.interaction == DIFFRACTION, axis=1)
+    assert diffracted.any() and (~diffracted).any(), "scene must give diffracted and reflected paths"
+    path = tmp_path / "d.rrd"
+    with open_recording(path) as rec:
+        set_epoch(rec, 0, 0.0)
+        log_paths(rec, paths, "A1")
+    strips = component_rows(path, "world/paths/A1", "LineStrips3D:strips")[0]
+    colors = _rgba(component_rows(path, "world/paths/A1", "LineStrips3D:colors")[0])
+    solid = np.flatnonzero(path_kind(paths) != "transmitted")  # their strips come first, then the dashes
+    assert len(strips) == len(colors) >= len(solid)
+    for j, i in enumerate(solid):
+        want = "diffraction" if diffracted[i] else path_kind(paths)[i]
+        np.testing.assert_array_equal(colors[j], PATH_COLORS[want], err_msg=f"path {i}")
+        if diffracted[i]:  # TX, the point on the edge, RX
+            np.testing.assert_allclose(strips[j], paths.interaction_points(i), atol=1e-5, err_msg=f"path {i}")
+    is_cyan = np.all(colors == PATH_COLORS["diffraction"], axis=1)
+    assert is_cyan.sum() == diffracted.sum(), f"{is_cyan.sum()} strips drawn as diffracted, {diffracted.sum()} paths"
+    assert len(set(map(tuple, PATH_COLORS.values()))) == len(PATH_COLORS), "two path kinds share a colour"

@@ -111,7 +111,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--out", default=None, metavar="FILE",
                    help="write the output to FILE (atomically) instead of stdout; its folder must exist")
     p.add_argument("--rrd", default=None, metavar="FILE",
-                   help="also write a Rerun recording: the building, TX/RX and the paths coloured by order")
+                   help="also write a Rerun recording: the building, TX/RX and the paths coloured by kind "
+                        "(order, through walls, via an edge)")
     p.set_defaults(func=run)
 
 

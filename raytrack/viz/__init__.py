@@ -29,7 +29,7 @@ Static entities are logged once; the others at each epoch::
     world/anchors                        Points3D         anchors, labelled with their ids (static)
     world/paths/{anchor}                 LineStrips3D     traced paths: LOS green, 1st order yellow,
                                                           2nd orange, 3rd+ red, through walls purple
-                                                          dashed; thicker = stronger
+                                                          dashed, via an edge cyan; thicker = stronger
     world/truth                          Points3D         true position
     world/estimates/{name}               Points3D         estimate of filter `name` (pf, ekf, ...)
     world/estimates/{name}/trail         LineStrips3D     past estimates

@@ -17,7 +17,7 @@ import shapely
 
 from raytrack.errors import InputError
 from raytrack.materials import is_itu_material, itu_material
-from raytrack.tracing.paths import NONE, Paths
+from raytrack.tracing.paths import NONE, InteractionType, Paths
 from raytrack.viz.recording import entity_path
 
 MATERIAL_COLORS: dict[str, tuple[int, int, int, int]] = {
@@ -44,6 +44,7 @@ PATH_COLORS: dict[str, tuple[int, int, int, int]] = {
     "order1": (240, 215, 40, 255),
     "order2": (245, 140, 30, 255),
     "order3+": (220, 40, 40, 255),
+    "diffraction": (0, 200, 215, 255),  # via an edge (UTD), whatever its order
 }
 """RGBA per path kind in :func:`log_paths`."""
 
@@ -178,6 +179,7 @@ def path_kind(paths: Paths) -> np.ndarray:
     kind = np.where(order >= 3, "order3+", np.where(order == 2, "order2", "order1")).astype(object)
     kind[order == 0] = "transmitted"
     kind[np.asarray(paths.los, dtype=bool)] = "los"
+    kind[np.any(np.asarray(paths.interaction) == InteractionType.DIFFRACTION, axis=1)] = "diffraction"
     return kind
 
 
@@ -215,7 +217,8 @@ def log_paths(recording: rr.RecordingStream, paths: Paths, anchor_id: str, *, dy
     """Log traced paths as line strips at the current time, ``world/paths/{anchor_id}``.
 
     Colour by kind (:data:`PATH_COLORS`): LOS green, 1st order yellow, 2nd orange,
-    3rd and higher red, the direct path through walls purple and dashed. Line radius
+    3rd and higher red, the direct path through walls purple and dashed, a path
+    diffracted at an edge cyan. Line radius
     grows linearly in dB with path power, from the thinnest at ``dynamic_range_db``
     below the strongest path (and weaker) to the thickest. An empty ``paths`` clears
     the entity.
