@@ -1,0 +1,177 @@
+"""Edge diffraction around the corner of the L corridor: received power and first-arrival bias.
+
+    python benchmarks/bench_diffraction.py [--tx 10 1.25 2.5] [--step 0.25] [--draws 20] [--seed 0]
+                                           [--max-order 2] [--png benchmarks/figures/diffraction_lcorridor.png]
+
+The transmitter is anchor A2 of the bundled ``lcorridor`` (in the 20 m arm, 7.5 m before
+the corner); the receivers stand on the 15 m arm's centre line x = 18.75 m at 1.2 m, from
+the corner square (y = 0.75 m, in sight of the TX) to the arm's end (y = 14.25 m), so the
+line passes from line of sight into the corner's shadow. Each receiver is traced at
+``--max-order`` reflections (direct path through up to 2 walls, as ``raytrack simulate``
+does) with and without first-order edge diffraction (``TraceConfig(diffraction=True)``).
+
+Per receiver:
+
+* (a) the received power Σ|a|² (relative to the transmit power, isotropic antennas, the
+  map's 6.5 GHz) with diffraction on and off;
+* (b) the first-arrival bias b = τ̂ − d/c in metres (× c) of the default receiver,
+  ``raytrack.channel.toa.measure_toa`` at 500 MHz (threshold detector, raised cosine),
+  noise-free, with diffraction on and off; next to it the geometric first path's excess
+  (the earliest traced path, detected or not) and, with the simulator's link budget
+  (``RadioConfig()``: −14.3 dBm EIRP, 6 dB noise figure, 30 dB processing gain), the share
+  of ``--draws`` noise draws in which anything is detected.
+
+Prints the table (one row per receiver) and a summary; writes the two panels to ``--png``
+(matplotlib; ``--no-png`` skips it).
+"""
+
+from __future__ import annotations
+
+import argparse
+import time
+from pathlib import Path
+
+import numpy as np
+
+from raytrack.channel.metrics import first_delay_s, total_power
+from raytrack.channel.toa import measure_toa
+from raytrack.constants import SPEED_OF_LIGHT_M_S
+from raytrack.em.interactions import DIFFRACTION
+from raytrack.io import load_building
+from raytrack.simulation.measurements import RadioConfig
+from raytrack.tracing import Tracer, TraceConfig
+
+FIGURE = Path(__file__).resolve().parent / "figures" / "diffraction_lcorridor.png"
+BANDWIDTH_HZ = 500e6
+
+
+def receivers(step_m: float) -> np.ndarray:
+    """The line x = 18.75 m, z = 1.2 m, y from 0.75 to 14.25 m."""
+    y = np.arange(0.75, 14.25 + 1e-9, step_m)
+    return np.column_stack([np.full(len(y), 18.75), y, np.full(len(y), 1.2)])
+
+
+def link(tracer: Tracer, tx_m: np.ndarray, rx_m: np.ndarray, diffraction: bool, draws: int,
+         rng: np.random.Generator) -> dict[str, np.ndarray]:
+    """Power, noise-free bias, geometric first-path excess and detection share per receiver."""
+    paths = tracer.trace(tx_m, rx_m, diffraction=diffraction)
+    r = len(rx_m)
+    d = np.linalg.norm(rx_m - tx_m, axis=1)
+    with np.errstate(divide="ignore"):
+        power_db = 10 * np.log10(total_power(paths, r))
+    clean = measure_toa(paths, r, bandwidth_hz=BANDWIDTH_HZ, rng=None, snr_db=np.inf)
+    radio = RadioConfig()
+    noise = radio.noise_power_relative()
+    detected = np.zeros(r)
+    for _ in range(draws):
+        noisy = measure_toa(paths, r, bandwidth_hz=BANDWIDTH_HZ, rng=rng, noise_power=noise,
+                            threshold_db=radio.threshold_db)
+        detected += noisy.detected
+    first = np.full(r, -1)
+    order = np.lexsort((paths.delay_s, paths.rx_index))
+    rows, at = np.unique(paths.rx_index[order], return_index=True)
+    first[rows] = order[at]
+    first_is_edge = np.zeros(r, dtype=bool)
+    first_is_edge[rows] = np.any(paths.interaction[first[rows]] == DIFFRACTION, axis=1)
+    return {
+        "paths": np.bincount(paths.rx_index, minlength=r),
+        "diffracted": np.bincount(paths.rx_index[np.any(paths.interaction == DIFFRACTION, axis=1)], minlength=r),
+        "power_db": power_db,
+        "bias_m": clean.nlos_bias_s * SPEED_OF_LIGHT_M_S,
+        "excess_m": first_delay_s(paths, r) * SPEED_OF_LIGHT_M_S - d,
+        "first_is_edge": first_is_edge,
+        "detected": detected / max(draws, 1),
+    }
+
+
+def table(rx_m: np.ndarray, off: dict, on: dict) -> str:
+    head = ("| y m | power off dB | power on dB | gain dB | bias off m | bias on m | first-path excess off/on m "
+            "| first path on | detected off/on |")
+    lines = [head, "|---" * (head.count("|") - 1) + "|"]
+    for i, y in enumerate(rx_m[:, 1]):
+        lines.append(
+            f"| {y:.2f} | {off['power_db'][i]:.1f} | {on['power_db'][i]:.1f} | {on['power_db'][i] - off['power_db'][i]:+.1f} "
+            f"| {off['bias_m'][i]:.2f} | {on['bias_m'][i]:.2f} | {off['excess_m'][i]:.2f} / {on['excess_m'][i]:.2f} "
+            f"| {'edge' if on['first_is_edge'][i] else 'specular'} | {off['detected'][i]:.2f} / {on['detected'][i]:.2f} |")
+    return "\n".join(lines)
+
+
+def summary(rx_m: np.ndarray, off: dict, on: dict, shadow_from_m: float) -> str:
+    y = rx_m[:, 1]
+    deep = y >= shadow_from_m
+    gain = on["power_db"][deep] - off["power_db"][deep]
+    return "\n".join([
+        f"receivers with y >= {shadow_from_m:g} m (no reflection reaches them, only the direct path through "
+        f"two walls; {deep.sum()} receivers):",
+        f"  power with diffraction {on['power_db'][deep].max():.1f} .. {on['power_db'][deep].min():.1f} dB, "
+        f"without {off['power_db'][deep].max():.1f} .. {off['power_db'][deep].min():.1f} dB "
+        f"(diffraction adds {gain.min():.1f} .. {gain.max():.1f} dB)",
+        f"  noise-free bias with diffraction {np.nanmin(on['bias_m'][deep]):.2f} .. {np.nanmax(on['bias_m'][deep]):.2f} m, "
+        f"without {np.nanmin(off['bias_m'][deep]):.2f} .. {np.nanmax(off['bias_m'][deep]):.2f} m",
+        f"  first path is the edge's at {on['first_is_edge'].sum()} of {len(y)} receivers; "
+        f"detected with the link budget: {off['detected'][deep].mean():.2f} off, {on['detected'][deep].mean():.2f} on",
+    ])
+
+
+def plot(path: Path, rx_m: np.ndarray, off: dict, on: dict, tx_m: np.ndarray) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    y = rx_m[:, 1]
+    fig, (a, b) = plt.subplots(2, 1, figsize=(7.0, 6.4), sharex=True)
+    a.plot(y, off["power_db"], "o-", ms=3, color="tab:gray", label="specular + through-wall")
+    a.plot(y, on["power_db"], "o-", ms=3, color="tab:cyan", label="with edge diffraction (UTD)")
+    a.set_ylabel("received power Σ|a|² (dB)")
+    a.set_title(f"lcorridor, TX {tx_m.tolist()} m, receivers x = 18.75 m, z = 1.2 m")
+    a.legend(loc="upper right")
+    a.grid(alpha=0.3)
+    b.plot(y, off["bias_m"], "o-", ms=3, color="tab:gray", label="detected − d, without diffraction")
+    b.plot(y, on["bias_m"], "o-", ms=3, color="tab:cyan", label="detected − d, with diffraction")
+    b.plot(y, on["excess_m"], "--", color="tab:blue", lw=1, label="earliest path − d, with diffraction")
+    b.set_ylabel("first-arrival bias × c (m)")
+    b.set_xlabel("receiver y (m); the corner's edge is at y = 2.5 m")
+    b.set_ylim(-1.6, None)  # room below the curves for the legend
+    b.legend(loc="lower right", fontsize=8)
+    b.grid(alpha=0.3)
+    for ax in (a, b):
+        ax.axvline(2.5, color="k", lw=0.8, ls=":")
+    fig.tight_layout()
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("--tx", nargs=3, type=float, default=[10.0, 1.25, 2.5], metavar=("X", "Y", "Z"))
+    ap.add_argument("--step", type=float, default=0.25, help="receiver spacing, m")
+    ap.add_argument("--draws", type=int, default=20, help="noise draws per receiver for the detection share")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--max-order", type=int, default=2)
+    ap.add_argument("--png", type=Path, default=FIGURE)
+    ap.add_argument("--no-png", action="store_true")
+    args = ap.parse_args()
+
+    building = load_building("lcorridor")
+    tx = np.array(args.tx)
+    rx = receivers(args.step)
+    tracer = Tracer(building, TraceConfig(max_order=args.max_order))
+    t0 = time.perf_counter()
+    rng = np.random.default_rng(args.seed)
+    off = link(tracer, tx, rx, False, args.draws, rng)
+    on = link(tracer, tx, rx, True, args.draws, rng)
+    print(table(rx, off, on))
+    no_specular = rx[:, 1][(off["paths"] - off["diffracted"]) <= 1]  # at most the through-wall direct path
+    print()
+    print(summary(rx, off, on, float(no_specular.min()) if len(no_specular) else float(rx[-1, 1])))
+    print(f"({len(rx)} receivers, order {args.max_order}, both traces and {2 * args.draws} noise draws each in "
+          f"{time.perf_counter() - t0:.2f} s)")
+    if not args.no_png:
+        plot(args.png, rx, off, on, tx)
+        print(f"wrote {args.png}")
+
+
+if __name__ == "__main__":
+    main()
