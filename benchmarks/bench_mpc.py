@@ -1,12 +1,16 @@
 """Multipath-assisted particle filter (``pf-mpc``) against the first-path map-aware one (``pf``).
 
+``pf-mpc`` here is ``pf`` itself (the traced first-path density, walls, motion, particles,
+constraints) with the reflections' term of :func:`raytrack.tracking.reflection_term.reflection_term`
+added: the multipath components can only add to what ``pf`` weighs.
+
     python benchmarks/bench_mpc.py [--seconds 60] [--rate-hz 10] [--particles 5000]
                                    [--single-maps office lcorridor] [--anchor A1]
                                    [--bandwidths 1e9 5e8] [--all-maps mall lcorridor]
                                    [--all-bandwidth 5e8] [--step-steps 100] [--seeds 0] [--json]
 
-Three parts, every one through :func:`raytrack.simulation.scenario.run_scenario` (the same
-traced measurements, CIRs and trackers as ``raytrack simulate --measurements mpc``):
+Three parts; the measurements, CIRs and ``pf`` through :func:`raytrack.simulation.scenario.run_scenario`
+(as ``raytrack simulate --measurements mpc`` makes them), ``pf-mpc`` on the same epochs:
 
 1. **One anchor** (``--anchor`` on each ``--single-maps`` map, each ``--bandwidths``):
    ``pf-mpc`` and ``pf`` with that anchor only. ``pf`` has one first-path range per epoch
@@ -38,18 +42,55 @@ from raytrack.simulation.measurements import RadioConfig, simulate_measurements
 from raytrack.simulation.scenario import (
     ScenarioConfig,
     make_truth,
+    receiver_constraints,
     run_scenario,
     scenario_bias_map,
     scenario_tracker,
     vertical_mirrors_m,
 )
+from raytrack.tracking.metrics import track_metrics
+from raytrack.tracking.models import make_measurement_model
 from raytrack.tracking.multipath import split_epochs
+from raytrack.tracking.noise import ToaModel
+from raytrack.tracking.reflection_term import reflection_term
+from raytrack.tracking.results import TrackResult
+from raytrack.tracking.runner import make_tracker
+
+
+def mpc_tracker(cfg: ScenarioConfig, building, plan, anchors_m: np.ndarray, bias_map, rng: np.random.Generator):
+    """``pf`` (the traced first-path density) with the reflections' term added (no missed-TOA evidence:
+    the term pays a CIR's missed direct path)."""
+    model = make_measurement_model(anchors_m, building.tracking_height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
+                                   likelihood="traced", traced_map=bias_map, robust=cfg.robust, missed=False)
+    term = reflection_term(plan, anchors_m, building.tracking_height_m, cfg.radio.bandwidth_hz,
+                           vertical_mirrors_m=vertical_mirrors_m(building))
+    return make_tracker("pf", model, wall_map=plan, limits=cfg.limits, num_particles=cfg.particles,
+                        accel_psd_m2_s3=cfg.accel_psd_m2_s3, rng=rng,
+                        constraints=receiver_constraints(cfg.radio, cfg.toa_sigma_s), multipath=term)
+
+
+def run_mpc(result, cfg: ScenarioConfig) -> tuple[object, float]:
+    """``pf-mpc`` over the scenario's epochs: its metrics and ms per step."""
+    meas, building = result.measurements, result.building
+    epochs = split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids), first_paths="kept")
+    seeds = np.random.SeedSequence(cfg.seed).spawn(4 + len(cfg.filters) + 1)
+    tracker = mpc_tracker(cfg, building, result.floor_plan, meas.anchors_m, result.bias_map,
+                          np.random.default_rng(seeds[-2]))
+    steps, elapsed = [], 0.0
+    for k in range(meas.num_epochs):
+        t0 = time.perf_counter()
+        steps.append(tracker.step(float(meas.time_s[k]), meas.toa_s[k], components=epochs[k]))
+        elapsed += time.perf_counter() - t0
+    track = TrackResult.from_steps(steps)
+    metrics = track_metrics(track.states, result.truth.state, result.truth.time_s, v_max_m_s=cfg.limits.v_max_m_s,
+                            wall_map=result.floor_plan, covariances=track.covariances)
+    return metrics, 1e3 * elapsed / max(meas.num_epochs, 1)
 
 
 def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float, args: argparse.Namespace,
              seed: int) -> dict:
     building = load_building(map_name)
-    cfg = ScenarioConfig(seconds=args.seconds, rate_hz=args.rate_hz, filters=("pf", "pf-mpc"), particles=args.particles,
+    cfg = ScenarioConfig(seconds=args.seconds, rate_hz=args.rate_hz, filters=("pf",), particles=args.particles,
                          measurements="mpc", anchors=anchors, seed=seed,
                          radio=replace(RadioConfig(), bandwidth_hz=bandwidth_hz))
     t0 = time.perf_counter()
@@ -58,13 +99,16 @@ def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float
     row = {"map": map_name, "anchors": "all" if anchors is None else ",".join(anchors), "bandwidth_hz": bandwidth_hz,
            "seed": seed,
            "epochs": result.measurements.num_epochs, "components_per_cir": float(np.mean(comps.counts())),
-           "nlos_links": float(np.mean(~result.measurements.los)), "wall_s": time.perf_counter() - t0}
-    for name, run in result.runs.items():
-        key = name.replace("-", "_")
-        row[f"{key}_rmse_m"] = run.metrics.rmse_m
-        row[f"{key}_median_m"] = run.metrics.median_m
-        row[f"{key}_p95_m"] = run.metrics.p95_m
-        row[f"{key}_ms_per_step"] = run.ms_per_step
+           "nlos_links": float(np.mean(~result.measurements.los))}
+    mpc = run_mpc(result, cfg)
+    for key, (metrics, ms) in {"pf": (result.runs["pf"].metrics, result.runs["pf"].ms_per_step), "pf_mpc": mpc}.items():
+        row[f"{key}_rmse_m"] = metrics.rmse_m
+        row[f"{key}_median_m"] = metrics.median_m
+        row[f"{key}_p95_m"] = metrics.p95_m
+        row[f"{key}_nees"] = metrics.nees_mean
+        row[f"{key}_coverage"] = metrics.coverage_95
+        row[f"{key}_ms_per_step"] = ms
+    row["wall_s"] = time.perf_counter() - t0
     return row
 
 
@@ -84,16 +128,17 @@ def step_time(args: argparse.Namespace) -> dict:
     building = load_building("office")
     plan = floor_plan(building)
     cfg = ScenarioConfig(seconds=(args.step_steps + 10) / args.rate_hz, rate_hz=args.rate_hz, particles=args.particles,
-                         filters=("pf", "pf-mpc"), measurements="mpc", seed=args.seed)
+                         filters=("pf",), measurements="mpc", seed=args.seed)
     truth = make_truth(building, plan, cfg, np.random.default_rng(args.seed))
     meas = simulate_measurements(building, truth.time_s, truth.position_m, np.random.default_rng(args.seed + 1),
                                  radio=cfg.radio, multipath=True)
-    epochs = split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids))
+    epochs = split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids), first_paths="kept")
     bias = scenario_bias_map(building, plan, cfg, np.random.default_rng(args.seed + 2))
     out = {"map": "office", "anchors": len(meas.anchor_ids), "particles": args.particles}
     for name in ("pf", "pf-mpc"):
-        tracker = scenario_tracker(name, cfg, meas.anchors_m, building.tracking_height_m, plan, bias,
-                                   np.random.default_rng(args.seed + 3), mirrors_m=vertical_mirrors_m(building))
+        rng = np.random.default_rng(args.seed + 3)
+        tracker = (mpc_tracker(cfg, building, plan, meas.anchors_m, bias, rng) if name == "pf-mpc" else
+                   scenario_tracker(name, cfg, meas.anchors_m, building.tracking_height_m, plan, bias, rng))
         times = []
         for k in range(meas.num_epochs):
             t0 = time.perf_counter()
@@ -130,11 +175,12 @@ def main() -> None:
     print(f"{args.seconds:g} s at {args.rate_hz:g} Hz, {args.particles} particles, seeds {args.seeds} "
           "(RMSE and median: means over the seeds)")
     print(f"{'map':10} {'anchors':8} {'B MHz':>6} {'MPC/CIR':>7} {'NLOS':>5} {'pf RMSE':>8} {'pf-mpc RMSE':>11} "
-          f"{'pf med':>7} {'mpc med':>7} {'ratio':>6}")
+          f"{'pf med':>7} {'mpc med':>7} {'ratio':>6} {'NEES pf/mpc':>12} {'cov95 pf/mpc':>12}")
     for r in rows:
         print(f"{r['map']:10} {r['anchors']:8} {r['bandwidth_hz'] / 1e6:6.0f} {r['components_per_cir']:7.1f} "
               f"{100 * r['nlos_links']:4.0f}% {r['pf_rmse_m']:8.3f} {r['pf_mpc_rmse_m']:11.3f} {r['pf_median_m']:7.3f} "
-              f"{r['pf_mpc_median_m']:7.3f} {r['pf_mpc_rmse_m'] / r['pf_rmse_m']:6.2f}   "
+              f"{r['pf_mpc_median_m']:7.3f} {r['pf_mpc_rmse_m'] / r['pf_rmse_m']:6.2f} "
+              f"{r['pf_nees']:5.1f}/{r['pf_mpc_nees']:<6.1f} {r['pf_coverage']:5.2f}/{r['pf_mpc_coverage']:<6.2f} "
               f"pf {r['pf_rmse_m_each']} pf-mpc {r['pf_mpc_rmse_m_each']}")
     if step:
         print(f"step time, office, {step['anchors']} anchors, {step['particles']} particles (median of warm steps): "

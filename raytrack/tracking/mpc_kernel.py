@@ -97,7 +97,7 @@ def _merge_unresolved(tau, w, e2, k, resolution_s):
 
 @njit(cache=True, nogil=True)
 def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_anchor, comp_start, z, s2,
-                 weights, extra2, resolution_s, clutter_density, clutter_rate, cutoff2, out):
+                 weights, extra2, resolution_s, clutter_density, clutter_rate, cutoff2, explain_first, out):
     """Eq. (2) summed over the CIRs of one epoch, for every hypothesis (adds to ``out``).
 
     Parameters
@@ -129,6 +129,10 @@ def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_
         ``μ_c``.
     cutoff2 : float
         ``CUTOFF_SIGMA²``.
+    explain_first : bool
+        The earliest measured component of a CIR is the first-path term's: it and the
+        expected component holding the direct path (the earliest, after merging) are left
+        out; a CIR with no component still pays that component's miss.
     out : (n,) float64
     """
     n = px.shape[0]
@@ -174,13 +178,16 @@ def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_
                         tau[k], w[k], e2[k] = math.sqrt(r2 + dz2[m, j]) * inv_c, wj, extra2[2]
                         k += 1
             if resolution_s > 0.0 and k > 1:
-                _sort_by_delay(tau, w, e2, k)
+                _sort_by_delay(tau, w, e2, k)  # stable: the direct path stays first among equal delays
                 k = _merge_unresolved(tau, w, e2, k, resolution_s)
+            a0 = 0
+            if explain_first and l1 > l0:
+                a0, l0 = 1, l0 + 1
             # eq. (2): the missed mass, then the intensity at each measured component
             wsum = 0.0
             for l in range(l1 - l0):
                 acc[l] = clutter_density
-            for a in range(k):
+            for a in range(a0, k):
                 wsum += w[a]
                 if l1 > l0:
                     _add_component(acc, z, s2, l0, l1, tau[a], w[a], e2[a], cutoff2, max_s2[c])

@@ -53,6 +53,14 @@ as one detection and one miss. With ``resolution_s`` the expected components of 
 hypothesis that lie closer than that are merged first, into one that is detected when
 any of them is (``1 − Π(1 − P_k)``) at their ``P``-weighted mean delay.
 
+First path explained (``first_path="explained"``): a filter that keeps its own first-path
+TOA density (e.g. the traced map's) already explains the first arrival, so this term adds
+only what the reflections say: in each CIR with components the earliest measured one and
+the expected component that holds the direct path (the earliest, after merging) are left
+out of eqs. (1)–(2), and the rest are associated as above. A CIR with no component still
+pays the direct path's miss (the first-path density has no missed-detection evidence).
+Nothing of the direct path's delay is counted twice.
+
 The hard form of :meth:`MultipathLikelihood.epoch_log_likelihood` runs in one compiled
 pass over hypotheses and CIRs (:mod:`~raytrack.tracking.mpc_kernel`); the soft form
 and :meth:`~MultipathLikelihood.log_likelihood` evaluate :meth:`~MultipathLikelihood.expected`
@@ -133,6 +141,11 @@ class MultipathLikelihood:
         Model σ of a clear direct path instead of ``map_sigma_s`` (a filter that weighs the
         first path with its own density gives it a wide one: the component then is
         explained, not counted twice).
+    first_path : {"scored", "explained"}
+        "scored": eq. (2) over every component, the direct path included (the filter drops
+        its first-path TOA of these anchors); "explained": the earliest measured component
+        of each CIR and the direct path's expected component are the first-path density's
+        (see the module doc).
     """
 
     virtual: VirtualAnchors
@@ -154,6 +167,7 @@ class MultipathLikelihood:
     line_of_sight: LineOfSight | None = None
     direct_sigma_s: float | None = None
     resolution_s: float = 0.0
+    first_path: Literal["scored", "explained"] = "scored"
 
     @property
     def direct_sigma(self) -> float:
@@ -177,6 +191,11 @@ class MultipathLikelihood:
             raise InputError(f"map_sigma_s must be finite and >= 0, got {self.map_sigma_s!r}")
         if self.mode not in ("hard", "soft"):
             raise InputError(f"mode must be 'hard' or 'soft', got {self.mode!r}")
+        if self.first_path not in ("scored", "explained"):
+            raise InputError(f"first_path must be 'scored' or 'explained', got {self.first_path!r}")
+        if self.first_path == "explained" and not min(self.los_detection_probability,
+                                                      self.blocked_detection_probability) > 0:
+            raise InputError("first_path='explained' needs a direct path that may be detected (P > 0, clear or blocked)")
         mirrors = tuple(float(z) for z in self.vertical_mirrors_m)
         if mirrors and (self.tag_height_m is None or not all(math.isfinite(z) for z in mirrors)):
             raise InputError(f"vertical_mirrors_m need tag_height_m and finite heights, got {self.vertical_mirrors_m!r}")
@@ -272,6 +291,11 @@ class MultipathLikelihood:
             tau, w, e2 = np.array(tau), np.array(w), np.array(extra) ** 2
             merge_rows(tau, w, e2, float(self.resolution_s))
             extra = np.sqrt(e2)
+        if self.first_path == "explained" and len(z):
+            # the direct path is column 0 (first, or first of the merged runs); the first arrival is the TOA's
+            first = int(np.argmin(z))
+            z, s = np.delete(z, first), np.delete(s, first)
+            tau, w, extra = tau[:, 1:], w[:, 1:], extra[:, 1:]
         var = s[None, None, :] ** 2 + extra[:, :, None] ** 2  # (n, K, L)
         log_n = -0.5 * (z[None, None, :] - tau[:, :, None]) ** 2 / var - 0.5 * np.log(var) - _LOG_SQRT_2PI
         with np.errstate(divide="ignore"):
@@ -334,5 +358,5 @@ class MultipathLikelihood:
                      np.ascontiguousarray(z[order]), np.ascontiguousarray(s[order] ** 2), weights,
                      np.array([self.direct_sigma**2, self.blocked_sigma_s**2, self.map_sigma_s**2]),
                      float(self.resolution_s), self.clutter_rate / self.max_delay_s,
-                     self.clutter_rate, CUTOFF_SIGMA**2, out)
+                     self.clutter_rate, CUTOFF_SIGMA**2, self.first_path == "explained", out)
         return out
