@@ -99,6 +99,7 @@ def table(rx_m: np.ndarray, off: dict, on: dict) -> str:
 def summary(rx_m: np.ndarray, off: dict, on: dict, shadow_from_m: float) -> str:
     y = rx_m[:, 1]
     deep = y >= shadow_from_m
+    edge = on["first_is_edge"]
     gain = on["power_db"][deep] - off["power_db"][deep]
     return "\n".join([
         f"receivers with y >= {shadow_from_m:g} m (no reflection reaches them, only the direct path through "
@@ -108,8 +109,11 @@ def summary(rx_m: np.ndarray, off: dict, on: dict, shadow_from_m: float) -> str:
         f"(diffraction adds {gain.min():.1f} .. {gain.max():.1f} dB)",
         f"  noise-free bias with diffraction {np.nanmin(on['bias_m'][deep]):.2f} .. {np.nanmax(on['bias_m'][deep]):.2f} m, "
         f"without {np.nanmin(off['bias_m'][deep]):.2f} .. {np.nanmax(off['bias_m'][deep]):.2f} m",
-        f"  first path is the edge's at {on['first_is_edge'].sum()} of {len(y)} receivers; "
-        f"detected with the link budget: {off['detected'][deep].mean():.2f} off, {on['detected'][deep].mean():.2f} on",
+        f"  detected with the link budget: {off['detected'][deep].mean():.2f} off, {on['detected'][deep].mean():.2f} on "
+        f"(noise {10 * np.log10(RadioConfig().noise_power_relative()):.1f} dB per sample, relative to the TX power)",
+        f"first path is the edge's at {edge.sum()} of {len(y)} receivers (y = {y[edge].min():g} .. {y[edge].max():g} m); "
+        f"there diffraction changes the power by at most {np.abs(on['power_db'] - off['power_db'])[edge].max():.1f} dB",
+        f"in sight of the TX (y <= 2.5 m) by at most {np.abs(on['power_db'] - off['power_db'])[y <= 2.5].max():.1f} dB",
     ])
 
 
