@@ -6,6 +6,10 @@ cut order is then exact up to a path length: every path of that order shorter th
 ``complete_below_m`` is traced, and what may be missing is longer (so weaker, by at
 least the free-space loss of that length). This record says so per order, for the
 receivers of a trace, instead of a result silently lacking an order.
+
+An order too large to enumerate at all (a city's) takes its candidate sequences from rays
+shot from the transmitter (:mod:`raytrack.tracing.proposals`): its paths are exact, its
+set sampled, and the record names it as such (``rays``), never as complete.
 """
 
 from __future__ import annotations
@@ -36,6 +40,9 @@ class Completeness:
         order is complete.
     num_rx : int
         Receivers of the trace; the bound holds for each of them.
+    rays : (K,) int64 or None
+        Rays that proposed the order's sequences, 0 where it was enumerated (None: all
+        enumerated). A proposed order's ``complete_below_m`` is 0: no length is guaranteed.
     """
 
     max_images: int
@@ -44,10 +51,13 @@ class Completeness:
     unexpanded: np.ndarray
     complete_below_m: np.ndarray
     num_rx: int
+    rays: np.ndarray | None = None
 
     def __post_init__(self) -> None:
         k = len(self.images)
-        for name in ("cut", "unexpanded", "complete_below_m"):
+        if self.rays is None:
+            object.__setattr__(self, "rays", np.zeros(k, dtype=np.int64))
+        for name in ("cut", "unexpanded", "complete_below_m", "rays"):
             if len(getattr(self, name)) != k:
                 raise ValueError(f"Completeness.{name} has {len(getattr(self, name))} orders, images has {k}")
 
@@ -75,6 +85,11 @@ class Completeness:
         lines = []
         for k in self.incomplete_orders:
             i = k - 1
+            if self.rays[i]:
+                lines.append(f"order {k} SAMPLED: {self.images[i]} surface sequences proposed by {self.rays[i]} rays "
+                             f"from the transmitter (too many to enumerate), {self.cut[i]} cut; each path found is exact, "
+                             "a path that no ray followed may be missing for any receiver")
+                continue
             extra = f", {self.unexpanded[i]} order-{k - 1} images not expanded" if self.unexpanded[i] else ""
             lines.append(f"order {k} INCOMPLETE (max_images={self.max_images}): {self.images[i]} images traced, "
                          f"{self.cut[i]} cut{extra}; paths of order {k} longer than "
@@ -90,5 +105,5 @@ def completeness_of(tree: ImageTree | None, max_images: int, num_rx: int) -> Com
     return Completeness(
         max_images=int(max_images), images=np.array([len(i) for i in tree.images], dtype=np.int64),
         cut=tree.cut.copy(), unexpanded=tree.unexpanded.copy(), complete_below_m=tree.complete_below_m.copy(),
-        num_rx=int(num_rx),
+        num_rx=int(num_rx), rays=None if tree.rays is None else tree.rays.copy(),
     )

@@ -30,7 +30,14 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit
 
+from raytrack.tracing import proposals
+from raytrack.tracing.proposals import ray_sequences
 from raytrack.tracing.scene import TraceScene
+
+MAX_PAIR_TESTS = 1 << 26
+"""(image, surface) pairs past which an order is proposed by rays rather than enumerated:
+~6.7·10^7, seconds of work (a furnished floor's order 2 stays well below it, a city's
+order 3 is 10^9 and more)."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -57,6 +64,9 @@ class ImageTree:
         longer, and weaker, than this.
     max_images : int
         The budget the tree was built with.
+    rays : (K,) int64 or None
+        Rays that proposed the sequences of each order, 0 where the order was enumerated
+        (:mod:`raytrack.tracing.proposals`); such an order's ``complete_below_m`` is 0.
     """
 
     tx_m: np.ndarray
@@ -66,6 +76,7 @@ class ImageTree:
     unexpanded: np.ndarray
     complete_below_m: np.ndarray
     max_images: int
+    rays: np.ndarray | None = None
 
     @property
     def max_order(self) -> int:
@@ -248,7 +259,8 @@ def _beam_excludes_rows(image, aperture, row, col, corners, tol, out):  # pragma
 
 
 def build_image_tree(scene: TraceScene, tx_m: np.ndarray, max_order: int, max_images: int = 2_000_000,
-                     region_m: np.ndarray | None = None) -> ImageTree:
+                     region_m: np.ndarray | None = None, max_pair_tests: int | None = None,
+                     rays: int | None = None) -> ImageTree:
     """Images of ``tx_m`` up to ``max_order`` reflections, at most ``max_images`` of them.
 
     Parameters
@@ -267,8 +279,20 @@ def build_image_tree(scene: TraceScene, tx_m: np.ndarray, max_order: int, max_im
     region_m : (2, 3) float64, optional
         Box the receivers lie in (default the building's bounds); only the completeness
         bound of a cut depends on it.
+    max_pair_tests : int, optional
+        Enumerating order k tests every (order k − 1 image, surface) pair. Past this many
+        (a city: 10^4 surfaces), order k and every order above it take their sequences
+        from ``rays`` rays shot from the TX instead (:mod:`raytrack.tracing.proposals`,
+        Sionna RT's way), and the tree records them in ``rays``: their paths are exact but
+        the set is sampled, never called complete. Order 1 is always enumerated.
+    rays : int, optional
+        Rays proposing those sequences (0: cut by ``max_images`` instead). Both default
+        to the module's :data:`MAX_PAIR_TESTS` and :data:`~raytrack.tracing.proposals.RAYS`
+        as they are at the call.
     """
     tx_m = np.asarray(tx_m, dtype=np.float64)
+    max_pair_tests = MAX_PAIR_TESTS if max_pair_tests is None else int(max_pair_tests)
+    rays = proposals.RAYS if rays is None else int(rays)
     region = np.asarray(scene.building.bounds_m if region_m is None else region_m, dtype=np.float64)
     n, off, two = scene.normal, scene.offset_m, scene.two_sided
     S = scene.num_surfaces
@@ -283,7 +307,25 @@ def build_image_tree(scene: TraceScene, tx_m: np.ndarray, max_order: int, max_im
     floors: list[np.ndarray | None] = []  # cumulative length floors, once a cut needs them
     left = int(max_images)
     chunk = max(1, 4_000_000 // max(S, 1))
+    by_rays = np.zeros(K, dtype=np.int64)
+    proposed: tuple[np.ndarray, ...] | None = None
     for k in range(1, K + 1):
+        if k > 1 and rays > 0 and (proposed is not None or len(images[-1]) * S > max_pair_tests):
+            if proposed is None:
+                proposed = ray_sequences(scene, tx_m, K, rays)
+            seq = proposed[k - 1]
+            chain = _mirror_chains(scene, tx_m, seq)
+            by_rays[k - 1] = rays
+            below[k - 1] = 0.0  # nothing guaranteed: sampled, whatever the length
+            floor = None
+            if len(seq) > left:
+                floor = _chain_floor(scene, bounds, chain, seq)
+                seq, chain, floor, cut[k - 1], _ = _keep_nearest(seq, chain, floor, left, np.inf)
+            left -= len(seq)
+            images.append(chain)
+            sequences.append(seq)
+            floors.append(floor)
+            continue
         if k > 1 and len(images[-1]) == 0:  # no image of this order: none of a higher order either
             images.append(np.zeros((0, k, 3)))
             sequences.append(np.zeros((0, k), dtype=np.int64))
@@ -324,15 +366,30 @@ def build_image_tree(scene: TraceScene, tx_m: np.ndarray, max_order: int, max_im
         images.append(chain)
         sequences.append(seq)
         floors.append(floor)
-    if np.isfinite(below).any():
+    if (np.isfinite(below) & (by_rays == 0)).any():
         lines = [f"order {k + 1}: {len(images[k])} images kept, {cut[k]} cut"
                  + (f", {unexpanded[k]} images of order {k} not expanded" if unexpanded[k] else "")
                  + f"; paths longer than {below[k]:.3f} m may be missing"
-                 for k in range(K) if np.isfinite(below[k])]
+                 for k in range(K) if np.isfinite(below[k]) and by_rays[k] == 0]
         warnings.warn(f"image-source tree past max_images={max_images}: " + "; ".join(lines)
                       + " (raise max_images or lower max_order)", stacklevel=2)
+    if by_rays.any():
+        first = int(np.flatnonzero(by_rays)[0]) + 1
+        warnings.warn(f"orders {first}..{K} too large to enumerate ({S} surfaces): their {sum(len(images[k]) for k in range(first - 1, K))} "
+                      f"surface sequences were proposed by {rays} rays from the transmitter; a path no ray "
+                      "followed may be missing", stacklevel=2)
     return ImageTree(tx_m=tx_m, images=tuple(images), sequences=tuple(sequences), cut=cut, unexpanded=unexpanded,
-                     complete_below_m=below, max_images=int(max_images))
+                     complete_below_m=below, max_images=int(max_images), rays=by_rays)
+
+
+def _mirror_chains(scene: TraceScene, tx_m: np.ndarray, seq: np.ndarray) -> np.ndarray:
+    """``(n, k, 3)`` image chains of surface sequences ``(n, k)``: the TX mirrored across each in turn."""
+    n, k = seq.shape
+    chain = np.empty((n, k, 3))
+    prev = np.broadcast_to(np.asarray(tx_m, dtype=np.float64), (n, 3))
+    for j in range(k):
+        prev = chain[:, j] = mirror(prev, scene.normal[seq[:, j]], scene.offset_m[seq[:, j]])
+    return chain
 
 
 def _keep_nearest(seq, chain, floor, budget, below):

@@ -1,0 +1,124 @@
+"""Surface sequences proposed by rays shot from the transmitter, for orders too large to enumerate.
+
+A city has 10^4–10^5 surfaces: the image tree of order k holds up to S^k sequences, nearly
+all of which no path follows (the surfaces hide one another). Where enumerating an order
+would cost too much (:func:`raytrack.tracing.images.build_image_tree` decides), its
+sequences are taken from rays instead, the way NVIDIA Sionna RT finds its specular
+candidates: a Fibonacci lattice of directions from the TX, each ray reflected specularly
+on every surface it hits, the surfaces met in order recorded. Each distinct sequence of
+length k is an order-k candidate that the exact image method then solves and validates
+for every receiver, so each path found is exact and every receiver gets the same
+candidates; what is sampled is which sequences are tried. A path is missed only if no ray
+of the lattice follows its sequence of surfaces (its ray tube falls between the lattice's
+directions, ~√(4π/N) rad apart): the trace's :class:`~raytrack.tracing.completeness.Completeness`
+marks such an order as proposed by rays, never as complete.
+
+Memory: the rays' state, ``N × (K + 9)`` eight-byte numbers (N = 2^20, K = 3: 100 MB),
+plus Embree's per-call buffers; the rays are shot in batches of :data:`BATCH`.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+from raytrack.tracing.scene import TraceScene
+
+RAYS = 1 << 21
+"""Rays shot per transmitter (Sionna RT's default ``samples_per_src`` is 10^6)."""
+BATCH = 1 << 19
+"""Rays traced together (bounds the memory of one pass)."""
+
+
+def fibonacci_directions(n: int) -> np.ndarray:
+    """``(n, 3) float64`` unit vectors of the spherical Fibonacci lattice (near-uniform, deterministic).
+
+    Point i has z = 1 − (2i + 1)/n and azimuth 2π i / φ (φ the golden ratio).
+    """
+    return _lattice_slice(0, n, n)
+
+
+def ray_sequences(scene: TraceScene, tx_m: np.ndarray, max_order: int, num_rays: int = RAYS) -> tuple[np.ndarray, ...]:
+    """Distinct surface sequences that rays from ``tx_m`` follow, by reflection order.
+
+    Parameters
+    ----------
+    scene : TraceScene
+    tx_m : (3,) float64
+    max_order : int
+        Reflections each ray is followed through.
+    num_rays : int
+
+    Returns
+    -------
+    tuple of (N_k, k) int64, k = 1..max_order
+        Surface indices in the order a ray meets them, each sequence once, sorted.
+    """
+    tx_m = np.asarray(tx_m, dtype=np.float64)
+    found: list[list[np.ndarray]] = [[] for _ in range(max_order)]
+    for start in range(0, num_rays, BATCH):
+        dirs = _lattice_slice(start, min(start + BATCH, num_rays), num_rays)
+        seq = _bounce(scene, tx_m, dirs, max_order)
+        for k in range(1, max_order + 1):
+            rows = seq[seq[:, k - 1] >= 0, :k]
+            if len(rows):
+                found[k - 1].append(_unique_rows(rows, scene.num_surfaces))
+    return tuple(_unique_rows(np.concatenate(f), scene.num_surfaces) if f else np.zeros((0, k + 1), dtype=np.int64)
+                 for k, f in enumerate(found))
+
+
+def _lattice_slice(lo: int, hi: int, n: int) -> np.ndarray:
+    i = np.arange(lo, hi, dtype=np.float64)
+    z = 1.0 - (2.0 * i + 1.0) / n
+    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
+    phi = 2.0 * np.pi * i / ((1.0 + np.sqrt(5.0)) / 2.0)
+    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+
+
+def _bounce(scene: TraceScene, tx_m: np.ndarray, dirs: np.ndarray, max_order: int) -> np.ndarray:
+    """``(n, K) int64``: the surfaces each ray meets, −1 once it leaves the scene."""
+    n = len(dirs)
+    seq = np.full((n, max_order), -1, dtype=np.int64)
+    origin = np.broadcast_to(tx_m, (n, 3)).copy()
+    d = dirs.copy()
+    live = np.arange(n)
+    last_plane = np.full(n, -1, dtype=np.int64)
+    # The ray query is float32 about the scene's centre: a new ray starts this far along
+    # its direction, and a hit on the plane it leaves (round-off) is stepped over.
+    step = 1e-6 * scene.scale_m
+    reach = np.full(n, 4.0 * scene.scale_m)
+    for depth in range(max_order):
+        o = origin[live] + step * d[live]
+        face, t = scene.first_hits(o, d[live], reach[live])
+        for _ in range(2):  # step over self-hits on the plane just left
+            again = np.flatnonzero((face >= 0) & (scene.plane_id[scene.face_surface[np.maximum(face, 0)]]
+                                                  == last_plane[live]))
+            if len(again) == 0:
+                break
+            o[again] += (t[again] + step)[:, None] * d[live[again]]
+            f2, t2 = scene.first_hits(o[again], d[live[again]], reach[live[again]])
+            face[again], t[again] = f2, t2
+        hit = face >= 0
+        live, o, face, t = live[hit], o[hit], face[hit], t[hit]
+        if len(live) == 0:
+            break
+        s = scene.face_surface[face]
+        seq[live, depth] = s
+        last_plane[live] = scene.plane_id[s]
+        point = o + t[:, None] * d[live]
+        nrm = scene.normal[s]
+        dn = np.einsum("ij,ij->i", d[live], nrm)
+        d[live] = d[live] - 2.0 * dn[:, None] * nrm  # law of reflection: d' = d − 2 (d·n) n
+        origin[live] = point
+    return seq
+
+
+def _unique_rows(rows: np.ndarray, num_surfaces: int) -> np.ndarray:
+    """Distinct rows of ``(m, k)`` surface indices, sorted (one int64 key per row where it fits)."""
+    k = rows.shape[1]
+    if k * np.log2(max(num_surfaces, 2)) < 62:
+        key = np.zeros(len(rows), dtype=np.int64)
+        for j in range(k):
+            key = key * num_surfaces + rows[:, j]
+        _, first = np.unique(key, return_index=True)
+        return rows[first]
+    return np.unique(rows, axis=0)
