@@ -13,6 +13,7 @@ sum. The intensity is summed linearly (it never underflows: the clutter floor).
 from __future__ import annotations
 
 import math
+from typing import NamedTuple
 
 import numpy as np
 from numba import njit
@@ -95,19 +96,55 @@ def _merge_unresolved(tau, w, e2, k, resolution_s):
     return out
 
 
-@njit(cache=True, nogil=True)
-def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_anchor, comp_start, z, s2,
-                 weights, extra2, resolution_s, clutter_density, clutter_rate, cutoff2, explain_first, out):
-    """Eq. (2) summed over the CIRs of one epoch, for every hypothesis (adds to ``out``).
+class KernelScene(NamedTuple):
+    """What the epoch kernel reads of one multipath likelihood (built once).
 
-    Parameters
-    ----------
-    px, py : (n,) float64
     anchor_xy : (M, 2) float64
     dz2 : (M, J) float64
         Squared height differences of the vertical images (column 0 the plain path).
     va_xy : (V, 2) float64
         Virtual anchors sorted by anchor; ``va_start (M + 1,)`` their CSR offsets.
+    va_normal : (V, 2) float64
+        Unit normal of the reflector of each VA's last bounce (the one before the tag).
+    va_power : (V, G) float64
+        That reflector's ``|Γ|²`` on the uniform ``cos θ`` grid of [0, 1]; ``va_gain (V,)``
+        the earlier bounces' power (order 2), 1 for order 1.
+    mirror_power : (J, G) float64
+        ``|Γ|²`` of each vertical image's horizontal mirror (row 0, the plain path: ones).
+    weights : (4,) float64
+        Without a budget: ``P`` of a clear direct path, a blocked one, a visible VA, and
+        the factor of a vertical image (a blocked direct path has none).
+    extra2 : (3,) float64
+        Model variance added to a clear direct path, a blocked one and a reflection.
+    budget : (5,) float64
+        :meth:`~raytrack.tracking.mpc_budget.DetectionBudget.packed` (eq. 1 of that module
+        gives every ``P``), or zeros: the constant ``weights``.
+    settings : (5,) float64
+        ``resolution_s`` (expected components closer than this are one, 0: never),
+        ``μ_c / T_max``, ``μ_c``, ``CUTOFF_SIGMA²``, and 1 when the first arrival is
+        explained (the earliest measured component of a CIR is the first-path density's:
+        it and the expected component that holds the direct path, the earliest after
+        merging, are left out; a CIR with no component still pays that one's miss).
+    """
+
+    anchor_xy: np.ndarray
+    dz2: np.ndarray
+    va_xy: np.ndarray
+    va_start: np.ndarray
+    va_normal: np.ndarray
+    va_power: np.ndarray
+    va_gain: np.ndarray
+    mirror_power: np.ndarray
+    weights: np.ndarray
+    extra2: np.ndarray
+    budget: np.ndarray
+    settings: np.ndarray
+
+
+class KernelEpoch(NamedTuple):
+    """One epoch's hypotheses and components.
+
+    px, py : (n,) float64
     visible : (n, V) bool
     blocked : (n, M) bool
         The direct path crosses a wall.
@@ -116,25 +153,51 @@ def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_
         CSR offsets of each CIR's components in ``z``/``s2`` (sorted by delay within a CIR).
     z, s2 : (L,) float64
         Measured delays and their variances.
-    weights : (4,) float64
-        ``P`` of a clear direct path, a blocked one, a visible VA, and the factor of a
-        vertical image (a blocked direct path has none).
-    extra2 : (3,) float64
-        Model variance added to a clear direct path, a blocked one and a reflection.
-    resolution_s : float
-        Expected components closer than this are one (:func:`_merge_unresolved`); 0: never.
-    clutter_density : float
-        ``μ_c / T_max``.
-    clutter_rate : float
-        ``μ_c``.
-    cutoff2 : float
-        ``CUTOFF_SIGMA²``.
-    explain_first : bool
-        The earliest measured component of a CIR is the first-path term's: it and the
-        expected component holding the direct path (the earliest, after merging) are left
-        out; a CIR with no component still pays that component's miss.
-    out : (n,) float64
     """
+
+    px: np.ndarray
+    py: np.ndarray
+    visible: np.ndarray
+    blocked: np.ndarray
+    cir_anchor: np.ndarray
+    comp_start: np.ndarray
+    z: np.ndarray
+    s2: np.ndarray
+
+
+@njit(cache=True, nogil=True)
+def _table(row, cos_t):
+    """Linear interpolation of a uniform table on [0, 1] at ``cos_t``."""
+    g = row.shape[0] - 1
+    x = min(max(cos_t, 0.0), 1.0) * g
+    a = min(int(x), g - 1)
+    f = x - a
+    return row[a] * (1.0 - f) + row[a + 1] * f
+
+
+@njit(cache=True, nogil=True)
+def _detection(budget, power, length_m):
+    """Eq. (1) of :mod:`~raytrack.tracking.mpc_budget`: ``P_max Φ(margin / σ_fade)``."""
+    snr = budget[0] * power / (length_m * length_m)
+    if snr <= 0.0:
+        return 0.0
+    margin = (10.0 * math.log10(snr) - budget[1]) / budget[2]
+    return budget[3] * 0.5 * math.erfc(-margin / math.sqrt(2.0))
+
+
+@njit(cache=True, nogil=True)
+def epoch_kernel(scene, epoch, out):
+    """Eq. (2) summed over the CIRs of one epoch, for every hypothesis (adds to ``out (n,)``).
+
+    ``scene`` is a :class:`KernelScene`, ``epoch`` a :class:`KernelEpoch`.
+    """
+    anchor_xy, dz2, va_xy, va_start = scene.anchor_xy, scene.dz2, scene.va_xy, scene.va_start
+    weights, extra2, budget = scene.weights, scene.extra2, scene.budget
+    resolution_s, clutter_density, clutter_rate = scene.settings[0], scene.settings[1], scene.settings[2]
+    cutoff2, explain_first = scene.settings[3], scene.settings[4] > 0.0
+    px, py, visible, blocked = epoch.px, epoch.py, epoch.visible, epoch.blocked
+    cir_anchor, comp_start, z, s2 = epoch.cir_anchor, epoch.comp_start, epoch.z, epoch.s2
+    use_budget = budget[0] > 0.0
     n = px.shape[0]
     J = dz2.shape[1]
     C = cir_anchor.shape[0]
@@ -156,26 +219,43 @@ def epoch_kernel(px, py, anchor_xy, dz2, va_xy, va_start, visible, blocked, cir_
             l0, l1 = comp_start[c], comp_start[c + 1]
             # the expected components of this hypothesis and CIR
             if blocked[i, m]:
-                w0, e0 = weights[1], extra2[1]
+                w0, e0, through = weights[1], extra2[1], budget[4]
             else:
-                w0, e0 = weights[0], extra2[0]
+                w0, e0, through = weights[0], extra2[0], 1.0
             k = 0
             dx, dy = px[i] - anchor_xy[m, 0], py[i] - anchor_xy[m, 1]
             r2 = dx * dx + dy * dy
             for j in range(J):
-                wj = w0 if j == 0 else (0.0 if blocked[i, m] else w0 * weights[3])
+                if j > 0 and blocked[i, m]:
+                    continue  # a blocked direct path has no vertical images
+                length = math.sqrt(r2 + dz2[m, j])
+                if use_budget:
+                    power = through if j == 0 else _table(scene.mirror_power[j], math.sqrt(dz2[m, j]) / length)
+                    wj = _detection(budget, power, length)
+                else:
+                    wj = w0 if j == 0 else w0 * weights[3]
+                if j == 0 and explain_first:
+                    wj = max(wj, 1e-12)  # the direct path stays the first expected component
                 if wj > 0.0:
-                    tau[k], w[k], e2[k] = math.sqrt(r2 + dz2[m, j]) * inv_c, wj, e0
+                    tau[k], w[k], e2[k] = length * inv_c, wj, e0
                     k += 1
             for v in range(va_start[m], va_start[m + 1]):
                 if not visible[i, v]:
                     continue
                 dx, dy = px[i] - va_xy[v, 0], py[i] - va_xy[v, 1]
                 r2 = dx * dx + dy * dy
+                across = abs(dx * scene.va_normal[v, 0] + dy * scene.va_normal[v, 1])
                 for j in range(J):
-                    wj = weights[2] if j == 0 else weights[2] * weights[3]
+                    length = math.sqrt(r2 + dz2[m, j])
+                    if use_budget:
+                        power = scene.va_gain[v] * _table(scene.va_power[v], across / length)
+                        if j > 0:
+                            power *= _table(scene.mirror_power[j], math.sqrt(dz2[m, j]) / length)
+                        wj = _detection(budget, power, length)
+                    else:
+                        wj = weights[2] if j == 0 else weights[2] * weights[3]
                     if wj > 0.0:
-                        tau[k], w[k], e2[k] = math.sqrt(r2 + dz2[m, j]) * inv_c, wj, extra2[2]
+                        tau[k], w[k], e2[k] = length * inv_c, wj, extra2[2]
                         k += 1
             if resolution_s > 0.0 and k > 1:
                 _sort_by_delay(tau, w, e2, k)  # stable: the direct path stays first among equal delays

@@ -29,6 +29,12 @@ expected reflections never precede the direct path, and a measured component ear
 intensity. :meth:`MultipathLikelihood.log_likelihood` checks the first property on every
 call.
 
+Detection probabilities: constants (below), or with a ``budget``
+(:class:`~raytrack.tracking.mpc_budget.DetectionBudget`) each component's own, from its
+path length, its bounces' reflection loss at their angle of incidence and, for a direct
+path through a wall, that wall's loss, against the extractor's threshold: a strong
+reflection that nobody measured then costs nearly its full ``P``, a faint one little.
+
 Forms (``mode``): ``"hard"`` — ``P_k = detection_probability`` where the VA is visible, 0
 elsewhere; ``"soft"`` — the segment check relaxed for map errors at wall ends and
 doorways: a VA whose specular point falls ``v`` metres off its wall keeps
@@ -78,7 +84,8 @@ import numpy as np
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
 from raytrack.tracking.constraints import WallMap
-from raytrack.tracking.mpc_kernel import CUTOFF_SIGMA, epoch_kernel, merge_rows
+from raytrack.tracking.mpc_budget import DetectionBudget
+from raytrack.tracking.mpc_kernel import CUTOFF_SIGMA, KernelEpoch, KernelScene, epoch_kernel, merge_rows
 from raytrack.tracking.virtual_anchors import Reflectors, VirtualAnchors, reflection_softness, visibility
 
 if TYPE_CHECKING:
@@ -141,6 +148,9 @@ class MultipathLikelihood:
         Model σ of a clear direct path instead of ``map_sigma_s`` (a filter that weighs the
         first path with its own density gives it a wide one: the component then is
         explained, not counted twice).
+    budget : DetectionBudget, optional
+        Every ``P`` from its link budget instead of the constants (hard form; the soft
+        form's off-wall weight multiplies it).
     first_path : {"scored", "explained"}
         "scored": eq. (2) over every component, the direct path included (the filter drops
         its first-path TOA of these anchors); "explained": the earliest measured component
@@ -168,6 +178,7 @@ class MultipathLikelihood:
     direct_sigma_s: float | None = None
     resolution_s: float = 0.0
     first_path: Literal["scored", "explained"] = "scored"
+    budget: DetectionBudget | None = None
 
     @property
     def direct_sigma(self) -> float:
@@ -202,12 +213,44 @@ class MultipathLikelihood:
         if not 0.0 <= self.vertical_detection_factor <= 1.0:
             raise InputError(f"vertical_detection_factor must lie in [0, 1], got {self.vertical_detection_factor!r}")
         object.__setattr__(self, "vertical_mirrors_m", mirrors)
+        if self.budget is not None and (self.budget.wall_power.shape[0] != len(self.reflectors)
+                                        or self.budget.mirror_power.shape[0] != len(mirrors)):
+            raise InputError(f"budget: {self.budget.wall_power.shape[0]} walls and {self.budget.mirror_power.shape[0]} "
+                             f"mirrors for {len(self.reflectors)} reflectors and {len(mirrors)} vertical mirrors")
         # the hard form's kernel reads the reachable VAs of every anchor once, grouped by anchor
         va = self.virtual
         keep = np.flatnonzero(va.reachable)
         keep = keep[np.argsort(va.anchor_index[keep], kind="stable")]
         start = np.searchsorted(va.anchor_index[keep], np.arange(len(va.anchor_m) + 1)).astype(np.int64)
-        object.__setattr__(self, "_reach", (va.select(keep), start))
+        reach = va.select(keep)
+        normal, power, gain = self._bounce_tables(reach)
+        grid = 2 if self.budget is None else self.budget.mirror_power.shape[1]
+        mirror = np.ones((1 + len(mirrors), grid)) if self.budget is None else np.vstack([np.ones(grid),
+                                                                                         self.budget.mirror_power])
+        scene = KernelScene(
+            np.ascontiguousarray(va.anchor_m[:, :2]), self.height_offsets_m2(), np.ascontiguousarray(reach.position_m),
+            start, normal, power, gain, np.ascontiguousarray(mirror),
+            np.array([self.los_detection_probability, self.blocked_detection_probability, self.detection_probability,
+                      self.vertical_detection_factor]),
+            np.array([self.direct_sigma**2, self.blocked_sigma_s**2, self.map_sigma_s**2]),
+            np.zeros(5) if self.budget is None else self.budget.packed(),
+            np.array([self.resolution_s, self.clutter_rate / self.max_delay_s, self.clutter_rate, CUTOFF_SIGMA**2,
+                      float(self.first_path == "explained")]))
+        object.__setattr__(self, "_reach", (reach, start, scene))
+
+    def _bounce_tables(self, va: VirtualAnchors) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """Per VA: the unit normal and ``|Γ|²`` table of its last bounce, and its earlier bounces' power
+        at normal incidence (ones and zeros without a budget)."""
+        last = va.reflector[np.arange(len(va)), np.maximum(va.order - 1, 0)]
+        normal = np.ascontiguousarray(self.reflectors.normal[last].reshape(-1, 2))
+        if self.budget is None:
+            return normal, np.ones((len(va), 2)), np.ones(len(va))
+        table = self.budget.wall_power
+        gain = np.ones(len(va))
+        for k in range(va.reflector.shape[1] - 1):
+            earlier = (k < va.order - 1) & (va.reflector[:, k] >= 0)
+            gain[earlier] *= table[va.reflector[earlier, k], -1]
+        return normal, np.ascontiguousarray(table[last]), gain
 
     def height_offsets_m2(self) -> np.ndarray:
         """``(M, J)`` squared height differences anchor → tag of the plain path and each vertical image."""
@@ -274,7 +317,31 @@ class MultipathLikelihood:
         scale = np.repeat(np.r_[1.0, np.full(len(dz2) - 1, self.vertical_detection_factor)], plan_m.shape[1])
         weight = np.tile(weight, len(dz2)) * scale
         weight[:, plan_m.shape[1]::plan_m.shape[1]] *= ~blocked[:, None]  # a blocked direct path: no vertical images
+        if self.budget is not None:  # the same visibility (and soft weight), each P from its link budget
+            shape = np.where(w > 0, w / self.detection_probability, 0.0) if self.detection_probability > 0 else w > 0
+            own = self._budget_probability(p, a[:2], sub, dz2, blocked)
+            weight = own * (np.tile(np.column_stack([np.ones(len(p)), shape]), len(dz2)) * (weight > 0))
+        if self.first_path == "explained":
+            weight[:, 0] = np.maximum(weight[:, 0], 1e-12)  # the direct path stays the first expected component
         return delay, weight, np.tile(extra, len(dz2))
+
+    def _budget_probability(self, p: np.ndarray, anchor_xy: np.ndarray, sub: VirtualAnchors, dz2: np.ndarray,
+                            blocked: np.ndarray) -> np.ndarray:
+        """``(n, J (1 + V))`` eq. (1) of :mod:`~raytrack.tracking.mpc_budget` in :meth:`expected`'s layout."""
+        bud = self.budget
+        assert bud is not None
+        normal, power, gain = self._bounce_tables(sub)
+        d_va = p[:, None, :] - sub.position_m[None]
+        r_va, r_0 = np.linalg.norm(d_va, axis=2), np.linalg.norm(p - anchor_xy, axis=1)
+        across = np.abs(np.einsum("nvi,vi->nv", d_va, normal))
+        mirrors = np.vstack([np.ones(bud.mirror_power.shape[1]), bud.mirror_power])
+        cols = []
+        for j, h2 in enumerate(dz2):
+            l0, lv = np.sqrt(r_0**2 + h2), np.sqrt(r_va**2 + h2)
+            f0 = np.where(blocked, bud.blocked_power, 1.0) if j == 0 else _lookup(mirrors[j], np.sqrt(h2) / l0)
+            fv = gain * _lookup_rows(power, across / lv) * (1.0 if j == 0 else _lookup(mirrors[j], np.sqrt(h2) / lv))
+            cols += [(bud.snr_1m * f0 / l0**2)[:, None], bud.snr_1m * fv / lv**2]
+        return bud.probability(np.concatenate(cols, axis=1))
 
     def log_likelihood(self, xy: np.ndarray, anchor: int, delay_s: np.ndarray,
                        delay_sigma_s: np.ndarray | None = None) -> np.ndarray:
@@ -341,7 +408,7 @@ class MultipathLikelihood:
         s = np.where(np.isfinite(s) & (s > 0), s, self.sigma_s)
         order = np.lexsort((z, components.cir_index))  # the kernel's binary search needs delays sorted per CIR
         comp_start = np.searchsorted(components.cir_index[order], np.arange(len(idx) + 1)).astype(np.int64)
-        reach, va_start = self._reach  # type: ignore[attr-defined]
+        reach, va_start, scene = self._reach  # type: ignore[attr-defined]
         used = np.unique(idx)
         keep = np.concatenate([np.arange(va_start[m], va_start[m + 1]) for m in used] + [np.zeros(0, np.int64)])
         visible = np.zeros((len(p), len(reach)), bool)
@@ -350,13 +417,22 @@ class MultipathLikelihood:
         blocked = np.zeros((len(p), len(self.virtual.anchor_m)), bool)
         blocked[:, used] = self._blocked(p, used)
         out = np.zeros(len(p))
-        weights = np.array([self.los_detection_probability, self.blocked_detection_probability,
-                            self.detection_probability, self.vertical_detection_factor])
-        epoch_kernel(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]),
-                     np.ascontiguousarray(self.virtual.anchor_m[:, :2]), self.height_offsets_m2(),
-                     np.ascontiguousarray(reach.position_m), va_start, visible, blocked, idx, comp_start,
-                     np.ascontiguousarray(z[order]), np.ascontiguousarray(s[order] ** 2), weights,
-                     np.array([self.direct_sigma**2, self.blocked_sigma_s**2, self.map_sigma_s**2]),
-                     float(self.resolution_s), self.clutter_rate / self.max_delay_s,
-                     self.clutter_rate, CUTOFF_SIGMA**2, self.first_path == "explained", out)
+        epoch_kernel(scene, KernelEpoch(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), visible, blocked,
+                                        idx, comp_start, np.ascontiguousarray(z[order]),
+                                        np.ascontiguousarray(s[order] ** 2)), out)
         return out
+
+
+def _lookup(row: np.ndarray, cos_t: np.ndarray) -> np.ndarray:
+    """Linear interpolation of a uniform table on [0, 1] (the kernel's ``_table``)."""
+    return np.interp(np.clip(cos_t, 0.0, 1.0), np.linspace(0.0, 1.0, len(row)), row)
+
+
+def _lookup_rows(table: np.ndarray, cos_t: np.ndarray) -> np.ndarray:
+    """``table (V, G)`` at ``cos_t (n, V)``, each column on its own row."""
+    g = table.shape[1] - 1
+    x = np.clip(cos_t, 0.0, 1.0) * g
+    a = np.minimum(x.astype(np.int64), g - 1)
+    f = x - a
+    cols = np.arange(table.shape[0])[None, :]
+    return table[cols, a] * (1.0 - f) + table[cols, a + 1] * f
