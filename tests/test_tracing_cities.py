@@ -14,7 +14,6 @@ from __future__ import annotations
 
 import json
 import sys
-import warnings
 from collections import defaultdict
 from pathlib import Path
 
@@ -23,6 +22,7 @@ import pytest
 
 from raytrack.io import load_building
 from raytrack.tracing import TraceConfig, Tracer
+from raytrack.tracing.proposals import ray_sequences
 from raytrack.tracing.scenecache import cached_trace_scene
 
 DATA = Path(__file__).parent / "data" / "sionna"
@@ -32,18 +32,24 @@ from make_city_reference import unpack  # noqa: E402  (the fixtures' own reader)
 # Paths raytrack finds and Sionna RT does not, each with its reason (checked below to be exact).
 EXPLAINED_EXTRAS = {
     # 566 m, order 3: a ray tube Sionna's 10^6 lattice rays fall outside of; raytrack's
-    # 2^21 rays follow it (the test_*_proposals test below shows the narrower lattice losing it).
+    # 2^21 rays follow it (test_the_extra_path_needs_more_rays_than_sionnas).
     (4, ("element_224-itu_marble", "element_224-itu_marble", "Plane")),
 }
 
 
 @pytest.fixture(scope="module")
 def etoile(tmp_path_factory):
+    """The scene, Sionna's paths and raytrack's trace of them (one trace for the module)."""
     folder = tmp_path_factory.mktemp("etoile")
     building = load_building(unpack(DATA / "city_etoile.npz", folder / "scene"))
     scene, _ = cached_trace_scene(building, folder / "cache")
     ref = json.loads((DATA / "reference_etoile.json").read_text())
-    return building, scene, ref
+    h = ref["header"]
+    tx, rx = np.array(h["tx_positions_m"][0]), np.array(h["rx_positions_m"])
+    tracer = Tracer(building, TraceConfig(max_order=3, transmission="none"), scene=scene)
+    with pytest.warns(UserWarning, match="proposed by .* rays"):
+        paths = tracer.trace(tx, rx)
+    return building, scene, ref, tracer, paths
 
 
 def path_sets(building, paths, ref):
@@ -60,12 +66,8 @@ def path_sets(building, paths, ref):
 
 
 def test_etoile_order_3_has_every_sionna_path(etoile):
-    building, scene, ref = etoile
+    building, scene, ref, tracer, paths = etoile
     h = ref["header"]
-    tx, rx = np.array(h["tx_positions_m"][0]), np.array(h["rx_positions_m"])
-    tracer = Tracer(building, TraceConfig(max_order=3, transmission="none"), scene=scene)
-    with pytest.warns(UserWarning, match="proposed by .* rays"):
-        paths = tracer.trace(tx, rx)
     expected, got = path_sets(building, paths, ref)
     missing = {k: v for k, v in expected.items() if len(got.get(k, [])) < len(v)}
     assert not missing, f"{len(missing)} Sionna path groups missing, e.g. {sorted(missing)[:3]}"
@@ -78,10 +80,10 @@ def test_etoile_order_3_has_every_sionna_path(etoile):
     for k in range(3):
         n_ref = sum(p["order"] == k for p in ref["paths"])
         assert int((paths.order == k).sum()) == n_ref, f"order {k}: {(paths.order == k).sum()} vs Sionna's {n_ref}"
-    report = tracer.completeness(tx, rx)
+    report = tracer.completeness(np.array(h["tx_positions_m"][0]), np.array(h["rx_positions_m"]))
     assert report.incomplete_orders == (3,) and report.rays[2] > 0 and not report.rays[:2].any()
     assert "order 3 SAMPLED" in report.describe()
-    # Every path is a specular path of the mesh: points on their surfaces, the law of reflection.
+    # Every path is a specular path of the mesh: points on their surfaces.
     s = building.surfaces
     for k in (1, 2, 3):
         rows = np.flatnonzero(paths.order == k)
@@ -90,24 +92,16 @@ def test_etoile_order_3_has_every_sionna_path(etoile):
         assert scene.contains(sid.reshape(-1), pts.reshape(-1, 3)).all()
 
 
-def test_a_narrower_ray_lattice_loses_the_extra_path(etoile):
-    """The explained extra needs more rays than Sionna's 10^6: with 10^6 it is gone, Sionna's are not."""
-    import raytrack.tracing.proposals as proposals
-
-    building, scene, ref = etoile
+def test_the_extra_path_needs_more_rays_than_sionnas(etoile):
+    """The explained extra's surface sequence is not among those Sionna's 10^6 lattice rays follow."""
+    building, scene, ref, tracer, paths = etoile
     h = ref["header"]
-    tx, rx = np.array(h["tx_positions_m"][0]), np.array(h["rx_positions_m"])
-    tracer = Tracer(building, TraceConfig(max_order=3, transmission="none"), scene=scene)
-    old = proposals.RAYS
-    try:
-        proposals.RAYS = h["solver"]["samples_per_src"]
-        with warnings.catch_warnings():
-            warnings.simplefilter("ignore")
-            paths = tracer.trace(tx, rx)
-    finally:
-        proposals.RAYS = old
-    expected, got = path_sets(building, paths, ref)
-    extra = {k for k, v in got.items() if len(expected.get(k, [])) < len(v)}
-    missing = {k for k, v in expected.items() if len(got.get(k, [])) < len(v)}
-    assert not extra & EXPLAINED_EXTRAS
-    assert len(missing) <= 1, sorted(missing)
+    part = np.array([building.part_names[int(i)] for i in building.surfaces.part_index])
+    rows = [i for i in np.flatnonzero(paths.order == 3)
+            if (int(paths.rx_index[i]), tuple(part[paths.surface[i, :3]])) in EXPLAINED_EXTRAS]
+    assert rows, "the explained extra path is no longer found"
+    wanted = {tuple(paths.surface[i, :3].tolist()) for i in rows}
+    few = ray_sequences(scene, np.array(h["tx_positions_m"][0]), 3, h["solver"]["samples_per_src"])[2]
+    assert not wanted & {tuple(r) for r in few.tolist()}
+    assert len(few) < len(tracer.image_tree(np.array(h["tx_positions_m"][0]), rx_m=np.array(h["rx_positions_m"]))
+                          .sequences[2])

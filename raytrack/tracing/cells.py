@@ -115,14 +115,20 @@ def build_free_cells(triangles_m: np.ndarray, face_surface: np.ndarray, normal: 
     area = 0.5 * np.linalg.norm(np.cross(triangles_m[:, 1] - triangles_m[:, 0], triangles_m[:, 2] - triangles_m[:, 0]),
                                 axis=1)
 
-    axis, split, child, boxes, empty = [], [], [], [], []
-    stack = [(np.asarray(bounds_m[0], float).copy(), np.asarray(bounds_m[1], float).copy(), 0, -1, 0)]
+    reach = 2e-3 * scale_m  # grazing patches beyond this go to the ray tracer
+    grow = reach + 2 * margin
+    axis, split, child, boxes, empty, leaf_near = [], [], [], [], [], []
+    every = np.arange(len(lo_t))
+    stack = [(np.asarray(bounds_m[0], float).copy(), np.asarray(bounds_m[1], float).copy(), 0, -1, 0, every, every)]
     while stack:
-        lo, hi, depth, parent, which = stack.pop()
+        # A child's box lies in its parent's, so its triangles are among the parent's: each
+        # node tests only those (a city's 10^4 triangles, not all of them per node).
+        lo, hi, depth, parent, which, was_inside, was_near = stack.pop()
         node = len(axis)
         if parent >= 0:
             child[parent][which] = node
-        inside = np.flatnonzero(np.all(lo_t < hi, axis=1) & np.all(hi_t > lo, axis=1))  # meets the open box
+        inside = _meeting(lo_t, hi_t, was_inside, lo, hi, 0.0, True)  # meets the open box
+        near = _meeting(lo_t, hi_t, was_near, lo, hi, grow, False)
         best = None
         if len(inside) and depth < max_depth:
             ax, c = tri_axis[inside], tri_coord[inside]
@@ -148,6 +154,7 @@ def build_free_cells(triangles_m: np.ndarray, face_surface: np.ndarray, normal: 
             child.append([len(boxes), -1])
             boxes.append(np.stack([lo, hi]))
             empty.append(len(inside) == 0)
+            leaf_near.append(near)
             continue
         a, c = int(best[0]), float(best[1])
         axis.append(a)
@@ -156,8 +163,8 @@ def build_free_cells(triangles_m: np.ndarray, face_surface: np.ndarray, normal: 
         hi_below, lo_above = hi.copy(), lo.copy()
         hi_below[a] = c
         lo_above[a] = c
-        stack.append((lo_above, hi, depth + 1, node, 1))
-        stack.append((lo, hi_below, depth + 1, node, 0))
+        stack.append((lo_above, hi, depth + 1, node, 1, inside, near))
+        stack.append((lo, hi_below, depth + 1, node, 0, inside, near))
     box = np.array(boxes).reshape(-1, 2, 3)
 
     # Per leaf face (row 6·leaf + 2·axis + side), against every triangle at once.
@@ -168,8 +175,6 @@ def build_free_cells(triangles_m: np.ndarray, face_surface: np.ndarray, normal: 
     f_c = box[f_leaf, f_side, f_ax]
     f_o1 = np.where(f_ax == 0, 1, 0)
     f_o2 = np.where(f_ax == 2, 1, 2)
-    reach = 2e-3 * scale_m  # grazing patches beyond this go to the ray tracer
-    grow = reach + 2 * margin
     # Plane id of the triangles on each face's plane (anywhere on it): per axis the
     # triangles sorted by coordinate, a slice per face, then the exact test.
     face_plane = np.full(6 * L, -1, dtype=np.int64)
@@ -190,7 +195,7 @@ def build_free_cells(triangles_m: np.ndarray, face_surface: np.ndarray, normal: 
     # `grow` of its box (every test below implies that), not 6 L x F dense arrays.
     near_f, near_t, on_f, on_t = [], [], [], []
     for leaf in range(L):
-        cand = np.flatnonzero(np.all(lo_t <= box[leaf, 1] + grow, axis=1) & np.all(hi_t >= box[leaf, 0] - grow, axis=1))
+        cand = leaf_near[leaf]  # the triangles within `grow` of the leaf box, from the tree
         if len(cand) == 0:
             continue
         r = slice(6 * leaf, 6 * leaf + 6)
@@ -276,6 +281,29 @@ def build_free_cells(triangles_m: np.ndarray, face_surface: np.ndarray, normal: 
         plane_id=np.asarray(plane_id, dtype=np.int64), margin_m=margin, noise_m=noise, reach_m=reach,
         snap_m=snap,
     )
+
+
+@njit(cache=True, nogil=True)
+def _meeting(lo_t, hi_t, idx, lo, hi, pad, strict):  # pragma: no cover - compiled
+    """The rows of ``idx`` whose triangle box meets the box ``lo``–``hi``: the open box
+    (``strict``), or the closed one grown by ``pad`` (the comparisons of the numpy form
+    ``lo_t <= hi + pad`` and ``hi_t >= lo - pad``, in the same float arithmetic)."""
+    out = np.empty(len(idx), dtype=np.int64)
+    n = 0
+    for i in idx:
+        ok = True
+        for a in range(3):
+            if strict:
+                if not (lo_t[i, a] < hi[a] and hi_t[i, a] > lo[a]):
+                    ok = False
+                    break
+            elif not (lo_t[i, a] <= hi[a] + pad and hi_t[i, a] >= lo[a] - pad):
+                ok = False
+                break
+        if ok:
+            out[n] = i
+            n += 1
+    return out[:n]
 
 
 @njit(cache=True, nogil=True)

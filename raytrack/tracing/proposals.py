@@ -78,37 +78,34 @@ def _bounce(scene: TraceScene, tx_m: np.ndarray, dirs: np.ndarray, max_order: in
     """``(n, K) int64``: the surfaces each ray meets, −1 once it leaves the scene."""
     n = len(dirs)
     seq = np.full((n, max_order), -1, dtype=np.int64)
-    origin = np.broadcast_to(tx_m, (n, 3)).copy()
-    d = dirs.copy()
-    live = np.arange(n)
-    last_plane = np.full(n, -1, dtype=np.int64)
-    # The ray query is float32 about the scene's centre: a new ray starts this far along
-    # its direction, and a hit on the plane it leaves (round-off) is stepped over.
+    # The ray query is float32 about the scene's centre: a ray starts this far along its
+    # direction, and a hit on the plane it leaves (round-off) is stepped over.
     step = 1e-6 * scene.scale_m
+    ray = np.arange(n)  # the rays still in the scene, compacted after every bounce
+    d = np.array(dirs, dtype=np.float64)
+    o = tx_m + step * d
+    plane = np.full(n, -1, dtype=np.int64)
     reach = np.full(n, 4.0 * scene.scale_m)
     for depth in range(max_order):
-        o = origin[live] + step * d[live]
-        face, t = scene.first_hits(o, d[live], reach[live])
+        face, t = scene.first_hits(o, d, reach[:len(ray)])
         for _ in range(2):  # step over self-hits on the plane just left
-            again = np.flatnonzero((face >= 0) & (scene.plane_id[scene.face_surface[np.maximum(face, 0)]]
-                                                  == last_plane[live]))
+            again = np.flatnonzero(face >= 0)
+            again = again[scene.plane_id[scene.face_surface[face[again]]] == plane[again]]
             if len(again) == 0:
                 break
-            o[again] += (t[again] + step)[:, None] * d[live[again]]
-            f2, t2 = scene.first_hits(o[again], d[live[again]], reach[live[again]])
-            face[again], t[again] = f2, t2
-        hit = face >= 0
-        live, o, face, t = live[hit], o[hit], face[hit], t[hit]
-        if len(live) == 0:
+            o[again] += (t[again] + step)[:, None] * d[again]
+            face[again], t[again] = scene.first_hits(o[again], d[again], reach[:len(again)])
+        hit = np.flatnonzero(face >= 0)
+        if len(hit) == 0:
             break
-        s = scene.face_surface[face]
-        seq[live, depth] = s
-        last_plane[live] = scene.plane_id[s]
-        point = o + t[:, None] * d[live]
+        ray, o, d, t = ray[hit], o[hit], d[hit], t[hit]
+        s = scene.face_surface[face[hit]]
+        seq[ray, depth] = s
+        plane = scene.plane_id[s]
         nrm = scene.normal[s]
-        dn = np.einsum("ij,ij->i", d[live], nrm)
-        d[live] = d[live] - 2.0 * dn[:, None] * nrm  # law of reflection: d' = d − 2 (d·n) n
-        origin[live] = point
+        o += t[:, None] * d
+        d -= 2.0 * np.einsum("ij,ij->i", d, nrm)[:, None] * nrm  # law of reflection: d' = d − 2 (d·n) n
+        o += step * d
     return seq
 
 
