@@ -35,16 +35,20 @@ def test_json_carries_the_diffracted_paths_by_name(capsys, expected):
     doc = json.loads(capsys.readouterr().out)
     assert doc["diffraction"] is True
     assert len(doc["paths"]) == len(paths)
-    diffracted = np.flatnonzero(paths.interaction[:, 0] == DIFFRACTION)
-    assert len(diffracted) > 0
+    diffracted = np.flatnonzero(np.any(paths.interaction == DIFFRACTION, axis=1))
+    names = {1: "reflection", 4: "transmission", 8: "diffraction"}
+    seen = set()
     for i, rec in enumerate(doc["paths"]):
+        real = paths.interaction[i] != 0
+        assert rec["interactions"] == [names[int(k)] for k in paths.interaction[i][real]], rec
         if i in diffracted:
-            assert rec["interactions"] == ["diffraction"], rec
-            assert rec["surfaces"] == [int(paths.surface[i, 0])]
-            assert rec["materials"] == [building.materials[int(paths.material[i, 0])].name]
-            np.testing.assert_allclose(rec["vertices_m"], paths.vertices_m[i, :1], rtol=1e-12)
+            assert rec["surfaces"] == paths.surface[i][real].tolist()
+            assert rec["materials"] == [building.materials[int(m)].name for m in paths.material[i][real]]
+            np.testing.assert_allclose(rec["vertices_m"], paths.vertices_m[i][real], rtol=1e-12)
             np.testing.assert_allclose(rec["delay_s"], paths.delay_s[i], rtol=1e-12)
-        assert "8" not in rec["interactions"]
+            seen.add(tuple(rec["interactions"]))
+    # the edge alone, and with a reflection before or after it
+    assert seen == {("diffraction",), ("reflection", "diffraction"), ("diffraction", "reflection")}, seen
     # Off: the same receivers have no diffracted path, and the header says so.
     assert main(_argv("--json")) == 0
     off = json.loads(capsys.readouterr().out)
@@ -59,8 +63,8 @@ def test_parquet_and_table_name_the_diffraction(tmp_path, capsys, expected):
     assert main(_argv("--diffraction", "--out", str(out))) == 0
     capsys.readouterr()
     doc = trace_output.read_parquet(out)
-    n = int((paths.interaction[:, 0] == DIFFRACTION).sum())
-    assert sum(rec["interactions"] == ["diffraction"] for rec in doc["paths"]) == n
+    n = int(np.any(paths.interaction == DIFFRACTION, axis=1).sum())
+    assert n > 0 and sum("diffraction" in rec["interactions"] for rec in doc["paths"]) == n
     assert main(_argv("--diffraction")) == 0
     table = capsys.readouterr().out
     assert "max order 1, edge diffraction" in table

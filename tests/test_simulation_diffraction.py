@@ -47,9 +47,9 @@ def test_diffracted_first_arrivals_around_the_corner(lcorridor):
     assert excess_off[0] - excess_on[0] > 0.1e-9, f"first path {excess_off[0]:.3e} s off, {excess_on[0]:.3e} s on"
     assert np.all(np.isnan(excess_off[1:])) and np.all(np.isfinite(excess_on[1:])), (excess_off, excess_on)
     p = on.paths[0]
-    for r in range(1, len(BEHIND_CORNER_M)):  # only the edge reaches them: the first path is the diffracted one
+    for r in range(1, len(BEHIND_CORNER_M)):  # only paths via the edge reach them
         mine = p.rx_index == r
-        assert np.all(p.interaction[mine, 0] == DIFFRACTION)
+        assert np.all(np.any(p.interaction[mine] == DIFFRACTION, axis=1))
         np.testing.assert_allclose(excess_on[r], p.delay_s[mine].min() - on.distance_m[r, 0] / SPEED_OF_LIGHT_M_S,
                                    rtol=1e-12)
     # The radio decides, also for tracers that were built without diffraction.

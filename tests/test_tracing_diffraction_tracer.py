@@ -1,8 +1,9 @@
 """Edge diffraction as a stage of the tracer: ``TraceConfig(diffraction=True)``.
 
-Oracles: the stage's paths are exactly :func:`trace_diffraction`'s joined to the specular
-trace by :func:`concatenate`; the result's rank is the specular trace's; the wedges are
-extracted once per tracer, however many calls.
+Oracles: the stage's paths are exactly :func:`trace_diffraction`'s and, with reflections
+allowed, :mod:`~raytrack.tracing.edge_reflection`'s, joined to the specular trace by
+:func:`concatenate`; the result's width is the specular trace's; the wedges are extracted
+once per tracer, however many calls.
 """
 
 from __future__ import annotations
@@ -16,6 +17,8 @@ from raytrack.io import load_building
 from raytrack.tracing import Tracer, TraceConfig, trace
 from raytrack.tracing import wedges as wedges_module
 from raytrack.tracing.diffraction import trace_diffraction
+from raytrack.tracing.edge_reflection import edge_reflection_paths, find_edge_reflections
+from raytrack.tracing.wedges import wedges_of
 from raytrack.tracing.paths import concatenate
 
 # Around the corner of the L corridor (the corner's convex wedge at x = 17.5, y = 2.5):
@@ -34,13 +37,19 @@ def test_diffraction_off_by_default_and_on_adds_exactly_the_diffracted_paths(lco
     specular = tracer.trace(TX_M, RX_M)
     assert not np.any(specular.interaction == DIFFRACTION), "diffraction traced with the default config"
     both = tracer.trace(TX_M, RX_M, diffraction=True)
-    expected = concatenate([specular, trace_diffraction(tracer.scene, TX_M, RX_M)])
-    assert len(both) > len(specular), f"no diffracted path: {len(both)} vs {len(specular)} specular"
-    assert both.width == specular.width == TraceConfig(max_order=2).width  # the rank does not follow the flag
+    w = wedges_of(tracer.scene)
+    combos = edge_reflection_paths(tracer.scene, w, find_edge_reflections(tracer.scene, w, TX_M, RX_M), TX_M, RX_M,
+                                   lcorridor.frequency_hz, tracer.config)
+    first_order = trace_diffraction(tracer.scene, TX_M, RX_M)
+    assert len(combos) > 0 and len(first_order) > 0
+    expected = concatenate([specular, first_order, combos])
+    assert len(both) == len(specular) + len(first_order) + len(combos)
+    assert both.width == specular.width == TraceConfig(max_order=2).width  # the width does not follow the flag
     for name in expected.__dataclass_fields__:
         np.testing.assert_array_equal(getattr(both, name), getattr(expected, name), err_msg=name)
-    diffracted = both.interaction[:, 0] == DIFFRACTION
-    np.testing.assert_array_equal(np.isnan(both.vertices_m[diffracted, 1:]), True)  # one interaction, padded
+    # Without reflections only the first-order diffracted paths are added.
+    direct = tracer.trace(TX_M, RX_M, max_order=0, diffraction=True)
+    assert len(direct) == len(tracer.trace(TX_M, RX_M, max_order=0)) + len(first_order)
     # Behind the corner (receivers 1-3) the diffracted path is shorter than any reflection.
     for r in (1, 2, 3):
         mine = both.rx_index == r

@@ -43,7 +43,7 @@ from raytrack.em.fresnel import half_space_coefficients, single_pass_transmissio
 from raytrack.em.interactions import NONE, REFLECTION, TRACED, TRANSMISSION, bad_code_message
 from raytrack.errors import InputError
 
-__all__ = ["NONE", "REFLECTION", "TRANSMISSION", "path_directions", "path_gain", "path_transfer"]
+__all__ = ["NONE", "REFLECTION", "TRANSMISSION", "path_directions", "path_gain", "path_transfer", "reflection_dyad"]
 
 _PARALLEL_TOL = 1e-9  # |k̂ × n̂| below this is normal incidence
 
@@ -150,6 +150,27 @@ def _interaction_frames(
     k_dot_n = np.einsum("...j,...j->...", k_in, n_face)
     k_out = np.where(reflect[..., None], k_in - 2.0 * k_dot_n[..., None] * n_face, k_in)  # law of reflection / straight
     return s, _cross(k_in, s), _cross(k_out, s)
+
+
+def reflection_dyad(k_in: np.ndarray, normal: np.ndarray, eta: np.ndarray, thickness_m: np.ndarray,
+                    frequency_hz: float, *, slab: bool = True) -> np.ndarray:
+    """World-frame operators J = r_TE ŝŝᵀ + r_TM p̂_out p̂_inᵀ (N, 3, 3) of specular reflections.
+
+    The operator :func:`path_transfer` applies at a reflection, for composing with other
+    interactions (an edge diffraction before or after it). ``k_in`` (N, 3) unit incident
+    directions, ``normal`` (N, 3) unit normals (either side), ``eta`` (N,) complex,
+    ``thickness_m`` (N,).
+    """
+    k = np.asarray(k_in, dtype=np.float64)
+    nrm = np.asarray(normal, dtype=np.float64)
+    cos_i = np.abs(np.einsum("ij,ij->i", k, nrm))
+    if slab:
+        r_te, r_tm, _, _ = slab_coefficients(eta, cos_i, thickness_m, float(frequency_hz))
+    else:
+        r_te, r_tm, _, _ = half_space_coefficients(eta, cos_i)
+    s, p_in, p_out = _interaction_frames(k, nrm, np.ones(len(k), dtype=bool))
+    return (r_te[:, None, None] * s[:, :, None] * s[:, None, :]
+            + r_tm[:, None, None] * p_out[:, :, None] * p_in[:, None, :])
 
 
 def _implicit_basis(direction: np.ndarray) -> np.ndarray:

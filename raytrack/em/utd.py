@@ -204,7 +204,7 @@ def diffraction_operator(s_in: np.ndarray, s_out: np.ndarray, edge: np.ndarray, 
              + hard[:, None, None] * phi_out[:, :, None] * phi_in[:, None, :])
 
 
-def diffraction_transfer(
+def diffraction_dyad(
     s_in: np.ndarray,
     s_out: np.ndarray,
     s_prime_m: np.ndarray,
@@ -220,12 +220,13 @@ def diffraction_transfer(
     *,
     slab: bool = True,
 ) -> np.ndarray:
-    """Polarimetric transfer matrices of first-order diffracted paths TX → Q → RX.
+    """World-frame operators λ/(4π) · M / √(s s' (s + s')) of diffractions at Q (M: the module doc).
 
-    In the convention of :func:`raytrack.em.jones.path_transfer`: from the departing wave's
-    implicit basis (θ̂(ŝ'), φ̂(ŝ')) to the arriving wave's (θ̂(ŝ), φ̂(ŝ)), times
-    λ/(4π) · 1/√(s s' (s + s')) — the point source's spherical spreading to Q times the
-    UTD spreading √(s'/(s(s + s'))) beyond it (λ/(4π d) for a straight path of length d).
+    The point source's spherical spreading to Q times the UTD spreading √(s'/(s(s + s')))
+    beyond it (λ/(4π d) for a straight path of length d). With a plane reflection before or
+    after the edge, s' and s are the unfolded lengths (from the source's image, to the
+    observer's image), and the operator composes with the reflection's
+    (:func:`raytrack.em.jones.reflection_dyad`).
 
     Parameters
     ----------
@@ -246,7 +247,7 @@ def diffraction_transfer(
 
     Returns
     -------
-    (N, 2, 2) complex128
+    (N, 3, 3) complex128, acting on field vectors (E_out = T E_in).
     """
     f = float(frequency_hz)
     if not (np.isfinite(f) and f > 0.0):
@@ -267,5 +268,26 @@ def diffraction_transfer(
         coeffs.append((r_te, r_tm))
     m = diffraction_operator(s_in, s_out, edge, normal0, normaln, d, coeffs[0], coeffs[1])
     spread = wavelength / (4.0 * np.pi) / np.sqrt(s_m * s_prime_m * (s_m + s_prime_m))
-    b_dep, b_arr = _implicit_basis(s_in), _implicit_basis(s_out)
-    return np.einsum("naj,njk,nbk->nab", b_arr, m, b_dep) * spread[:, None, None]
+    return m * spread[:, None, None]
+
+
+def diffraction_transfer(s_in: np.ndarray, s_out: np.ndarray, s_prime_m: np.ndarray, s_m: np.ndarray,
+                         edge: np.ndarray, tangent0: np.ndarray, normal0: np.ndarray, normaln: np.ndarray,
+                         n: np.ndarray, eta: tuple[np.ndarray, np.ndarray],
+                         thickness_m: tuple[np.ndarray, np.ndarray], frequency_hz: float, *,
+                         slab: bool = True) -> np.ndarray:
+    """Polarimetric transfer matrices (N, 2, 2) of first-order diffracted paths TX → Q → RX.
+
+    In the convention of :func:`raytrack.em.jones.path_transfer`: from the departing wave's
+    implicit basis (θ̂(ŝ'), φ̂(ŝ')) to the arriving wave's (θ̂(ŝ), φ̂(ŝ)); the parameters
+    and the spreading are :func:`diffraction_dyad`'s.
+    """
+    dyad = diffraction_dyad(s_in, s_out, s_prime_m, s_m, edge, tangent0, normal0, normaln, n, eta, thickness_m,
+                            frequency_hz, slab=slab)
+    return to_path_basis(dyad, s_in, s_out)
+
+
+def to_path_basis(operator: np.ndarray, departure: np.ndarray, arrival: np.ndarray) -> np.ndarray:
+    """(N, 2, 2) ``operator`` (N, 3, 3) from the departing wave's implicit basis to the arriving one's."""
+    b_dep, b_arr = _implicit_basis(departure), _implicit_basis(arrival)
+    return np.einsum("naj,njk,nbk->nab", b_arr, operator, b_dep)

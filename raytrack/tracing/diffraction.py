@@ -97,7 +97,7 @@ def find_diffraction_points(scene: TraceScene, wedges: Wedges, tx_m: np.ndarray,
     parts: list[tuple[np.ndarray, ...]] = []
     if E and R:
         # The TX side is per wedge: wedges that TX cannot see are dropped before any receiver.
-        t_a, rho_a, phi_a = _cylindrical(wedges, tx[None])
+        t_a, rho_a, phi_a = edge_cylindrical(wedges, tx[None])
         n_pi = wedges.n * np.pi
         seen = np.flatnonzero((rho_a[0] >= min_segment_m) & (phi_a[0] > _ANGLE_TOL_RAD)
                               & (phi_a[0] < n_pi - _ANGLE_TOL_RAD))
@@ -114,7 +114,7 @@ def find_diffraction_points(scene: TraceScene, wedges: Wedges, tx_m: np.ndarray,
     return DiffractionPoints(wedge=cols[0], rx_index=cols[1], point_m=cols[2], s_prime_m=cols[3], s_m=cols[4])
 
 
-def _cylindrical(wedges: Wedges, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+def edge_cylindrical(wedges: Wedges, points_m: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """``(P, E)`` position along each edge, distance from it and angle φ ∈ [0, 2π) of each point.
 
     Three matrix products (the edge frames are orthonormal), not a (P, E, 3) temporary.
@@ -130,7 +130,7 @@ def _cylindrical(wedges: Wedges, points_m: np.ndarray) -> tuple[np.ndarray, np.n
 def _candidates(scene: TraceScene, wedges: Wedges, wedge_id: np.ndarray, tx: np.ndarray, rx: np.ndarray, lo: int,
                 hi: int, t_a: np.ndarray, rho_a: np.ndarray, min_segment_m: float) -> tuple[np.ndarray, ...]:
     """Keller point, segment, visibility and occlusion tests for receivers ``lo:hi`` × ``wedges``."""
-    t_b, rho_b, phi_b = _cylindrical(wedges, rx[lo:hi])
+    t_b, rho_b, phi_b = edge_cylindrical(wedges, rx[lo:hi])
     t_q = (t_a * rho_b + t_b * rho_a) / (rho_a + rho_b)  # unfolded straight line (ρ_TX > 0 here)
     tol = 1e-9 * scene.scale_m
     n_pi = wedges.n * np.pi
@@ -255,16 +255,26 @@ def trace_diffraction(
     near = np.flatnonzero(np.linalg.norm(rx - tx, axis=1) < cfg.min_segment_m)
     if len(near):
         raise InputError(f"rx {int(near[0])} coincides with the transmitter at {tx.tolist()} m")
-    return diffracted_paths(scene, tx, rx, f, cfg)
+    wedges = wedges_of(scene)
+    points = find_diffraction_points(scene, wedges, tx, rx, cfg.min_segment_m, cfg.chunk)
+    return diffraction_paths(scene, wedges, points, tx, rx, f, cfg)
 
 
 def diffracted_paths(scene: TraceScene, tx_m: np.ndarray, rx_m: np.ndarray, frequency_hz: float,
-                     config: TraceConfig) -> Paths:
-    """The tracer's diffraction stage: every first-order diffracted path, inputs already checked.
+                     config: TraceConfig) -> list[Paths]:
+    """The tracer's diffraction stage, inputs already checked: the first-order diffracted paths,
+    and with ``config.max_order >= 1`` those with a reflection before or after the edge
+    (:mod:`raytrack.tracing.edge_reflection`).
 
     The wedges are :func:`~raytrack.tracing.wedges.wedges_of` ``(scene)``, extracted once
     per scene. ``tx_m`` (3,), ``rx_m`` (R, 3) float64.
     """
+    from raytrack.tracing.edge_reflection import edge_reflection_paths, find_edge_reflections
+
     wedges = wedges_of(scene)
     points = find_diffraction_points(scene, wedges, tx_m, rx_m, config.min_segment_m, config.chunk)
-    return diffraction_paths(scene, wedges, points, tx_m, rx_m, frequency_hz, config)
+    out = [diffraction_paths(scene, wedges, points, tx_m, rx_m, frequency_hz, config)]
+    if config.max_order >= 1:
+        both = find_edge_reflections(scene, wedges, tx_m, rx_m, config.min_segment_m, config.chunk)
+        out.append(edge_reflection_paths(scene, wedges, both, tx_m, rx_m, frequency_hz, config))
+    return out

@@ -69,10 +69,11 @@ class TraceConfig:
     chunk : int
         Candidate (image, receiver) pairs processed per batch: bounds memory.
     diffraction : bool
-        Also trace the first-order edge-diffracted paths TX → edge → RX (UTD,
+        Also trace the edge-diffracted paths TX → edge → RX (UTD,
         :mod:`raytrack.tracing.diffraction`; interaction ``DIFFRACTION``, walls opaque to
-        them). Off by default, so that results and benchmark figures traced without it
-        stay as they were.
+        them) and, with ``max_order >= 1``, those with one reflection before or after the
+        edge (:mod:`raytrack.tracing.edge_reflection`). Off by default, so that results
+        and benchmark figures traced without it stay as they were.
     """
 
     max_order: int = 2
@@ -196,7 +197,7 @@ class Tracer:
         # imported here: UTD's Fresnel integral loads scipy.special, which a specular trace never needs
         from raytrack.tracing.diffraction import diffracted_paths
 
-        return concatenate([paths, diffracted_paths(self.scene, tx_m, rx_m, frequency_hz, cfg)])
+        return concatenate([paths, *diffracted_paths(self.scene, tx_m, rx_m, frequency_hz, cfg)])
 
     def completeness(self, tx_m: np.ndarray, rx_m: np.ndarray, **overrides: object) -> Completeness:
         """Which orders :meth:`trace` with the same arguments traced completely.
