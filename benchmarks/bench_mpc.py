@@ -52,30 +52,39 @@ from raytrack.tracking.metrics import track_metrics
 from raytrack.tracking.models import make_measurement_model
 from raytrack.tracking.multipath import split_epochs
 from raytrack.tracking.noise import ToaModel
-from raytrack.tracking.reflection_term import reflection_term
+from raytrack.tracking.reacquisition import ReacquiringFilter, ReacquisitionConfig
+from raytrack.tracking.reflection_term import building_budget, reflection_term
+from raytrack.tracking.reflectors import reflectors_of
 from raytrack.tracking.results import TrackResult
 from raytrack.tracking.runner import make_tracker
 
 
-def mpc_tracker(cfg: ScenarioConfig, building, plan, anchors_m: np.ndarray, bias_map, rng: np.random.Generator):
+def mpc_tracker(cfg: ScenarioConfig, building, plan, anchors_m: np.ndarray, bias_map, rng: np.random.Generator,
+                lost_probability: float = 0.0):
     """``pf`` (the traced first-path density) with the reflections' term added (no missed-TOA evidence:
-    the term pays a CIR's missed direct path)."""
+    the term pays a CIR's missed direct path); with ``lost_probability`` > 0 under the lost-track prior."""
     model = make_measurement_model(anchors_m, building.tracking_height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
                                    likelihood="traced", traced_map=bias_map, robust=cfg.robust, missed=False)
+    refl, mirrors = reflectors_of(plan), vertical_mirrors_m(building)
+    budget = building_budget(building, refl, mirrors, frequency_hz=cfg.radio.frequency_hz or building.frequency_hz,
+                             bandwidth_hz=cfg.radio.bandwidth_hz, noise_power=cfg.radio.noise_power_relative())
     term = reflection_term(plan, anchors_m, building.tracking_height_m, cfg.radio.bandwidth_hz,
-                           vertical_mirrors_m=vertical_mirrors_m(building))
-    return make_tracker("pf", model, wall_map=plan, limits=cfg.limits, num_particles=cfg.particles,
-                        accel_psd_m2_s3=cfg.accel_psd_m2_s3, rng=rng,
-                        constraints=receiver_constraints(cfg.radio, cfg.toa_sigma_s), multipath=term)
+                           vertical_mirrors_m=mirrors, reflectors=refl, budget=budget)
+    pf = make_tracker("pf", model, wall_map=plan, limits=cfg.limits, num_particles=cfg.particles,
+                      accel_psd_m2_s3=cfg.accel_psd_m2_s3, rng=rng,
+                      constraints=receiver_constraints(cfg.radio, cfg.toa_sigma_s), multipath=term)
+    if lost_probability <= 0:
+        return pf
+    return ReacquiringFilter(pf, ReacquisitionConfig(lost_probability=lost_probability), rng)
 
 
-def run_mpc(result, cfg: ScenarioConfig) -> tuple[object, float]:
+def run_mpc(result, cfg: ScenarioConfig, lost_probability: float) -> tuple[object, float]:
     """``pf-mpc`` over the scenario's epochs: its metrics and ms per step."""
     meas, building = result.measurements, result.building
     epochs = split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids), first_paths="kept")
     seeds = np.random.SeedSequence(cfg.seed).spawn(4 + len(cfg.filters) + 1)
     tracker = mpc_tracker(cfg, building, result.floor_plan, meas.anchors_m, result.bias_map,
-                          np.random.default_rng(seeds[-2]))
+                          np.random.default_rng(seeds[-2]), lost_probability)
     steps, elapsed = [], 0.0
     for k in range(meas.num_epochs):
         t0 = time.perf_counter()
@@ -100,7 +109,7 @@ def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float
            "seed": seed,
            "epochs": result.measurements.num_epochs, "components_per_cir": float(np.mean(comps.counts())),
            "nlos_links": float(np.mean(~result.measurements.los))}
-    mpc = run_mpc(result, cfg)
+    mpc = run_mpc(result, cfg, args.lost_probability)
     for key, (metrics, ms) in {"pf": (result.runs["pf"].metrics, result.runs["pf"].ms_per_step), "pf_mpc": mpc}.items():
         row[f"{key}_rmse_m"] = metrics.rmse_m
         row[f"{key}_median_m"] = metrics.median_m
@@ -137,7 +146,8 @@ def step_time(args: argparse.Namespace) -> dict:
     out = {"map": "office", "anchors": len(meas.anchor_ids), "particles": args.particles}
     for name in ("pf", "pf-mpc"):
         rng = np.random.default_rng(args.seed + 3)
-        tracker = (mpc_tracker(cfg, building, plan, meas.anchors_m, bias, rng) if name == "pf-mpc" else
+        tracker = (mpc_tracker(cfg, building, plan, meas.anchors_m, bias, rng, args.lost_probability)
+                   if name == "pf-mpc" else
                    scenario_tracker(name, cfg, meas.anchors_m, building.tracking_height_m, plan, bias, rng))
         times = []
         for k in range(meas.num_epochs):
@@ -160,6 +170,8 @@ def main() -> None:
     ap.add_argument("--all-bandwidth", type=float, default=5e8)
     ap.add_argument("--step-steps", type=int, default=100, help="timed steps of part 3 (0: skip it)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
+    ap.add_argument("--lost-probability", type=float, default=0.01,
+                    help="pf-mpc's lost-track prior per epoch (raytrack.tracking.reacquisition; 0: off)")
     ap.add_argument("--json", action="store_true", help="print JSON lines instead of tables")
     args = ap.parse_args()
 
