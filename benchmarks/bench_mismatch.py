@@ -133,31 +133,53 @@ def run_map(spec: str, seconds: float, particles: int, seed: int, only: tuple[st
     cases["all"] = (cluttered_rx, "map", plan)
 
     rows = []
-    nlos = {}
     for case, (toa, key, world_plan) in cases.items():
         if only and case not in only:
             continue
         _, map_plan, traced = maps[key]
-        blocked = np.mean(~np.isfinite(toa))
-        for i, name in enumerate(TRACKERS):
-            if name == "stonesoup":
-                box = np.reshape(map_plan.free_space.bounds, (2, 2))
-                states, covs = run_stonesoup_pf(truth.time_s, toa, building.anchor_positions_m(),
-                                                building.tracking_height_m, sigma_s=cfg.toa_sigma_s,
-                                                accel_psd=cfg.accel_psd_m2_s3, num_particles=particles, box_xy=box,
-                                                seed=seed)
-            else:
-                tracker = scenario_tracker(name, cfg, building.anchor_positions_m(), building.tracking_height_m,
-                                           map_plan, traced, np.random.default_rng([seed, 100 + i]))
-                res = TrackResult.from_steps([tracker.step(float(t), z) for t, z in zip(truth.time_s, toa)])
-                states, covs = res.states, res.covariances
-            m = track_metrics(states, truth.state, truth.time_s, v_max_m_s=cfg.limits.v_max_m_s,
-                              wall_map=world_plan, covariances=covs)
-            rows.append({"map": spec, "case": case, "seed": seed, "tracker": name, "rmse_m": m.rmse_m, "p95_m": m.p95_m,
-                         "over_v_max": m.frac_over_speed, "wall_crossings": m.wall_crossings,
-                         "coverage_95": m.coverage_95, "missing": float(blocked)})
-        nlos[case] = blocked
+        rows += track_case(spec, case, seed, building, truth, toa, map_plan, traced, world_plan, cfg, particles)
     return rows
+
+
+def track_case(spec, case, seed, building, truth, toa, map_plan, traced, world_plan, cfg, particles) -> list[dict]:
+    """Every tracker of :data:`TRACKERS` on one ``(T, M)`` TOA log; one row of metrics each."""
+    rows = []
+    blocked = np.mean(~np.isfinite(toa))
+    for i, name in enumerate(TRACKERS):
+        if name == "stonesoup":
+            box = np.reshape(map_plan.free_space.bounds, (2, 2))
+            states, covs = run_stonesoup_pf(truth.time_s, toa, building.anchor_positions_m(),
+                                            building.tracking_height_m, sigma_s=cfg.toa_sigma_s,
+                                            accel_psd=cfg.accel_psd_m2_s3, num_particles=particles, box_xy=box,
+                                            seed=seed)
+        else:
+            tracker = scenario_tracker(name, cfg, building.anchor_positions_m(), building.tracking_height_m,
+                                       map_plan, traced, np.random.default_rng([seed, 100 + i]))
+            res = TrackResult.from_steps([tracker.step(float(t), z) for t, z in zip(truth.time_s, toa)])
+            states, covs = res.states, res.covariances
+        m = track_metrics(states, truth.state, truth.time_s, v_max_m_s=cfg.limits.v_max_m_s,
+                          wall_map=world_plan, covariances=covs)
+        rows.append({"map": spec, "case": case, "seed": seed, "tracker": name, "rmse_m": m.rmse_m, "p95_m": m.p95_m,
+                     "over_v_max": m.frac_over_speed, "wall_crossings": m.wall_crossings,
+                     "coverage_95": m.coverage_95, "missing": float(blocked)})
+    return rows
+
+
+def print_table(rows: list[dict], maps, trackers=TRACKERS) -> None:
+    """Rows averaged over seeds, per map, case and tracker, with the pf / pf-free RMSE ratio."""
+    print("map        case             tracker      RMSE m  p95 m  > v_max  wall x  95% cov  missing  pf/pf-free")
+    for spec in maps:
+        for case in dict.fromkeys(r["case"] for r in rows if r["map"] == spec):
+            sel = [r for r in rows if r["map"] == spec and r["case"] == case]
+            agg = {t: {k: float(np.mean([r[k] for r in sel if r["tracker"] == t]))
+                       for k in ("rmse_m", "p95_m", "over_v_max", "wall_crossings", "coverage_95", "missing")}
+                   for t in trackers}
+            ratio = agg["pf"]["rmse_m"] / agg["pf-free"]["rmse_m"]
+            for t in trackers:
+                a = agg[t]
+                print(f"{spec:<10} {case:<16} {t:<12} {a['rmse_m']:>6.3f} {a['p95_m']:>6.3f} {a['over_v_max']:>7.1%}"
+                      f" {a['wall_crossings']:>6.1f} {a['coverage_95']:>8.1%} {a['missing']:>8.1%}"
+                      + (f" {ratio:>10.2f}" if t == "pf" else ""))
 
 
 def main() -> None:
@@ -176,19 +198,7 @@ def main() -> None:
         print(json.dumps(rows, indent=2))
         return
     print(f"{args.seconds:g} s walks, {args.particles} particles, seeds {args.seeds}; no post-processing for any tracker")
-    print("map        case       tracker  RMSE m  p95 m  > v_max  wall x  95% cov  missing  pf/pf-free")
-    for spec in args.maps:
-        for case in dict.fromkeys(r["case"] for r in rows if r["map"] == spec):
-            sel = [r for r in rows if r["map"] == spec and r["case"] == case]
-            agg = {t: {k: float(np.mean([r[k] for r in sel if r["tracker"] == t]))
-                       for k in ("rmse_m", "p95_m", "over_v_max", "wall_crossings", "coverage_95", "missing")}
-                   for t in TRACKERS}
-            ratio = agg["pf"]["rmse_m"] / agg["pf-free"]["rmse_m"]
-            for t in TRACKERS:
-                a = agg[t]
-                print(f"{spec:<10} {case:<10} {t:<8} {a['rmse_m']:>6.3f} {a['p95_m']:>6.3f} {a['over_v_max']:>7.1%}"
-                      f" {a['wall_crossings']:>6.1f} {a['coverage_95']:>8.1%} {a['missing']:>8.1%}"
-                      + (f" {ratio:>10.2f}" if t == "pf" else ""))
+    print_table(rows, args.maps)
 
 
 if __name__ == "__main__":
