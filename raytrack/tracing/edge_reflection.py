@@ -147,12 +147,30 @@ def _pairs(scene: TraceScene, wedges: Wedges, s: int, sign: float, w: np.ndarray
         return []
     sub = wedges.select(w)
     t_a, rho_a = fixed
+    # σ's plane (signed distance d) and polygon frame (u, v), each linear along the edges:
+    # Q's are origin + t ê, so the side and box tests below run on (receiver, wedge) matrices.
+    bs = scene.building.surfaces
+    axes = np.stack([scene.normal[s], bs.u_axis[s], bs.v_axis[s]])  # (3, 3): d, u, v
+    base = np.array([scene.offset_m[s], bs.origin_m[s] @ bs.u_axis[s], bs.origin_m[s] @ bs.v_axis[s]])
+    at_origin = sub.origin_m @ axes.T - base  # (|w|, 3)
+    along = sub.edge @ axes.T
+    lo_uv, hi_uv = scene.uv_min[s] - tol, scene.uv_max[s] + tol
     out = []
     step = max(1, chunk // len(w))
     for lo in range(0, len(rxi), step):
-        t_b, rho_b, phi_b = edge_cylindrical(sub, far_m[lo:lo + step])
+        far = far_m[lo:lo + step]
+        t_b, rho_b, phi_b = edge_cylindrical(sub, far)
         t_q = (t_a * rho_b + t_b * rho_a) / (rho_a + rho_b)  # the unfolded straight line (ρ_a > 0 here)
         ok = _sees(sub.n, rho_b, phi_b, min_segment_m) & (t_q >= -tol) & (t_q <= sub.length_m + tol)
+        t_c = np.clip(t_q, 0.0, sub.length_m)
+        q_duv = at_origin[None] + t_c[..., None] * along[None]  # (r, |w|, 3)
+        ok &= sign * q_duv[..., 0] > tol  # Q on the reflecting side
+        # R on the unfolded leg: source → Q (reflection first) or Q → far image; inside σ's box.
+        end = (source_m @ axes.T - base)[None, None] if reflect_first else (far @ axes.T - base)[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            f = q_duv[..., 0] / (q_duv[..., 0] - end[..., 0])  # fraction from Q towards the other end
+        r_uv = q_duv[..., 1:] + f[..., None] * (end[..., 1:] - q_duv[..., 1:])
+        ok &= np.all((r_uv >= lo_uv) & (r_uv <= hi_uv), axis=-1)
         r, j = np.nonzero(ok)
         q = sub.origin_m[j] + np.clip(t_q[r, j], 0.0, sub.length_m[j])[:, None] * sub.edge[j]
         out.append(_validate(scene, wedges, s, sign, w[j], rxi[lo + r], q, source_m, far_m[lo + r], tx, rx,
