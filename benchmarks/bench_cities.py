@@ -8,8 +8,9 @@ etoile at order 3, munich at order 2; see make_city_reference.py), in fresh proc
 * scene: loading the Mitsuba XML, and building the trace scene once into a private
   cache folder (``tracing.scenecache``);
 * first call: a new process loads the building and the cached scene, then times
-  ``Tracer.trace`` for the TX (its image tree built from nothing), then the same call
-  again (warm: the tree cached). Peak memory is that process's maximum resident set size.
+  ``Tracer.trace`` for the TX (its image tree built from nothing, the compiled kernels
+  loaded from numba's cache), the same call again (warm: the tree cached), and a call for
+  a TX 0.7 m away (a new TX in a process that has traced before). Peak memory is that process's maximum resident set size.
   Repeated ``--repeats`` times; medians reported;
 * the path set against Sionna's (missing / extra per (receiver, objects met)), the
   completeness record, and Sionna's warm time as the fixture's header recorded it (on
@@ -72,6 +73,9 @@ def _child(city: str, folder: Path, rays: int | None) -> dict:
         t0 = time.perf_counter()
         tracer.trace(tx, rx)
         out["warm_s"] = time.perf_counter() - t0
+        t0 = time.perf_counter()  # another TX in this process: its tree from nothing, the kernels loaded
+        tracer.trace(tx + np.array([0.5, 0.5, 0.0]), rx)
+        out["new_tx_s"] = time.perf_counter() - t0
     out["rss_before_trace_mb"] = rss_before
     out["peak_rss_mb"] = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
     report = tracer.completeness(tx, rx)
@@ -117,14 +121,15 @@ def main() -> None:
         with tempfile.TemporaryDirectory() as tmp:
             build = _run(city, Path(tmp), args.rays)  # builds and caches the scene
             runs = [_run(city, Path(tmp), args.rays) for _ in range(args.repeats)]
-        med = {k: float(np.median([r[k] for r in runs])) for k in ("load_s", "scene_s", "first_s", "warm_s",
+        med = {k: float(np.median([r[k] for r in runs])) for k in ("load_s", "scene_s", "first_s", "warm_s", "new_tx_s",
                                                                    "peak_rss_mb", "rss_before_trace_mb")}
         r, s = runs[-1], runs[-1]["sionna_timing"]
         print(f"\n{city} (order {ORDERS[city]}, 1 TX x 12 RX)")
         print(f"  load XML {med['load_s']:.1f} s; scene build {build['scene_s']:.1f} s (peak {build['peak_rss_mb']:.0f} MB), "
               f"cached {med['scene_s']:.1f} s")
-        print(f"  first call for a new TX {med['first_s']:.2f} s (runs {', '.join(f'{x['first_s']:.2f}' for x in runs)}), "
-              f"warm {med['warm_s']:.2f} s, peak RSS {med['peak_rss_mb']:.0f} MB "
+        firsts = ", ".join(f"{x['first_s']:.2f}" for x in runs)
+        print(f"  first call for a new TX {med['first_s']:.2f} s in a new process (runs {firsts}), "
+              f"{med['new_tx_s']:.2f} s for a second TX in it, warm {med['warm_s']:.2f} s, peak RSS {med['peak_rss_mb']:.0f} MB "
               f"({med['rss_before_trace_mb']:.0f} MB before the trace)")
         print(f"  Sionna RT warm {s['warm_s']:.2f} s (runs {s['warm_runs_s']}), first {s['first_call_s']:.1f} s; "
               f"recorded on {s['cpu_count']} CPUs at load {s['load_average']}")
