@@ -127,17 +127,3 @@ def test_range_of_a_reflection_adds_to_one_first_path(rng):
     post = np.exp(log_post - log_post.max())
     near = float(post[np.linalg.norm(xy - truth, axis=1) < 0.25].sum() / post.sum())
     assert near > 0.9, f"first path and reflections: posterior mass within 0.25 m of the tag {near:.3f}"
-
-
-def test_a_dense_run_of_paths_is_not_chained_into_one():
-    # expected paths every 0.6 resolutions for 6 resolutions: resolved as about a pulse
-    # period apart, they stay several components, the first (the direct path) first
-    from raytrack.tracking.mpc_kernel import merge_rows
-
-    res = 1.0e-9
-    tau = np.arange(11)[None, :] * 0.6 * res + 10e-9
-    w, e2 = np.full_like(tau, 0.9), np.zeros_like(tau)
-    merge_rows(tau, w, e2, res)
-    kept = int((w[0] > 0).sum())
-    assert kept >= 5, f"11 paths 0.6 resolutions apart merged into {kept} components"
-    np.testing.assert_allclose(tau[0, 0], 10.3e-9, rtol=1e-12)  # the direct path and its neighbour 0.6 apart

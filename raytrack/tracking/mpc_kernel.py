@@ -66,19 +66,16 @@ def _sort_by_delay(tau, w, e2, k):
 
 @njit(cache=True, nogil=True)
 def _merge_unresolved(tau, w, e2, k, resolution_s):
-    """Merge runs of sorted components within ``resolution_s`` of the run's first (in place); returns the new count.
+    """Merge runs of sorted components less than ``resolution_s`` apart (in place); returns the new count.
 
     A run is one component: detected when any of its paths is, ``P = 1 − Π(1 − P_k)``, at
     the ``P``-weighted mean delay, with the run's delay spread added to its model variance.
-    A run spans less than ``resolution_s``, as the extractor resolves components a pulse
-    period apart: chaining neighbours instead would fold a dense office CIR (a path every
-    0.1–0.4 m for 2 m) into one component at its mean, the direct path included.
     """
     out = 0
     a = 0
     while a < k:
         b = a + 1
-        while b < k and tau[b] - tau[a] < resolution_s:
+        while b < k and tau[b] - tau[b - 1] < resolution_s:
             b += 1
         if b == a + 1:
             tau[out], w[out], e2[out] = tau[a], w[a], e2[a]

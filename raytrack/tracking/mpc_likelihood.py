@@ -56,9 +56,8 @@ weaker still (and a tracer that lets only the direct path through walls has none
 Resolution: paths closer than about a pulse period reach the receiver as one component
 (:func:`raytrack.channel.mpc.extract_mpc` finds one), which the Poisson form would count
 as one detection and one miss. With ``resolution_s`` the expected components of a
-hypothesis that lie within that of the earliest of a run are merged first, into one that
-is detected when any of them is (``1 − Π(1 − P_k)``) at their ``P``-weighted mean delay;
-a run spans less than ``resolution_s`` (neighbours are not chained).
+hypothesis that lie closer than that are merged first, into one that is detected when
+any of them is (``1 − Π(1 − P_k)``) at their ``P``-weighted mean delay.
 
 First path explained (``first_path="explained"``): a filter that keeps its own first-path
 TOA density (e.g. the traced map's) already explains the first arrival, so this term adds
