@@ -68,6 +68,21 @@ class EdgeReflectionPoints:
         return int(len(self.wedge))
 
 
+@dataclass(frozen=True, slots=True)
+class _Mirror:
+    """One reflecting side of one surface σ, and what every candidate of a trace shares."""
+
+    scene: TraceScene
+    wedges: Wedges
+    surface: int
+    sign: float  # +1: σ's normal side, −1: its back (thin surfaces only)
+    tx_m: np.ndarray
+    rx_m: np.ndarray
+    reflect_first: bool
+    min_segment_m: float
+    tol_m: float
+
+
 def _unit(v: np.ndarray) -> np.ndarray:
     return v / np.linalg.norm(v, axis=-1, keepdims=True)
 
@@ -112,13 +127,13 @@ def find_edge_reflections(scene: TraceScene, wedges: Wedges, tx_m: np.ndarray, r
                 w = np.flatnonzero(reach)
                 t_i, rho_i, phi_i = (c[0] for c in edge_cylindrical(wedges.select(w), image))
                 seen = _sees(wedges.n[w], rho_i, phi_i, min_segment_m)
-                parts += _pairs(scene, wedges, s, sign, w[seen], (t_i[seen], rho_i[seen]), np.arange(len(rx)), rx,
-                                image[0], tx, rx, True, min_segment_m, tol, chunk)
+                side = _Mirror(scene, wedges, s, sign, tx, rx, True, min_segment_m, tol)
+                parts += _pairs(side, w[seen], (t_i[seen], rho_i[seen]), np.arange(len(rx)), rx, image[0], chunk)
             w = np.flatnonzero(reach & tx_sees)  # diffraction first: the receivers' images are the observers
             r_side = np.flatnonzero(sign * side_rx[:, s] > tol)
             if len(w) and len(r_side):
-                parts += _pairs(scene, wedges, s, sign, w, (t_tx[w], rho_tx[w]), r_side,
-                                _mirror(rx[r_side], n[s], off[s]), tx, tx, rx, False, min_segment_m, tol, chunk)
+                side = _Mirror(scene, wedges, s, sign, tx, rx, False, min_segment_m, tol)
+                parts += _pairs(side, w, (t_tx[w], rho_tx[w]), r_side, _mirror(rx[r_side], n[s], off[s]), tx, chunk)
     return _points(parts)
 
 
@@ -135,9 +150,8 @@ def _points(parts: list[tuple[np.ndarray, ...]]) -> EdgeReflectionPoints:
     return EdgeReflectionPoints(*cols)
 
 
-def _pairs(scene: TraceScene, wedges: Wedges, s: int, sign: float, w: np.ndarray, fixed: tuple[np.ndarray, np.ndarray],
-           rxi: np.ndarray, far_m: np.ndarray, source_m: np.ndarray, tx: np.ndarray, rx: np.ndarray,
-           reflect_first: bool, min_segment_m: float, tol: float, chunk: int) -> list[tuple[np.ndarray, ...]]:
+def _pairs(side: _Mirror, w: np.ndarray, fixed: tuple[np.ndarray, np.ndarray], rxi: np.ndarray, far_m: np.ndarray,
+           source_m: np.ndarray, chunk: int) -> list[tuple[np.ndarray, ...]]:
     """Keller points of the (unfolded) source ``source_m`` and the points ``far_m`` (receivers ``rxi``, or
     their images) on the wedges ``w``, as (receiver, wedge) matrices; then :func:`_validate` the survivors.
 
@@ -145,7 +159,9 @@ def _pairs(scene: TraceScene, wedges: Wedges, s: int, sign: float, w: np.ndarray
     """
     if not len(w) or not len(rxi):
         return []
-    sub = wedges.select(w)
+    scene, s, sign, tol, min_segment_m = side.scene, side.surface, side.sign, side.tol_m, side.min_segment_m
+    reflect_first = side.reflect_first
+    sub = side.wedges.select(w)
     t_a, rho_a = fixed
     # σ's plane (signed distance d) and polygon frame (u, v), each linear along the edges:
     # Q's are origin + t ê, so the side and box tests below run on (receiver, wedge) matrices.
@@ -173,15 +189,15 @@ def _pairs(scene: TraceScene, wedges: Wedges, s: int, sign: float, w: np.ndarray
         ok &= np.all((r_uv >= lo_uv) & (r_uv <= hi_uv), axis=-1)
         r, j = np.nonzero(ok)
         q = sub.origin_m[j] + np.clip(t_q[r, j], 0.0, sub.length_m[j])[:, None] * sub.edge[j]
-        out.append(_validate(scene, wedges, s, sign, w[j], rxi[lo + r], q, source_m, far_m[lo + r], tx, rx,
-                             reflect_first, min_segment_m, tol))
+        out.append(_validate(side, w[j], rxi[lo + r], q, source_m, far_m[lo + r]))
     return out
 
 
-def _validate(scene: TraceScene, wedges: Wedges, s: int, sign: float, w: np.ndarray, rxi: np.ndarray, q: np.ndarray,
-              source_m: np.ndarray, far_m: np.ndarray, tx: np.ndarray, rx: np.ndarray, reflect_first: bool,
-              min_segment_m: float, tol: float) -> tuple[np.ndarray, ...]:
+def _validate(side: _Mirror, w: np.ndarray, rxi: np.ndarray, q: np.ndarray, source_m: np.ndarray,
+              far_m: np.ndarray) -> tuple[np.ndarray, ...]:
     """Q on the reflecting side, R inside σ, legs long enough and clear: the surviving paths' columns."""
+    scene, wedges, s, sign, tol = side.scene, side.wedges, side.surface, side.sign, side.tol_m
+    tx, rx, reflect_first, min_segment_m = side.tx_m, side.rx_m, side.reflect_first, side.min_segment_m
     normal, offset = scene.normal[s], scene.offset_m[s]
     d_q = q @ normal - offset
     front = sign * d_q > tol  # Q on the reflecting side, where the real TX (or RX) is
