@@ -118,7 +118,8 @@ def add_allow_outside(parser: argparse.ArgumentParser) -> None:
 
 
 def add_diffraction(parser: argparse.ArgumentParser) -> None:
-    """``--diffraction``: ``TraceConfig(diffraction=True)``, the first-order edge-diffracted paths too."""
+    """``--diffraction``: ``TraceConfig(diffraction=True)``, the edge-diffracted paths too."""
     parser.add_argument("--diffraction", action="store_true",
-                        help="also trace the first-order edge-diffracted paths TX -> edge -> RX (UTD; walls are "
-                             "opaque to them); off by default")
+                        help="also trace the edge-diffracted paths TX -> edge -> RX (UTD; walls are opaque to "
+                             "them) and, with reflections traced, those with one reflection before or after the "
+                             "edge; off by default")

@@ -17,8 +17,8 @@ Simulate a target walking through a building and track it:
      that never crosses a wall, or one of the map's named trajectories);
   2. for every anchor and epoch, every specular path traced through the building
      (exact image-source method, walls penetrated by the direct path; with
-     --diffraction also the first-order edge-diffracted paths, which may arrive first
-     around a corner), the first path detected on the noisy band-limited CIR (UWB:
+     --diffraction also the edge-diffracted paths, alone or with a reflection before
+     or after the edge), the first path detected on the noisy band-limited CIR (UWB:
      6.5 GHz, 500 MHz) — so NLOS bias comes from the physics — and the RSS; the pf's
      traced map is built with the same paths;
   3. the chosen trackers run on those measurements;

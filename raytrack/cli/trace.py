@@ -17,10 +17,10 @@ HELP = "trace the specular (and, with --diffraction, edge-diffracted) paths betw
 DESCRIPTION = """\
 Trace every specular path (up to --max-order reflections) from the transmitter to each
 receiver with the exact image-source method, plus the direct path through walls
-(attenuated by the ITU-R P.2040 slab of each wall). --diffraction adds the first-order
-edge-diffracted paths (TX -> a point on an edge -> RX, UTD with lossy faces; walls are
-opaque to them). Coordinates are metres in the map's frame (see `raytrack maps show MAP`
-for its bounds).
+(attenuated by the ITU-R P.2040 slab of each wall). --diffraction adds the edge-diffracted
+paths (TX -> a point on an edge -> RX, UTD with lossy faces; walls are opaque to them) and,
+with --max-order 1 or more, those with one reflection before or after the edge.
+Coordinates are metres in the map's frame (see `raytrack maps show MAP` for its bounds).
 
 A closed body is a solid (a wall, a pillar) unless it is a room shell at least 2 m deep
 from every face; --wall-model thin reads every surface as a two-sided sheet, as Sionna RT

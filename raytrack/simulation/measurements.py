@@ -61,8 +61,8 @@ class RadioConfig:
         Extra zero-mean Gaussian TOA noise (clock and processing jitter of a real
         receiver) added to every detected arrival.
     diffraction : bool
-        Also trace the first-order edge-diffracted paths (``TraceConfig.diffraction``),
-        so that a first arrival around a corner may be a diffracted one. Off by default.
+        Also trace the edge-diffracted paths (``TraceConfig.diffraction``), so that a
+        first arrival around a corner may be a diffracted one. Off by default.
     """
 
     frequency_hz: float | None = None

@@ -40,7 +40,9 @@ class Paths:
         Receiver of each path.
     order : (N,) int64
         Number of specular reflections (0 for a direct path, through walls or not); a
-        first-order diffracted path (:mod:`raytrack.tracing.diffraction`) has order 1.
+        diffracted path counts its diffraction too: order 1 for TX → edge → RX
+        (:mod:`raytrack.tracing.diffraction`), 2 with a reflection before or after the
+        edge (:mod:`raytrack.tracing.edge_reflection`).
     interaction : (N, W) int8
         Per-interaction type along the path from TX to RX, as Sionna RT codes it
         (:class:`~raytrack.em.interactions.InteractionType`): ``SPECULAR`` (1, a
