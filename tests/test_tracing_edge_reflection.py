@@ -149,3 +149,24 @@ def test_total_field_continuous_across_a_reflected_shadow_boundary(corner_and_wa
     step_with = np.abs(np.diff(field_db(with_combos))).max()
     assert step_without > 1.0, f"first-order diffraction alone steps by only {step_without:.2f} dB"
     assert step_with < 0.2, f"with reflection-diffraction paths the field still steps {step_with:.2f} dB per mm"
+
+
+def test_delay_gradient_and_doppler_follow_the_moved_geometry(lcorridor):
+    """Q and R are stationary: moving the ends changes the delay by the end legs' directions only."""
+    from raytrack.channel import doppler_hz
+
+    tracer, tx, rx = lcorridor
+    rx = rx[:8]
+    p = _combos(tracer.scene, tx, rx, tracer.config)
+    v_tx, v_rx, h = np.array([0.7, -0.3, 0.1]), np.array([-1.1, 0.9, 0.2]), 1e-5
+    plus = _combos(tracer.scene, tx + h * v_tx, rx + h * v_rx, tracer.config)
+    minus = _combos(tracer.scene, tx - h * v_tx, rx - h * v_rx, tracer.config)
+    assert len(plus) == len(minus) == len(p) > 10
+    np.testing.assert_array_equal(plus.rx_index, p.rx_index)
+    rate = (plus.delay_s - minus.delay_s) / (2 * h)  # dτ/dt
+    np.testing.assert_allclose(-p.frequency_hz * rate, doppler_hz(p, v_tx, v_rx), atol=1e-6 * np.abs(rate).max()
+                               * p.frequency_hz)
+    # with the TX still: dτ/dt = ∇_rx τ · v_rx
+    still = (_combos(tracer.scene, tx, rx + h * v_rx, tracer.config).delay_s
+             - _combos(tracer.scene, tx, rx - h * v_rx, tracer.config).delay_s) / (2 * h)
+    np.testing.assert_allclose(still, p.delay_gradient_s_m @ v_rx, rtol=1e-6, atol=1e-15)
