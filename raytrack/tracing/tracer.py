@@ -4,9 +4,10 @@ Stages (each its own module): virtual sources of the TX (``images``, cached per 
 exact reflection points per receiver (``specular``) → occlusion and wall penetration
 (``legs`` decides most legs from the building's empty ``cells``, ``occlusion`` asks the
 ray tracer about the rest) → polarimetric field (``raytrack.em``); with
-``diffraction=True`` the first-order edge-diffracted paths (``diffraction``, on the
-building's ``wedges``) are added. ``trace`` is the one obvious call; :class:`Tracer`
-keeps the per-building and per-TX caches between calls.
+``diffraction=True`` the edge-diffracted paths (``diffraction``, on the building's
+``wedges``; with a reflection before or after the edge, ``edge_reflection``) are added.
+``trace`` is the one obvious call; :class:`Tracer` keeps the per-building and per-TX
+caches between calls.
 """
 
 from __future__ import annotations
