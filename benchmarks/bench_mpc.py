@@ -15,8 +15,12 @@ Three parts; the measurements, CIRs and ``pf`` through :func:`raytrack.simulatio
 1. **One anchor** (``--anchor`` on each ``--single-maps`` map, each ``--bandwidths``):
    ``pf-mpc`` and ``pf`` with that anchor only. ``pf`` has one first-path range per epoch
    (a circle; only the motion model and the map's walls and traced bias narrow it);
-   ``pf-mpc`` has the multipath components of the same CIR.
-2. **All anchors** (each ``--all-maps`` map, ``--all-bandwidth``): ``pf-mpc`` vs ``pf``.
+   ``pf-mpc`` has the multipath components of the same CIR, and the lost-track prior of
+   :mod:`raytrack.tracking.reacquisition` (``--lost-probability`` per epoch): a track lost
+   where the anchor does not see the tag is found again where it does.
+2. **All anchors** (each ``--all-maps`` map, ``--all-bandwidth``): ``pf-mpc`` vs ``pf``
+   (no lost-track prior: the first paths alone keep the track; measured on the L-corridor,
+   30 s, seed 0, it cost RMSE: 0.21 m without, 0.27 m with ε = 0.01).
 3. **Step time**: ``pf-mpc`` and ``pf`` at ``--particles`` on the office's 6 anchors
    (order-1 virtual anchors, floor and ceiling images), the median of ``--step-steps``
    warm steps (compilation excluded), wall-clock on this machine.
@@ -109,7 +113,7 @@ def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float
            "seed": seed,
            "epochs": result.measurements.num_epochs, "components_per_cir": float(np.mean(comps.counts())),
            "nlos_links": float(np.mean(~result.measurements.los))}
-    mpc = run_mpc(result, cfg, args.lost_probability)
+    mpc = run_mpc(result, cfg, args.lost_probability if anchors is not None else 0.0)
     for key, (metrics, ms) in {"pf": (result.runs["pf"].metrics, result.runs["pf"].ms_per_step), "pf_mpc": mpc}.items():
         row[f"{key}_rmse_m"] = metrics.rmse_m
         row[f"{key}_median_m"] = metrics.median_m
@@ -146,8 +150,7 @@ def step_time(args: argparse.Namespace) -> dict:
     out = {"map": "office", "anchors": len(meas.anchor_ids), "particles": args.particles}
     for name in ("pf", "pf-mpc"):
         rng = np.random.default_rng(args.seed + 3)
-        tracker = (mpc_tracker(cfg, building, plan, meas.anchors_m, bias, rng, args.lost_probability)
-                   if name == "pf-mpc" else
+        tracker = (mpc_tracker(cfg, building, plan, meas.anchors_m, bias, rng) if name == "pf-mpc" else
                    scenario_tracker(name, cfg, meas.anchors_m, building.tracking_height_m, plan, bias, rng))
         times = []
         for k in range(meas.num_epochs):
@@ -171,7 +174,7 @@ def main() -> None:
     ap.add_argument("--step-steps", type=int, default=100, help="timed steps of part 3 (0: skip it)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--lost-probability", type=float, default=0.01,
-                    help="pf-mpc's lost-track prior per epoch (raytrack.tracking.reacquisition; 0: off)")
+                    help="one-anchor pf-mpc's lost-track prior per epoch (raytrack.tracking.reacquisition; 0: off)")
     ap.add_argument("--json", action="store_true", help="print JSON lines instead of tables")
     args = ap.parse_args()
 
