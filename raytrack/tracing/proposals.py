@@ -87,24 +87,28 @@ def _bounce(scene: TraceScene, tx_m: np.ndarray, dirs: np.ndarray, max_order: in
     plane = np.full(n, -1, dtype=np.int64)
     reach = np.full(n, 4.0 * scene.scale_m)
     for depth in range(max_order):
-        face, t = scene.first_hits(o, d, reach[:len(ray)])
+        # Embree's cheapest query (the face only); the hit point is then the exact crossing
+        # of the ray with that face's plane, in float64.
+        face = scene.first_faces(o, d, reach[:len(ray)])
         for _ in range(2):  # step over self-hits on the plane just left
             again = np.flatnonzero(face >= 0)
             again = again[scene.plane_id[scene.face_surface[face[again]]] == plane[again]]
             if len(again) == 0:
                 break
-            o[again] += (t[again] + step)[:, None] * d[again]
-            face[again], t[again] = scene.first_hits(o[again], d[again], reach[:len(again)])
+            o[again] += 10.0 * step * d[again]
+            face[again] = scene.first_faces(o[again], d[again], reach[:len(again)])
         hit = np.flatnonzero(face >= 0)
         if len(hit) == 0:
             break
-        ray, o, d, t = ray[hit], o[hit], d[hit], t[hit]
+        ray, o, d = ray[hit], o[hit], d[hit]
         s = scene.face_surface[face[hit]]
         seq[ray, depth] = s
         plane = scene.plane_id[s]
         nrm = scene.normal[s]
-        o += t[:, None] * d
-        d -= 2.0 * np.einsum("ij,ij->i", d, nrm)[:, None] * nrm  # law of reflection: d' = d − 2 (d·n) n
+        dn = np.einsum("ij,ij->i", d, nrm)
+        t = (scene.offset_m[s] - np.einsum("ij,ij->i", o, nrm)) / np.where(dn != 0.0, dn, 1.0)  # n·(o + t d) = δ
+        o += np.maximum(t, 0.0)[:, None] * d
+        d -= 2.0 * dn[:, None] * nrm  # law of reflection: d' = d − 2 (d·n) n
         o += step * d
     return seq
 

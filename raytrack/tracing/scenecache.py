@@ -32,8 +32,9 @@ from raytrack.tracing.cells import FreeCells
 from raytrack.tracing.polygon import PolygonIndex
 from raytrack.tracing.scene import TraceScene, build_trace_scene, occlusion_parts
 
-SCENE_FORMAT = 1
-"""Version of the ``.npz`` layout; part of the key."""
+SCENE_FORMAT = 2
+"""Version of the ``.npz`` layout; part of the key (2: boolean arrays stored as bits)."""
+_BITS, _BITS_SHAPE = "~bits", "~bits_shape"  # a boolean array packed eight to a byte, and its shape
 _PARTS = {"polygon_index": PolygonIndex, "cells": FreeCells}
 _PER_PROCESS = ("building", "_center", "_embree", "_solid_mesh")
 
@@ -67,9 +68,31 @@ def _columns(scene: TraceScene) -> dict[str, np.ndarray]:
     return out
 
 
+def _packed(columns: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    """Boolean arrays as bits: a city's (S, S) side tables are 2 × 0.5 GB as bytes."""
+    out: dict[str, np.ndarray] = {}
+    for name, value in columns.items():
+        if value.dtype == np.bool_:
+            out[name + _BITS] = np.packbits(value.reshape(-1))
+            out[name + _BITS_SHAPE] = np.asarray(value.shape, dtype=np.int64)
+        else:
+            out[name] = value
+    return out
+
+
+def _unpacked(data: dict[str, np.ndarray]) -> dict[str, np.ndarray]:
+    out = {name: value for name, value in data.items() if not name.endswith((_BITS, _BITS_SHAPE))}
+    for name in data:
+        if name.endswith(_BITS):
+            base = name[:-len(_BITS)]
+            shape = tuple(int(n) for n in data[base + _BITS_SHAPE])
+            out[base] = np.unpackbits(data[name], count=int(np.prod(shape))).view(np.bool_).reshape(shape)
+    return out
+
+
 def _write(path: Path, key: str, scene: TraceScene) -> None:
     with atomic_file(path, "wb") as fh:  # a cache, not a product: rebuilt if a crash loses it
-        np.savez(fh, _format=np.int64(SCENE_FORMAT), _key=np.str_(key), **_columns(scene))
+        np.savez(fh, _format=np.int64(SCENE_FORMAT), _key=np.str_(key), **_packed(_columns(scene)))
 
 
 def _read(path: Path, key: str, building: Building) -> TraceScene:
@@ -77,7 +100,7 @@ def _read(path: Path, key: str, building: Building) -> TraceScene:
     with np.load(path, allow_pickle=False) as z:
         if int(z["_format"]) != SCENE_FORMAT or str(z["_key"]) != key:
             raise ValueError("written for another geometry or raytrack version")
-        data = {name: z[name] for name in z.files if not name.startswith("_")}
+        data = _unpacked({name: z[name] for name in z.files if not name.startswith("_")})
     kwargs: dict[str, object] = {}
     for f in fields(TraceScene):
         if f.name in _PER_PROCESS:
