@@ -138,3 +138,18 @@ def snr_1m(frequency_hz: float, bandwidth_hz: float, noise_power: float, pulse: 
     energy_s = float(np.trapezoid(pulse_shape(t, bandwidth_hz, pulse, rolloff) ** 2, t))  # type: ignore[arg-type]
     lam = SPEED_OF_LIGHT_M_S / float(frequency_hz)
     return (lam / (4.0 * math.pi)) ** 2 * energy_s * float(bandwidth_hz) / float(noise_power)
+
+
+def table_value(row: np.ndarray, cos_t: np.ndarray) -> np.ndarray:
+    """Linear interpolation of a uniform table ``row (G,)`` on [0, 1] at ``cos_t (...)`` (the kernel's ``_table``)."""
+    return np.interp(np.clip(cos_t, 0.0, 1.0), np.linspace(0.0, 1.0, len(row)), row)
+
+
+def table_rows(table: np.ndarray, cos_t: np.ndarray) -> np.ndarray:
+    """``table (V, G)`` at ``cos_t (n, V)``, each column on its own row."""
+    g = table.shape[1] - 1
+    x = np.clip(cos_t, 0.0, 1.0) * g
+    a = np.minimum(x.astype(np.int64), g - 1)
+    f = x - a
+    cols = np.arange(table.shape[0])[None, :]
+    return table[cols, a] * (1.0 - f) + table[cols, a + 1] * f

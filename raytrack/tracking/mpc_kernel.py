@@ -70,6 +70,11 @@ def _merge_unresolved(tau, w, e2, k, resolution_s):
 
     A run is one component: detected when any of its paths is, ``P = 1 − Π(1 − P_k)``, at
     the ``P``-weighted mean delay, with the run's delay spread added to its model variance.
+    Neighbours chain: a dense office CIR (a path every 0.1–0.4 m over 2 m) becomes one
+    component at its mean. Runs cut at one resolution from their first instead score the
+    office's line-of-sight epochs better (the truth's deficit to a grid's best 8.1 → 2.9
+    nats) but move a run's boundary with every hypothesis, and tracked worse (L-corridor,
+    all anchors, 30 s, seed 0: 0.21 → 1.10 m RMSE).
     """
     out = 0
     a = 0

@@ -84,7 +84,7 @@ import numpy as np
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
 from raytrack.tracking.constraints import WallMap
-from raytrack.tracking.mpc_budget import DetectionBudget
+from raytrack.tracking.mpc_budget import DetectionBudget, table_rows, table_value
 from raytrack.tracking.mpc_kernel import CUTOFF_SIGMA, KernelEpoch, KernelScene, epoch_kernel, merge_rows
 from raytrack.tracking.virtual_anchors import Reflectors, VirtualAnchors, reflection_softness, visibility
 
@@ -338,8 +338,8 @@ class MultipathLikelihood:
         cols = []
         for j, h2 in enumerate(dz2):
             l0, lv = np.sqrt(r_0**2 + h2), np.sqrt(r_va**2 + h2)
-            f0 = np.where(blocked, bud.blocked_power, 1.0) if j == 0 else _lookup(mirrors[j], np.sqrt(h2) / l0)
-            fv = gain * _lookup_rows(power, across / lv) * (1.0 if j == 0 else _lookup(mirrors[j], np.sqrt(h2) / lv))
+            f0 = np.where(blocked, bud.blocked_power, 1.0) if j == 0 else table_value(mirrors[j], np.sqrt(h2) / l0)
+            fv = gain * table_rows(power, across / lv) * (1.0 if j == 0 else table_value(mirrors[j], np.sqrt(h2) / lv))
             cols += [(bud.snr_1m * f0 / l0**2)[:, None], bud.snr_1m * fv / lv**2]
         return bud.probability(np.concatenate(cols, axis=1))
 
@@ -422,17 +422,3 @@ class MultipathLikelihood:
                                         np.ascontiguousarray(s[order] ** 2)), out)
         return out
 
-
-def _lookup(row: np.ndarray, cos_t: np.ndarray) -> np.ndarray:
-    """Linear interpolation of a uniform table on [0, 1] (the kernel's ``_table``)."""
-    return np.interp(np.clip(cos_t, 0.0, 1.0), np.linspace(0.0, 1.0, len(row)), row)
-
-
-def _lookup_rows(table: np.ndarray, cos_t: np.ndarray) -> np.ndarray:
-    """``table (V, G)`` at ``cos_t (n, V)``, each column on its own row."""
-    g = table.shape[1] - 1
-    x = np.clip(cos_t, 0.0, 1.0) * g
-    a = np.minimum(x.astype(np.int64), g - 1)
-    f = x - a
-    cols = np.arange(table.shape[0])[None, :]
-    return table[cols, a] * (1.0 - f) + table[cols, a + 1] * f
