@@ -1,6 +1,6 @@
 """Sionna RT's city scenes: raytrack's first call for a new TX against Sionna RT's warm call.
 
-    python benchmarks/bench_cities.py [--cities etoile munich] [--repeats 3] [--rays N]
+    python benchmarks/bench_cities.py [--cities etoile munich] [--repeats 3] [--rays N] [--sionna-python PY]
 
 Per city (tests/data/sionna/city_<city>.npz, reference_<city>.json: 1 TX, 12 street RX,
 etoile at order 3, munich at order 2; see make_city_reference.py), in fresh processes:
@@ -14,7 +14,8 @@ etoile at order 3, munich at order 2; see make_city_reference.py), in fresh proc
   Repeated ``--repeats`` times; medians reported;
 * the path set against Sionna's (missing / extra per (receiver, objects met)), the
   completeness record, and Sionna's warm time as the fixture's header recorded it (on
-  the machine and load it names).
+  the machine and load it names), or, with ``--sionna-python``, as measured right after
+  raytrack's runs on this machine (median of 3 warm calls after a compiling one).
 """
 
 from __future__ import annotations
@@ -110,6 +111,8 @@ def main() -> None:
     ap.add_argument("--cities", nargs="+", default=list(ORDERS), choices=list(ORDERS))
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--rays", type=int, default=None, help="rays proposing sampled orders (default: the module's)")
+    ap.add_argument("--sionna-python", help="a Python with Sionna RT 2.2: time its warm call here too, same load "
+                    "(needs DRJIT_LIBLLVM_PATH, see make_city_reference.py)")
     ap.add_argument("--child", help=argparse.SUPPRESS)
     ap.add_argument("--folder", help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -124,6 +127,11 @@ def main() -> None:
         med = {k: float(np.median([r[k] for r in runs])) for k in ("load_s", "scene_s", "first_s", "warm_s", "new_tx_s",
                                                                    "peak_rss_mb", "rss_before_trace_mb")}
         r, s = runs[-1], runs[-1]["sionna_timing"]
+        if args.sionna_python:  # Sionna now, between raytrack's runs' load and the next city's
+            done = subprocess.run([args.sionna_python, str(DATA / "make_city_reference.py"), "timing", city],
+                                  capture_output=True, text=True, check=True)
+            s = json.loads(done.stdout.strip().splitlines()[-1])
+            s["load_average"] = f"{s['load_average']} (measured now)"
         print(f"\n{city} (order {ORDERS[city]}, 1 TX x 12 RX)")
         print(f"  load XML {med['load_s']:.1f} s; scene build {build['scene_s']:.1f} s (peak {build['peak_rss_mb']:.0f} MB), "
               f"cached {med['scene_s']:.1f} s")

@@ -193,20 +193,57 @@ def _children(scene: TraceScene, bounds: _Bounds, chain: np.ndarray, seq: np.nda
     last = seq[rows, -1]
     # Side of `last` the reflected ray travels into: where the source was, opposite the image.
     travel_front = np.einsum("ij,ij->i", img, n[last]) - off[last] < 0
-    reach = np.where(travel_front[:, None], scene.front_has[last], scene.back_has[last])
-    reach[np.arange(len(rows)), last] = False
-    d_img = img @ n.T - off  # (m, S): image against every next plane
-    reach &= np.where(two[None, :], np.abs(d_img) > tol, d_img > tol)
-    ni, si = np.nonzero(reach)  # row-major: grouped by parent
-    excluded = np.empty(len(ni), dtype=np.bool_)
-    _beam_excludes_rows(np.ascontiguousarray(img), np.ascontiguousarray(bounds.corners[last]), ni, si,
-                        bounds.corners, 1e-9, excluded)
-    keep = ~excluded
-    ni, si = ni[keep], si[keep]
+    img = np.ascontiguousarray(img)
+    # Reach (a corner of the next surface on the side travelled into, the image off its
+    # plane) and the beam test, pair by pair in one compiled pass; the same verdicts as
+    # masking the (m, S) tables and testing the beam of each surviving pair.
+    ni, si = _reachable_pairs(img, last, travel_front, scene.front_has, scene.back_has, img @ n.T, off, two, tol,
+                              np.ascontiguousarray(bounds.corners[last]), bounds.corners, 1e-9)
     node = rows[ni]
     new_seq = np.column_stack([seq[node], si]).astype(np.int64)
     new_img = mirror(img[ni], n[si], off[si])
     return node, new_seq, np.concatenate([chain[node], new_img[:, None, :]], axis=1)
+
+
+@njit(inline="always")
+def _side_planes(image, aperture, i, side, sgn, side_norm):  # pragma: no cover - compiled
+    """The four planes through the apex ``image[i]`` and the edges of ``aperture[i]``, each
+    signed so that the aperture's centre is on its positive side; returns the apex."""
+    ix, iy, iz = image[i, 0], image[i, 1], image[i, 2]
+    cx = (((aperture[i, 0, 0] + aperture[i, 1, 0]) + aperture[i, 2, 0]) + aperture[i, 3, 0]) / 4.0 - ix
+    cy = (((aperture[i, 0, 1] + aperture[i, 1, 1]) + aperture[i, 2, 1]) + aperture[i, 3, 1]) / 4.0 - iy
+    cz = (((aperture[i, 0, 2] + aperture[i, 1, 2]) + aperture[i, 2, 2]) + aperture[i, 3, 2]) / 4.0 - iz
+    for e in range(4):
+        f = (e + 1) % 4
+        ax, ay, az = aperture[i, e, 0] - ix, aperture[i, e, 1] - iy, aperture[i, e, 2] - iz
+        bx, by, bz = aperture[i, f, 0] - ix, aperture[i, f, 1] - iy, aperture[i, f, 2] - iz
+        side[e, 0] = ay * bz - az * by  # plane through the apex and one aperture edge
+        side[e, 1] = az * bx - ax * bz
+        side[e, 2] = ax * by - ay * bx
+        d = (side[e, 0] * cx + side[e, 1] * cy) + side[e, 2] * cz
+        sgn[e] = -1.0 if d < 0 else 1.0
+        side_norm[e] = np.sqrt((side[e, 0] * side[e, 0] + side[e, 1] * side[e, 1]) + side[e, 2] * side[e, 2])
+    return ix, iy, iz
+
+
+@njit(inline="always")
+def _outside_beam(side, sgn, side_norm, corners, c, ix, iy, iz, tol, rel, rel_norm):  # pragma: no cover
+    """Whether all four corners of ``corners[c]`` lie beyond one side plane (by ``tol``)."""
+    for q in range(4):
+        rel[q, 0] = corners[c, q, 0] - ix
+        rel[q, 1] = corners[c, q, 1] - iy
+        rel[q, 2] = corners[c, q, 2] - iz
+        rel_norm[q] = np.sqrt((rel[q, 0] * rel[q, 0] + rel[q, 1] * rel[q, 1]) + rel[q, 2] * rel[q, 2])
+    for e in range(4):
+        outside = True
+        for q in range(4):
+            proj = ((side[e, 0] * rel[q, 0] + side[e, 1] * rel[q, 1]) + side[e, 2] * rel[q, 2]) * sgn[e]
+            if not proj / (side_norm[e] * rel_norm[q] + 1e-300) < -tol:
+                outside = False
+                break
+        if outside:
+            return True
+    return False
 
 
 @njit(cache=True, nogil=True)
@@ -214,48 +251,65 @@ def _beam_excludes_rows(image, aperture, row, col, corners, tol, out):  # pragma
     """:func:`_beam_excludes` for pairs grouped by parent, the same arithmetic: pair p tests
     ``corners[col[p]]`` against the beam of ``image[row[p]]`` through ``aperture[row[p]]``
     (``row`` sorted), so the beam's four side planes are computed once per parent."""
-    n = row.shape[0]
     side = np.empty((4, 3))
     sgn = np.empty(4)
     side_norm = np.empty(4)
     rel = np.empty((4, 3))
     rel_norm = np.empty(4)
     prev = -1
-    for p in range(n):
-        i = row[p]
-        if i != prev:
-            prev = i
-            ix, iy, iz = image[i, 0], image[i, 1], image[i, 2]
-            cx = (((aperture[i, 0, 0] + aperture[i, 1, 0]) + aperture[i, 2, 0]) + aperture[i, 3, 0]) / 4.0 - ix
-            cy = (((aperture[i, 0, 1] + aperture[i, 1, 1]) + aperture[i, 2, 1]) + aperture[i, 3, 1]) / 4.0 - iy
-            cz = (((aperture[i, 0, 2] + aperture[i, 1, 2]) + aperture[i, 2, 2]) + aperture[i, 3, 2]) / 4.0 - iz
-            for e in range(4):
-                f = (e + 1) % 4
-                ax, ay, az = aperture[i, e, 0] - ix, aperture[i, e, 1] - iy, aperture[i, e, 2] - iz
-                bx, by, bz = aperture[i, f, 0] - ix, aperture[i, f, 1] - iy, aperture[i, f, 2] - iz
-                side[e, 0] = ay * bz - az * by  # plane through the apex and one aperture edge
-                side[e, 1] = az * bx - ax * bz
-                side[e, 2] = ax * by - ay * bx
-                d = (side[e, 0] * cx + side[e, 1] * cy) + side[e, 2] * cz
-                sgn[e] = -1.0 if d < 0 else 1.0
-                side_norm[e] = np.sqrt((side[e, 0] * side[e, 0] + side[e, 1] * side[e, 1]) + side[e, 2] * side[e, 2])
-        for c in range(4):
-            rel[c, 0] = corners[col[p], c, 0] - ix
-            rel[c, 1] = corners[col[p], c, 1] - iy
-            rel[c, 2] = corners[col[p], c, 2] - iz
-            rel_norm[c] = np.sqrt((rel[c, 0] * rel[c, 0] + rel[c, 1] * rel[c, 1]) + rel[c, 2] * rel[c, 2])
-        hit = False
-        for e in range(4):
-            outside = True
-            for c in range(4):
-                proj = ((side[e, 0] * rel[c, 0] + side[e, 1] * rel[c, 1]) + side[e, 2] * rel[c, 2]) * sgn[e]
-                if not proj / (side_norm[e] * rel_norm[c] + 1e-300) < -tol:
-                    outside = False
-                    break
-            if outside:
-                hit = True
-                break
-        out[p] = hit
+    ix = iy = iz = 0.0
+    for p in range(row.shape[0]):
+        if row[p] != prev:
+            prev = row[p]
+            ix, iy, iz = _side_planes(image, aperture, prev, side, sgn, side_norm)
+        out[p] = _outside_beam(side, sgn, side_norm, corners, col[p], ix, iy, iz, tol, rel, rel_norm)
+
+
+@njit(cache=True, nogil=True)
+def _reachable_pairs(image, last, travel_front, front_has, back_has, prod, offset, two_sided, tol, aperture, corners,
+                     beam_tol):  # pragma: no cover - compiled
+    """``(row, surface)`` pairs, row-major, of next surfaces each image can reflect on:
+    not its own, with a corner on the side of its last surface it travels into
+    (``front_has``/``back_has``), the image strictly off the plane (on its front for a
+    one-sided surface; ``prod`` is ``image @ normal.T``) and the surface not outside the
+    beam (:func:`_beam_excludes_rows`)."""
+    m, S = prod.shape
+    cap = max(16, 4 * m)
+    out_r = np.empty(cap, dtype=np.int64)
+    out_s = np.empty(cap, dtype=np.int64)
+    side = np.empty((4, 3))
+    sgn = np.empty(4)
+    side_norm = np.empty(4)
+    rel = np.empty((4, 3))
+    rel_norm = np.empty(4)
+    n = 0
+    for i in range(m):
+        lst = last[i]
+        table = front_has if travel_front[i] else back_has
+        ix, iy, iz = _side_planes(image, aperture, i, side, sgn, side_norm)
+        for s in range(S):
+            if s == lst or not table[lst, s]:
+                continue
+            d = prod[i, s] - offset[s]
+            if not (abs(d) > tol if two_sided[s] else d > tol):
+                continue
+            if _outside_beam(side, sgn, side_norm, corners, s, ix, iy, iz, beam_tol, rel, rel_norm):
+                continue
+            if n == cap:
+                cap *= 2
+                out_r = _grow_rows(out_r, n, cap)
+                out_s = _grow_rows(out_s, n, cap)
+            out_r[n] = i
+            out_s[n] = s
+            n += 1
+    return out_r[:n], out_s[:n]
+
+
+@njit(cache=True, nogil=True)
+def _grow_rows(a, n, cap):  # pragma: no cover - compiled
+    b = np.empty(cap, dtype=np.int64)
+    b[:n] = a[:n]
+    return b
 
 
 def build_image_tree(scene: TraceScene, tx_m: np.ndarray, max_order: int, max_images: int = 2_000_000,

@@ -5,6 +5,7 @@ Two steps, both documenting how the checked-in files were made::
     python tests/data/sionna/make_city_reference.py pack SIONNA_SCENES_DIR   # numpy only
     export DRJIT_LIBLLVM_PATH=/usr/lib/x86_64-linux-gnu/libLLVM-19.so
     /tmp/sionna-venv/bin/python tests/data/sionna/make_city_reference.py reference [CITY ...]
+    /tmp/sionna-venv/bin/python tests/data/sionna/make_city_reference.py timing [CITY ...]  # times only
 
 ``pack`` reads ``SIONNA_SCENES_DIR/<city>/<city>.xml`` and its binary PLY meshes (the
 ``sionna-rt`` 2.2.0 wheel's ``sionna/rt/scenes``) and writes ``city_<city>.npz``: the XML text,
@@ -157,7 +158,8 @@ def pick(xml: Path, n_rx: int, seed: int) -> dict:  # pragma: no cover - how the
     return {"tx": [tx.round(2).tolist()], "rx": [p.round(2).tolist() for p in rx]}
 
 
-def reference(city: str) -> Path:
+def reference(city: str, write: bool = True) -> Path | dict:
+    """Write ``reference_<city>.json`` (or, with ``write=False``, only return Sionna's call times)."""
     import drjit as dr
     import mitsuba as mi
     import sionna.rt
@@ -189,6 +191,12 @@ def reference(city: str) -> Path:
         dr.eval(paths.a, paths.tau, paths.valid, paths.vertices)
         dr.sync_thread()
         times.append(time.perf_counter() - t0)
+    timing = {"first_call_s": round(times[0], 3), "warm_s": round(float(np.median(times[1:])), 3),
+              "warm_runs_s": [round(t, 3) for t in times[1:]], "cpu_count": os.cpu_count(),
+              "load_average": [round(x, 2) for x in os.getloadavg()],
+              "what": "PathSolver call on the loaded scene, all receivers, until its outputs are evaluated"}
+    if not write:
+        return timing
     found = extract(paths, scene)
     materials = {o.radio_material.name: {"itu_type": o.radio_material.itu_type,
                                          "relative_permittivity": sig(o.radio_material.relative_permittivity[0], 7),
@@ -204,10 +212,7 @@ def reference(city: str) -> Path:
         "materials": dict(sorted(materials.items())),
         "tx_positions_m": [list(p) for p in spec["tx"]], "rx_positions_m": [list(p) for p in spec["rx"]],
         "counts_by_order": {str(o): sum(p["order"] == o for p in found) for o in range(spec["max_depth"] + 1)},
-        "timing": {"first_call_s": round(times[0], 3), "warm_s": round(float(np.median(times[1:])), 3),
-                   "warm_runs_s": [round(t, 3) for t in times[1:]], "cpu_count": os.cpu_count(),
-                   "load_average": [round(x, 2) for x in os.getloadavg()],
-                   "what": "PathSolver call on the loaded scene, all receivers, until its outputs are evaluated"},
+        "timing": timing,
     }
     out = HERE / f"reference_{city}.json"
     out.write_text(json.dumps({"header": header, "paths": found}, separators=(",", ":")) + "\n", encoding="utf-8")
@@ -220,17 +225,20 @@ def main() -> None:
         for city in args[1:] or CITIES:
             out = pack(Path(args[0]), city)
             print(f"{out.name}: {out.stat().st_size / 1e6:.2f} MB")
-    elif cmd == "reference":
+    elif cmd in ("reference", "timing"):
         if "DRJIT_LIBLLVM_PATH" not in os.environ:
             sys.exit("set DRJIT_LIBLLVM_PATH to libLLVM 19 (see make_reference.py)")
         import mitsuba as mi
         mi.set_variant("llvm_ad_mono_polarized")
         for city in args or CITIES:
+            if cmd == "timing":  # Sionna's call times now, as one JSON line (benchmarks/bench_cities.py)
+                print(json.dumps({"city": city, **reference(city, write=False)}))
+                continue
             out = reference(city)
             h = json.loads(out.read_text())["header"]
             print(f"{city}: counts {h['counts_by_order']}, timing {h['timing']}, {out.stat().st_size / 1e6:.2f} MB")
     else:
-        sys.exit(f"unknown command {cmd!r}: pack or reference")
+        sys.exit(f"unknown command {cmd!r}: pack, reference or timing")
 
 
 if __name__ == "__main__":
