@@ -10,7 +10,8 @@ etoile at order 3, munich at order 2; see make_city_reference.py), in fresh proc
 * first call: a new process loads the building and the cached scene, then times
   ``Tracer.trace`` for the TX (its image tree built from nothing, the compiled kernels
   loaded from numba's cache), the same call again (warm: the tree cached), and a call for
-  a TX 0.7 m away (a new TX in a process that has traced before). Peak memory is that process's maximum resident set size.
+  a TX 0.7 m away (a new TX in a process that has traced before). Peak memory is that
+  process's maximum resident set size.
   Repeated ``--repeats`` times; medians reported;
 * the path set against Sionna's (missing / extra per (receiver, objects met)), the
   completeness record, and Sionna's warm time as the fixture's header recorded it (on
@@ -133,12 +134,12 @@ def main() -> None:
             s = json.loads(done.stdout.strip().splitlines()[-1])
             s["load_average"] = f"{s['load_average']} (measured now)"
         print(f"\n{city} (order {ORDERS[city]}, 1 TX x 12 RX)")
-        print(f"  load XML {med['load_s']:.1f} s; scene build {build['scene_s']:.1f} s (peak {build['peak_rss_mb']:.0f} MB), "
-              f"cached {med['scene_s']:.1f} s")
+        print(f"  load XML {med['load_s']:.1f} s; scene build {build['scene_s']:.1f} s "
+              f"(peak {build['peak_rss_mb']:.0f} MB), cached {med['scene_s']:.1f} s")
         firsts = ", ".join(f"{x['first_s']:.2f}" for x in runs)
         print(f"  first call for a new TX {med['first_s']:.2f} s in a new process (runs {firsts}), "
-              f"{med['new_tx_s']:.2f} s for a second TX in it, warm {med['warm_s']:.2f} s, peak RSS {med['peak_rss_mb']:.0f} MB "
-              f"({med['rss_before_trace_mb']:.0f} MB before the trace)")
+              f"{med['new_tx_s']:.2f} s for a second TX in it, warm {med['warm_s']:.2f} s, "
+              f"peak RSS {med['peak_rss_mb']:.0f} MB ({med['rss_before_trace_mb']:.0f} MB before the trace)")
         print(f"  Sionna RT warm {s['warm_s']:.2f} s (runs {s['warm_runs_s']}), first {s['first_call_s']:.1f} s; "
               f"recorded on {s['cpu_count']} CPUs at load {s['load_average']}")
         print(f"  speed-up over Sionna warm: {s['warm_s'] / med['first_s']:.1f}x")

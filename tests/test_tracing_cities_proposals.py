@@ -96,3 +96,16 @@ def test_no_rays_keeps_the_budget_cut():
         tree = images.build_image_tree(tracer.scene, building.anchors[0].position_m, 3, 500, max_pair_tests=0,
                                        rays=0)
     assert not tree.rays.any() and tree.count <= 500
+
+
+def test_rays_shot_ahead_but_not_needed_change_nothing():
+    """Rays start on a second thread when some order might need them (S^K past the pair
+    budget); if every order can be enumerated after all, the tree is the enumerated one."""
+    building = shoebox()
+    scene = Tracer(building).scene
+    tx = np.array([2.0, 3.0, 1.5])
+    exact = images.build_image_tree(scene, tx, 3, max_pair_tests=10**9)
+    ahead = images.build_image_tree(scene, tx, 3, max_pair_tests=200, rays=1 << 20)  # 6^3 > 200 >= 30 * 6
+    assert not ahead.rays.any() and ahead.truncated_at is None
+    for a, b in zip(exact.sequences, ahead.sequences):
+        np.testing.assert_array_equal(a, b)

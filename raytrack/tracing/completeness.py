@@ -86,9 +86,9 @@ class Completeness:
         for k in self.incomplete_orders:
             i = k - 1
             if self.rays[i]:
-                lines.append(f"order {k} SAMPLED: {self.images[i]} surface sequences proposed by {self.rays[i]} rays "
-                             f"from the transmitter (too many to enumerate), {self.cut[i]} cut; each path found is exact, "
-                             "a path that no ray followed may be missing for any receiver")
+                lines.append(f"order {k} SAMPLED: {self.images[i]} surface sequences proposed by {self.rays[i]} "
+                             f"rays from the transmitter (too many to enumerate), {self.cut[i]} cut; each path found "
+                             "is exact, a path that no ray followed may be missing for any receiver")
                 continue
             extra = f", {self.unexpanded[i]} order-{k - 1} images not expanded" if self.unexpanded[i] else ""
             lines.append(f"order {k} INCOMPLETE (max_images={self.max_images}): {self.images[i]} images traced, "

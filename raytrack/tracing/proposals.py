@@ -19,6 +19,8 @@ plus Embree's per-call buffers; the rays are shot in batches of :data:`BATCH`.
 
 from __future__ import annotations
 
+import threading
+
 import numpy as np
 
 from raytrack.tracing.scene import TraceScene
@@ -37,7 +39,8 @@ def fibonacci_directions(n: int) -> np.ndarray:
     return _lattice_slice(0, n, n)
 
 
-def ray_sequences(scene: TraceScene, tx_m: np.ndarray, max_order: int, num_rays: int = RAYS) -> tuple[np.ndarray, ...]:
+def ray_sequences(scene: TraceScene, tx_m: np.ndarray, max_order: int, num_rays: int = RAYS,
+                  stop: threading.Event | None = None) -> tuple[np.ndarray, ...] | None:
     """Distinct surface sequences that rays from ``tx_m`` follow, by reflection order.
 
     Parameters
@@ -47,15 +50,19 @@ def ray_sequences(scene: TraceScene, tx_m: np.ndarray, max_order: int, num_rays:
     max_order : int
         Reflections each ray is followed through.
     num_rays : int
+    stop : threading.Event, optional
+        Set by another thread to give up (checked between batches of :data:`BATCH` rays).
 
     Returns
     -------
-    tuple of (N_k, k) int64, k = 1..max_order
+    tuple of (N_k, k) int64, k = 1..max_order, or None if stopped
         Surface indices in the order a ray meets them, each sequence once, sorted.
     """
     tx_m = np.asarray(tx_m, dtype=np.float64)
     found: list[list[np.ndarray]] = [[] for _ in range(max_order)]
     for start in range(0, num_rays, BATCH):
+        if stop is not None and stop.is_set():
+            return None
         dirs = _lattice_slice(start, min(start + BATCH, num_rays), num_rays)
         seq = _bounce(scene, tx_m, dirs, max_order)
         for k in range(1, max_order + 1):
