@@ -22,6 +22,7 @@ from __future__ import annotations
 import threading
 
 import numpy as np
+from numba import njit
 
 from raytrack.tracing.scene import TraceScene
 
@@ -73,12 +74,55 @@ def ray_sequences(scene: TraceScene, tx_m: np.ndarray, max_order: int, num_rays:
                  for k, f in enumerate(found))
 
 
+@njit(cache=True, nogil=True)
+def _lattice(lo, hi, n, out):  # pragma: no cover - compiled
+    """Points ``lo:hi`` of the n-point spherical Fibonacci lattice into ``out (hi − lo, 3)``."""
+    golden = (1.0 + np.sqrt(5.0)) / 2.0
+    for j in range(hi - lo):
+        i = float(lo + j)
+        z = 1.0 - (2.0 * i + 1.0) / n
+        r = np.sqrt(max(0.0, 1.0 - z * z))
+        phi = 2.0 * np.pi * i / golden
+        out[j, 0], out[j, 1], out[j, 2] = r * np.cos(phi), r * np.sin(phi), z
+
+
 def _lattice_slice(lo: int, hi: int, n: int) -> np.ndarray:
-    i = np.arange(lo, hi, dtype=np.float64)
-    z = 1.0 - (2.0 * i + 1.0) / n
-    r = np.sqrt(np.maximum(0.0, 1.0 - z * z))
-    phi = 2.0 * np.pi * i / ((1.0 + np.sqrt(5.0)) / 2.0)
-    return np.column_stack([r * np.cos(phi), r * np.sin(phi), z])
+    out = np.empty((hi - lo, 3))
+    _lattice(lo, hi, n, out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _reflect(face, ray, o, d, face_surface, plane_id, normal, offset, step, seq, depth):  # pragma: no cover
+    """The rays that hit ``face`` (≥ 0), compacted: their surface recorded in ``seq[:, depth]``,
+    origin moved to the exact crossing of that surface's plane (n·(o + t d) = δ) and a
+    ``step`` on, direction reflected (d' = d − 2 (d·n) n). Returns ``(ray, o, d, plane)``."""
+    m = 0
+    for i in range(face.shape[0]):
+        m += face[i] >= 0
+    ray2 = np.empty(m, dtype=np.int64)
+    o2 = np.empty((m, 3))
+    d2 = np.empty((m, 3))
+    plane = np.empty(m, dtype=np.int64)
+    j = 0
+    for i in range(face.shape[0]):
+        if face[i] < 0:
+            continue
+        s = face_surface[face[i]]
+        seq[ray[i], depth] = s
+        n0, n1, n2 = normal[s, 0], normal[s, 1], normal[s, 2]
+        dn = d[i, 0] * n0 + d[i, 1] * n1 + d[i, 2] * n2
+        t = (offset[s] - (o[i, 0] * n0 + o[i, 1] * n1 + o[i, 2] * n2)) / (dn if dn != 0.0 else 1.0)
+        t = max(t, 0.0)
+        for a in range(3):
+            na = n0 if a == 0 else (n1 if a == 1 else n2)
+            da = d[i, a] - 2.0 * dn * na
+            o2[j, a] = o[i, a] + t * d[i, a] + step * da
+            d2[j, a] = da
+        ray2[j] = ray[i]
+        plane[j] = plane_id[s]
+        j += 1
+    return ray2, o2, d2, plane
 
 
 def _bounce(scene: TraceScene, tx_m: np.ndarray, dirs: np.ndarray, max_order: int) -> np.ndarray:
@@ -89,7 +133,7 @@ def _bounce(scene: TraceScene, tx_m: np.ndarray, dirs: np.ndarray, max_order: in
     # direction, and a hit on the plane it leaves (round-off) is stepped over.
     step = 1e-6 * scene.scale_m
     ray = np.arange(n)  # the rays still in the scene, compacted after every bounce
-    d = np.array(dirs, dtype=np.float64)
+    d = np.ascontiguousarray(dirs, dtype=np.float64)
     o = tx_m + step * d
     plane = np.full(n, -1, dtype=np.int64)
     reach = np.full(n, 4.0 * scene.scale_m)
@@ -104,19 +148,10 @@ def _bounce(scene: TraceScene, tx_m: np.ndarray, dirs: np.ndarray, max_order: in
                 break
             o[again] += 10.0 * step * d[again]
             face[again] = scene.first_faces(o[again], d[again], reach[:len(again)])
-        hit = np.flatnonzero(face >= 0)
-        if len(hit) == 0:
+        ray, o, d, plane = _reflect(face, ray, o, d, scene.face_surface, scene.plane_id, scene.normal,
+                                    scene.offset_m, step, seq, depth)
+        if len(ray) == 0:
             break
-        ray, o, d = ray[hit], o[hit], d[hit]
-        s = scene.face_surface[face[hit]]
-        seq[ray, depth] = s
-        plane = scene.plane_id[s]
-        nrm = scene.normal[s]
-        dn = np.einsum("ij,ij->i", d, nrm)
-        t = (scene.offset_m[s] - np.einsum("ij,ij->i", o, nrm)) / np.where(dn != 0.0, dn, 1.0)  # n·(o + t d) = δ
-        o += np.maximum(t, 0.0)[:, None] * d
-        d -= 2.0 * dn[:, None] * nrm  # law of reflection: d' = d − 2 (d·n) n
-        o += step * d
     return seq
 
 
