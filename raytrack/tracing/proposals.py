@@ -13,8 +13,10 @@ of the lattice follows its sequence of surfaces (its ray tube falls between the 
 directions, ~√(4π/N) rad apart): the trace's :class:`~raytrack.tracing.completeness.Completeness`
 marks such an order as proposed by rays, never as complete.
 
-Memory: the rays' state, ``N × (K + 9)`` eight-byte numbers (N = 2^20, K = 3: 100 MB),
-plus Embree's per-call buffers; the rays are shot in batches of :data:`BATCH`.
+Memory: the rays are shot in batches of :data:`BATCH`; a batch holds about ``K + 12``
+eight-byte numbers per ray (its sequence, origin, direction, their compacted copies and
+Embree's float32 inputs: ~65 MB for 2^19 rays at K = 3), the result only the distinct
+sequences (a few thousand in a city).
 """
 
 from __future__ import annotations
