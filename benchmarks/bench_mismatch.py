@@ -171,11 +171,12 @@ def print_table(rows: list[dict], maps, trackers=TRACKERS) -> None:
     for spec in maps:
         for case in dict.fromkeys(r["case"] for r in rows if r["map"] == spec):
             sel = [r for r in rows if r["map"] == spec and r["case"] == case]
+            present = [t for t in trackers if any(r["tracker"] == t for r in sel)]
             agg = {t: {k: float(np.mean([r[k] for r in sel if r["tracker"] == t]))
                        for k in ("rmse_m", "p95_m", "over_v_max", "wall_crossings", "coverage_95", "missing")}
-                   for t in trackers}
+                   for t in present}
             ratio = agg["pf"]["rmse_m"] / agg["pf-free"]["rmse_m"]
-            for t in trackers:
+            for t in present:
                 a = agg[t]
                 print(f"{spec:<10} {case:<16} {t:<12} {a['rmse_m']:>6.3f} {a['p95_m']:>6.3f} {a['over_v_max']:>7.1%}"
                       f" {a['wall_crossings']:>6.1f} {a['coverage_95']:>8.1%} {a['missing']:>8.1%}"

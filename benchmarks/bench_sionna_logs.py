@@ -11,7 +11,9 @@ thermal noise at the link budget of :class:`~raytrack.simulation.measurements.Ra
 the threshold detector of :func:`raytrack.channel.toa.measure_toa`. Cases:
 
 * ``sionna``           the receiver the trackers assume (500 MHz, noise figure 6 dB);
-* ``sionna-receiver``  another receiver: 250 MHz, noise figure 12 dB, 0.3 ns clock jitter.
+* ``sionna-receiver``  another receiver: 250 MHz, noise figure 12 dB, 0.3 ns clock jitter;
+* ``sionna-receiver-known``  the same log, with ``pf``'s map traced for that receiver (what
+  ``raytrack track --bandwidth-hz --noise-figure-db`` does when the user knows it).
 
 Trackers, all with the same information (anchors, the assumed receiver, TOA σ) and the
 settings of ``raytrack simulate``, as in ``bench_mismatch.py``: ``pf`` (raytrack's traced
@@ -130,6 +132,9 @@ def run_map(name: str, seconds: float | None, particles: int, seed: int, cli_dir
         rows += track_case(name, case, seed, building, truth, toa, plan, traced, plan, cfg, particles)
         if cli_dir is not None:
             rows += cli_rows(name, case, seed, building, truth, toa, cli_dir, particles)
+    told = scenario_bias_map(building, plan, replace(cfg, radio=other_rx), np.random.default_rng([seed, 8]))
+    rows += [r for r in track_case(name, "sionna-receiver-known", seed, building, truth, toa, plan, told, plan, cfg,
+                                   particles) if r["tracker"] in ("pf", "pf-free")]
     return rows
 
 

@@ -148,3 +148,23 @@ def test_seeded_and_validated(office):
             traced_bias_map(building, plan, np.random.default_rng(1), **{**kw, **bad})
     with pytest.raises(InputError, match="no anchors"):
         traced_bias_map(replace(building, anchors=()), plan, np.random.default_rng(1), **kw)
+
+
+def test_wall_delay_is_marginalised(office):
+    """Each sample draws its factor on the walls' excess delay: 0 removes it, 1 is the nominal slab."""
+    building, plan, radio, tracers, _ = office
+    kw = dict(radio=radio, cell_m=1.0, samples_per_cell=4, tracers=tracers)
+    maps = {f: traced_bias_map(building, plan, np.random.default_rng(2), wall_delay_factor=f, **kw)
+            for f in ((0.0, 0.0), (1.0, 1.0), (0.0, 1.5))}
+
+    def nlos_median(bm):
+        blocked = (bm.known & ~bm.los).reshape(bm.num_anchors, -1)
+        return float(np.nanmedian(bm.bias_samples_s[blocked]))
+
+    none, nominal, mixed = (nlos_median(maps[f]) for f in ((0.0, 0.0), (1.0, 1.0), (0.0, 1.5)))
+    # drywall: a few tenths of a ns per penetrated wall, and nothing of it without the slab term
+    assert nominal > none + 0.15e-9, f"NLOS median bias {none * 1e9:.2f} ns without, {nominal * 1e9:.2f} ns with"
+    assert none < mixed < nominal, f"marginal median {mixed * 1e9:.2f} ns outside [{none * 1e9:.2f}, {nominal * 1e9:.2f}]"
+    for bad in ((-0.1, 1.0), (1.5, 1.0), (0.0, np.inf)):
+        with pytest.raises(InputError, match="wall_delay_factor"):
+            traced_bias_map(building, plan, np.random.default_rng(1), wall_delay_factor=bad, **kw)

@@ -247,6 +247,13 @@ def test_track_map_traced_likelihood_is_cached_and_output_never_an_input(tmp_pat
     # --radio-from takes a dataset's receiver; a folder without a manifest is a clear error
     assert main([*args, "--out", str(out), "--radio-from", str(tmp_path)]) == 2
     assert "--radio-from" in capsys.readouterr().err
+    # a map traced with diffraction is another map: built once, then reused, the plain one still cached
+    assert main([*args, "--out", str(out), "--diffraction"]) == 0
+    assert "traced map built" in capsys.readouterr().err
+    assert main([*args, "--out", str(out), "--diffraction"]) == 0
+    assert "traced map cached" in capsys.readouterr().err
+    assert main([*args, "--out", str(out)]) == 0
+    assert "traced map cached" in capsys.readouterr().err
 
 
 def test_cli_choices_are_the_librarys(capsys):

@@ -142,6 +142,9 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--frequency-hz", type=float, metavar="F", help="carrier (default: the map's)")
     r.add_argument("--bandwidth-hz", type=float, metavar="B", help="signal bandwidth (default: 5e8)")
     r.add_argument("--max-order", type=int, metavar="K", help="reflections traced (default: 2)")
+    r.add_argument("--diffraction", action="store_true", default=None,
+                   help="trace the map with edge diffraction too (UTD; the first arrival around corners; "
+                        "several times slower to trace on a many-walled floor)")
     r.add_argument("--detector", choices=("threshold", "leading_edge"), help="first-path detector (default: threshold)")
     r.add_argument("--threshold-db", type=float, metavar="DB",
                    help="first-path threshold below the strongest CIR sample (default: 12)")
@@ -192,7 +195,8 @@ def _radio(args: argparse.Namespace):  # noqa: ANN202 - RadioConfig comes from s
         radio = RadioConfig(**stored)
     flags = {"frequency_hz": args.frequency_hz, "bandwidth_hz": args.bandwidth_hz, "max_order": args.max_order,
              "detection": args.detector, "threshold_db": args.threshold_db, "tx_power_dbm": args.tx_power_dbm,
-             "noise_figure_db": args.noise_figure_db, "processing_gain_db": args.processing_gain_db}
+             "noise_figure_db": args.noise_figure_db, "processing_gain_db": args.processing_gain_db,
+             "diffraction": args.diffraction}
     given = {k: v for k, v in flags.items() if v is not None}
     for name in ("frequency_hz", "bandwidth_hz"):
         if name in given and not (math.isfinite(given[name]) and given[name] > 0):

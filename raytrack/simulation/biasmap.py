@@ -7,11 +7,20 @@ detector and link budget as the receiver (``raytrack.channel.toa``). The cell's 
 ``b = τ̂ − d/c`` is then a set of samples — several positions and noise realisations, so
 the spread within the cell and the detector's misses of weak through-wall paths are in
 it; the share of samples detected is the cell's detection probability.
+
+The walls' excess group delay (``Paths.excess_delay_s``, the slab term of a penetrated
+wall) is the least certain part of the prediction: it scales with ``√ε_r`` and the
+thickness, both known to tens of per cent at best, and a thin-wall simulator (Sionna RT)
+leaves it out entirely. Each sample point therefore draws its own factor
+``f ~ U(wall_delay_factor)`` on that delay — the density is marginalised over the
+wall-delay uncertainty instead of trusting the nominal slab.
 :func:`~raytrack.tracking.tracedmap.tabulate_traced_map` turns them into eq. (1) of
 :mod:`raytrack.tracking.tracedmap`, the density the particle filter weighs with.
 """
 
 from __future__ import annotations
+
+from dataclasses import replace
 
 import numpy as np
 
@@ -45,6 +54,7 @@ def traced_bias_map(
     anchors_m: np.ndarray | None = None,
     progress=None,
     spatial_weight: float = 0.5,
+    wall_delay_factor: tuple[float, float] = (0.0, 1.5),
 ) -> TracedBiasMap:
     """Trace and detect ``samples_per_cell`` points per raster cell for every anchor.
 
@@ -81,12 +91,18 @@ def traced_bias_map(
     spatial_weight : float
         β of the neighbour blending, eq. (2) of :mod:`raytrack.tracking.tracedmap` (cells
         that a wall separates are not blended); 0 turns it off.
+    wall_delay_factor : (float, float)
+        Bounds of the uniform factor each sample point draws on its paths' wall excess delay
+        (see the module doc); ``(1, 1)`` trusts the nominal slabs.
     """
     if not cell_m > 0:
         raise InputError(f"cell_m must be > 0, got {cell_m}")
     if samples_per_cell < 1:
         raise InputError(f"samples_per_cell must be >= 1, got {samples_per_cell}")
     check_kernel(kernel_sigma_s, outlier_weight)
+    f_lo, f_hi = (float(v) for v in wall_delay_factor)
+    if not (np.isfinite(f_lo) and np.isfinite(f_hi) and 0.0 <= f_lo <= f_hi):
+        raise InputError(f"wall_delay_factor must be 0 <= low <= high, got {wall_delay_factor}")
     if anchors_m is None:
         if not building.anchors:
             raise InputError(f"{building.name}: no anchors")
@@ -124,6 +140,10 @@ def traced_bias_map(
             shared = shared or Tracer(building, cfg, cache_size=max(16, M))
             tracer = shared
         paths = tracer.trace(anchor_m, pts[idx], diffraction=radio.diffraction)  # the radio decides, not the tracer
+        if (f_lo, f_hi) != (1.0, 1.0):
+            f = rng.uniform(f_lo, f_hi, len(idx))[paths.rx_index]
+            extra = (f - 1.0) * paths.excess_delay_s  # τ = L/c + f·Δτ_wall
+            paths = replace(paths, delay_s=paths.delay_s + extra, excess_delay_s=paths.excess_delay_s + extra)
         level = {"noise_power": noise} if snr_db is None else {"snr_db": float(snr_db)}
         toa = measure_toa(paths, len(idx), bandwidth_hz=radio.bandwidth_hz, rng=rng, method=radio.detection,  # type: ignore[arg-type]
                           threshold_db=radio.threshold_db, **level)

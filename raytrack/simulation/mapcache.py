@@ -61,6 +61,9 @@ class TracedMapSpec:
         Sample positions and receiver noise of the trace.
     spatial_weight : float
         β of the neighbour blending (eq. 2 of :mod:`raytrack.tracking.tracedmap`).
+    wall_delay_factor : (float, float)
+        Bounds of the uniform factor on the walls' excess delay per sample
+        (:func:`~raytrack.simulation.biasmap.traced_bias_map`).
     """
 
     radio: RadioConfig = field(default_factory=RadioConfig)
@@ -71,6 +74,7 @@ class TracedMapSpec:
     snr_db: float | None = None
     seed: int = 0
     spatial_weight: float = 0.5
+    wall_delay_factor: tuple[float, float] = (0.0, 1.5)
 
 
 def default_cache_dir() -> Path:
@@ -161,7 +165,7 @@ def load_or_build(
                                cell_m=spec.cell_m, samples_per_cell=spec.samples_per_cell,
                                kernel_sigma_s=spec.kernel_sigma_s, height_m=h, outlier_weight=spec.outlier_weight,
                                snr_db=spec.snr_db, anchors_m=anchors, progress=progress,
-                               spatial_weight=spec.spatial_weight)
+                               spatial_weight=spec.spatial_weight, wall_delay_factor=spec.wall_delay_factor)
 
     if not use_cache:
         return build(), "uncached"
