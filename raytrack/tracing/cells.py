@@ -44,7 +44,8 @@ class FreeCells:
         ``danger_first[f]:danger_first[f + 1]``
     danger_start : (num_bins + 1,) int64 — CSR rows of ``danger_m`` per bin (a box is in
         every bin it comes within ``reach_m`` plus the margin of)
-    danger_m : (n, 4) float64 — (lo1, hi1, lo2, hi2) in the face's two other axes
+    danger_m : (n, 4) float64 — (lo1, hi1, lo2, hi2) in the face's two other axes (empty
+        leaves only: ``legs`` calls a leg clear only inside an empty leaf)
     cover_start : (6 L + 1,) int64 — CSR rows of ``cover_surface`` per (leaf, face)
     cover_surface : (c,) int64 — surfaces lying on each leaf face (walls a segment
         leaving the leaf through that face may be stopped by)
@@ -215,10 +216,11 @@ def build_free_cells(triangles_m: np.ndarray, face_surface: np.ndarray, normal: 
             return (lo_o < b_hi) & (hi_o > b_lo) if strict else (lo_o <= b_hi) & (hi_o >= b_lo)
 
         o1, o2 = f_o1[r], f_o2[r]
-        near = beyond & (pid_c[None, :] != fp_r[:, None]) & overlaps(o1, grow, False) & overlaps(o2, grow, False)
-        fi, ti = np.nonzero(near)
-        near_f.append(fi + 6 * leaf)
-        near_t.append(cand[ti])
+        if empty[leaf]:  # only an empty leaf's legs are ever called clear: the others need no danger boxes
+            near = beyond & (pid_c[None, :] != fp_r[:, None]) & overlaps(o1, grow, False) & overlaps(o2, grow, False)
+            fi, ti = np.nonzero(near)
+            near_f.append(fi + 6 * leaf)
+            near_t.append(cand[ti])
         fi, ti = np.nonzero(on & overlaps(o1, 0.0, True) & overlaps(o2, 0.0, True))
         on_f.append(fi + 6 * leaf)
         on_t.append(cand[ti])
