@@ -25,7 +25,8 @@ An order too large even to enumerate (a city's: the parents times the surfaces p
 :data:`MAX_PAIR_TESTS`) takes its sequences, and so do the orders above it, from rays
 shot from the transmitter (:mod:`~raytrack.tracing.proposals`); the tree records it in
 ``rays`` and gives it ``complete_below_m = 0``: sampled, never called complete. The rays
-are shot on a second thread while the lower orders are enumerated.
+are shot on a second thread while the order below is enumerated, when the growth of the
+orders so far projects that they will be needed.
 """
 
 from __future__ import annotations
@@ -241,14 +242,19 @@ def build_image_tree(scene: TraceScene, tx_m: np.ndarray, max_order: int, max_im
     by_rays = np.zeros(K, dtype=np.int64)
     proposed: tuple[np.ndarray, ...] | None = None
     shooting = None
-    if K >= 2 and rays > 0 and float(S) ** K > max_pair_tests:
-        # Some order may need rays: shoot them on a second core while the orders that can be
-        # enumerated are (the compiled pair test releases the GIL); unused if none needs them.
-        stop = threading.Event()
-        pool = ThreadPoolExecutor(max_workers=1)
-        shooting = pool.submit(ray_sequences, scene, tx_m, K, rays, stop)
-        pool.shutdown(wait=False)
+    stop = threading.Event()
     for k in range(1, K + 1):
+        if shooting is None and proposed is None and rays > 0 and k < K:
+            # If the next order will likely need rays (its pairs projected from this order's
+            # growth: N_k ≈ N_{k-1}² / N_{k-2}, N_1 ≈ S), shoot them on a second core while this
+            # order is enumerated (the compiled pair test releases the GIL); stopped if unused.
+            n1 = len(images[-1]) if k > 1 else 1
+            n2 = len(images[-2]) if k > 2 else 1
+            projected = S if k == 1 else n1 * n1 / max(n2, 1)
+            if projected * S > max_pair_tests:
+                pool = ThreadPoolExecutor(max_workers=1)
+                shooting = pool.submit(ray_sequences, scene, tx_m, K, rays, stop)
+                pool.shutdown(wait=False)
         if k > 1 and rays > 0 and (proposed is not None or len(images[-1]) * S > max_pair_tests):
             if proposed is None:
                 proposed = shooting.result() if shooting is not None else ray_sequences(scene, tx_m, K, rays)

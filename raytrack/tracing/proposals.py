@@ -67,7 +67,9 @@ def ray_sequences(scene: TraceScene, tx_m: np.ndarray, max_order: int, num_rays:
         if stop is not None and stop.is_set():
             return None
         dirs = _lattice_slice(start, min(start + BATCH, num_rays), num_rays)
-        seq = _bounce(scene, tx_m, dirs, max_order)
+        seq = _bounce(scene, tx_m, dirs, max_order, stop)
+        if stop is not None and stop.is_set():
+            return None
         for k in range(1, max_order + 1):
             rows = seq[seq[:, k - 1] >= 0, :k]
             if len(rows):
@@ -127,8 +129,9 @@ def _reflect(face, ray, o, d, face_surface, plane_id, normal, offset, step, seq,
     return ray2, o2, d2, plane
 
 
-def _bounce(scene: TraceScene, tx_m: np.ndarray, dirs: np.ndarray, max_order: int) -> np.ndarray:
-    """``(n, K) int64``: the surfaces each ray meets, −1 once it leaves the scene."""
+def _bounce(scene: TraceScene, tx_m: np.ndarray, dirs: np.ndarray, max_order: int,
+            stop: threading.Event | None = None) -> np.ndarray:
+    """``(n, K) int64``: the surfaces each ray meets, −1 once it leaves the scene (or ``stop`` is set)."""
     n = len(dirs)
     seq = np.full((n, max_order), -1, dtype=np.int64)
     # The ray query is float32 about the scene's centre: a ray starts this far along its
@@ -140,6 +143,8 @@ def _bounce(scene: TraceScene, tx_m: np.ndarray, dirs: np.ndarray, max_order: in
     plane = np.full(n, -1, dtype=np.int64)
     reach = np.full(n, 4.0 * scene.scale_m)
     for depth in range(max_order):
+        if stop is not None and stop.is_set():
+            break
         # Embree's cheapest query (the face only); the hit point is then the exact crossing
         # of the ray with that face's plane, in float64.
         face = scene.first_faces(o, d, reach[:len(ray)])
