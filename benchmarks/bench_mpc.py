@@ -15,7 +15,10 @@ Three parts; the measurements, CIRs and ``pf`` through :func:`raytrack.simulatio
 1. **One anchor** (``--anchor`` on each ``--single-maps`` map, each ``--bandwidths``):
    ``pf-mpc`` and ``pf`` with that anchor only. ``pf`` has one first-path range per epoch
    (a circle; only the motion model and the map's walls and traced bias narrow it);
-   ``pf-mpc`` has the multipath components of the same CIR, and the lost-track prior of
+   ``pf-mpc`` has the multipath components of the same CIR, scored with the direct path
+   (``--single-first-path scored``: the term in place of the TOA density; measured 60 s,
+   seeds 0-2, it beat the traced density plus the reflections on all four cases: office
+   1 GHz 2.04 against 3.29 m), and the lost-track prior of
    :mod:`raytrack.tracking.reacquisition` (``--lost-probability`` per epoch): a track lost
    where the anchor does not see the tag is found again where it does.
 2. **All anchors** (each ``--all-maps`` map, ``--all-bandwidth``): ``pf-mpc`` vs ``pf``
@@ -57,23 +60,30 @@ from raytrack.tracking.models import make_measurement_model
 from raytrack.tracking.multipath import split_epochs
 from raytrack.tracking.noise import ToaModel
 from raytrack.tracking.reacquisition import ReacquiringFilter, ReacquisitionConfig
-from raytrack.tracking.reflection_term import building_budget, reflection_term
+from raytrack.tracking.reflection_term import TEMPERING, building_budget, reflection_term
 from raytrack.tracking.reflectors import reflectors_of
 from raytrack.tracking.results import TrackResult
 from raytrack.tracking.runner import make_tracker
 
 
 def mpc_tracker(cfg: ScenarioConfig, building, plan, anchors_m: np.ndarray, bias_map, rng: np.random.Generator,
-                lost_probability: float = 0.0):
+                lost_probability: float = 0.0, first_path: str = "explained", tempering: float = TEMPERING):
     """``pf`` (the traced first-path density) with the reflections' term added (no missed-TOA evidence:
-    the term pays a CIR's missed direct path); with ``lost_probability`` > 0 under the lost-track prior."""
-    model = make_measurement_model(anchors_m, building.tracking_height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
-                                   likelihood="traced", traced_map=bias_map, robust=cfg.robust, missed=False)
+    the term pays a CIR's missed direct path); with ``lost_probability`` > 0 under the lost-track prior.
+    ``first_path="scored"``: the term scores the direct path too, in place of the TOA density (the
+    floor plan's LOS/NLOS mixture then weighs only anchors without components)."""
+    if first_path == "scored":
+        model = make_measurement_model(anchors_m, building.tracking_height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
+                                       likelihood="floorplan", wall_map=plan, robust=cfg.robust, missed=False)
+    else:
+        model = make_measurement_model(anchors_m, building.tracking_height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
+                                       likelihood="traced", traced_map=bias_map, robust=cfg.robust, missed=False)
     refl, mirrors = reflectors_of(plan), vertical_mirrors_m(building)
     budget = building_budget(building, refl, mirrors, frequency_hz=cfg.radio.frequency_hz or building.frequency_hz,
                              bandwidth_hz=cfg.radio.bandwidth_hz, noise_power=cfg.radio.noise_power_relative())
     term = reflection_term(plan, anchors_m, building.tracking_height_m, cfg.radio.bandwidth_hz,
-                           vertical_mirrors_m=mirrors, reflectors=refl, budget=budget)
+                           vertical_mirrors_m=mirrors, reflectors=refl, budget=budget, first_path=first_path,
+                           tempering=tempering)
     pf = make_tracker("pf", model, wall_map=plan, limits=cfg.limits, num_particles=cfg.particles,
                       accel_psd_m2_s3=cfg.accel_psd_m2_s3, rng=rng,
                       constraints=receiver_constraints(cfg.radio, cfg.toa_sigma_s), multipath=term)
@@ -82,13 +92,15 @@ def mpc_tracker(cfg: ScenarioConfig, building, plan, anchors_m: np.ndarray, bias
     return ReacquiringFilter(pf, ReacquisitionConfig(lost_probability=lost_probability), rng)
 
 
-def run_mpc(result, cfg: ScenarioConfig, lost_probability: float) -> tuple[object, float]:
+def run_mpc(result, cfg: ScenarioConfig, lost_probability: float, first_path: str,
+            tempering: float = TEMPERING) -> tuple[object, float]:
     """``pf-mpc`` over the scenario's epochs: its metrics and ms per step."""
     meas, building = result.measurements, result.building
-    epochs = split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids), first_paths="kept")
+    epochs = split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids),
+                          first_paths="replaced" if first_path == "scored" else "kept")
     seeds = np.random.SeedSequence(cfg.seed).spawn(4 + len(cfg.filters) + 1)
     tracker = mpc_tracker(cfg, building, result.floor_plan, meas.anchors_m, result.bias_map,
-                          np.random.default_rng(seeds[-2]), lost_probability)
+                          np.random.default_rng(seeds[-2]), lost_probability, first_path, tempering)
     steps, elapsed = [], 0.0
     for k in range(meas.num_epochs):
         t0 = time.perf_counter()
@@ -113,7 +125,9 @@ def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float
            "seed": seed,
            "epochs": result.measurements.num_epochs, "components_per_cir": float(np.mean(comps.counts())),
            "nlos_links": float(np.mean(~result.measurements.los))}
-    mpc = run_mpc(result, cfg, args.lost_probability if anchors is not None else 0.0)
+    single = anchors is not None
+    mpc = run_mpc(result, cfg, args.lost_probability if single else 0.0, args.single_first_path if single else "explained",
+                  args.tempering)
     for key, (metrics, ms) in {"pf": (result.runs["pf"].metrics, result.runs["pf"].ms_per_step), "pf_mpc": mpc}.items():
         row[f"{key}_rmse_m"] = metrics.rmse_m
         row[f"{key}_median_m"] = metrics.median_m
@@ -175,6 +189,10 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--lost-probability", type=float, default=0.01,
                     help="one-anchor pf-mpc's lost-track prior per epoch (raytrack.tracking.reacquisition; 0: off)")
+    ap.add_argument("--tempering", type=float, default=TEMPERING, help="pf-mpc's term weight (MultipathLikelihood)")
+    ap.add_argument("--single-first-path", choices=("explained", "scored"), default="scored",
+                    help="one-anchor pf-mpc: the traced first-path density plus the reflections (explained), "
+                         "or the term scoring the direct path too (scored)")
     ap.add_argument("--json", action="store_true", help="print JSON lines instead of tables")
     args = ap.parse_args()
 

@@ -127,3 +127,14 @@ def test_range_of_a_reflection_adds_to_one_first_path(rng):
     post = np.exp(log_post - log_post.max())
     near = float(post[np.linalg.norm(xy - truth, axis=1) < 0.25].sum() / post.sum())
     assert near > 0.9, f"first path and reflections: posterior mass within 0.25 m of the tag {near:.3f}"
+
+
+def test_tempering_scales_the_term(rng):
+    xy = points(rng, 50)
+    z = truth_delays(likelihood("explained"), np.array([4.5, 3.5]), 0, rng)
+    full = likelihood("explained").epoch_log_likelihood(xy, components([z]), np.array([0]))
+    half = likelihood("explained", tempering=0.5)
+    np.testing.assert_allclose(half.epoch_log_likelihood(xy, components([z]), np.array([0])), 0.5 * full, rtol=1e-12)
+    np.testing.assert_allclose(half.log_likelihood(xy, 0, z, np.full(len(z), 0.05e-9)), 0.5 * full, rtol=1e-10)
+    with pytest.raises(InputError, match="tempering"):
+        likelihood("explained", tempering=0.0)

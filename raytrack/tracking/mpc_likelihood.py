@@ -148,6 +148,10 @@ class MultipathLikelihood:
         Model σ of a clear direct path instead of ``map_sigma_s`` (a filter that weighs the
         first path with its own density gives it a wide one: the component then is
         explained, not counted twice).
+    tempering : float
+        The log-likelihood is multiplied by this, in (0, 1]: the model's delay error is
+        mostly the map's, the same at a place from one epoch to the next, so consecutive
+        epochs carry less than independent ones would.
     budget : DetectionBudget, optional
         Every ``P`` from its link budget instead of the constants (hard form; the soft
         form's off-wall weight multiplies it).
@@ -179,6 +183,7 @@ class MultipathLikelihood:
     resolution_s: float = 0.0
     first_path: Literal["scored", "explained"] = "scored"
     budget: DetectionBudget | None = None
+    tempering: float = 1.0
 
     @property
     def direct_sigma(self) -> float:
@@ -202,6 +207,8 @@ class MultipathLikelihood:
             raise InputError(f"map_sigma_s must be finite and >= 0, got {self.map_sigma_s!r}")
         if self.mode not in ("hard", "soft"):
             raise InputError(f"mode must be 'hard' or 'soft', got {self.mode!r}")
+        if not 0.0 < self.tempering <= 1.0:
+            raise InputError(f"tempering must lie in (0, 1], got {self.tempering!r}")
         if self.first_path not in ("scored", "explained"):
             raise InputError(f"first_path must be 'scored' or 'explained', got {self.first_path!r}")
         if self.first_path == "explained" and not min(self.los_detection_probability,
@@ -370,7 +377,7 @@ class MultipathLikelihood:
                                     np.log(w)[:, :, None] + log_n], axis=1)
         peak = terms.max(axis=1, keepdims=True)
         log_lambda = (peak + np.log(np.sum(np.exp(terms - peak), axis=1, keepdims=True)))[:, 0, :]  # eq. (1)
-        return -self.clutter_rate - w.sum(axis=1) + log_lambda.sum(axis=1)  # eq. (2)
+        return self.tempering * (-self.clutter_rate - w.sum(axis=1) + log_lambda.sum(axis=1))  # eq. (2)
 
     def epoch_log_likelihood(self, xy: np.ndarray, components: "MultipathComponents",
                              anchors: np.ndarray) -> np.ndarray:
@@ -400,7 +407,7 @@ class MultipathLikelihood:
             for c, m in enumerate(idx):
                 mine = components.cir_index == c
                 total += self.log_likelihood(p, int(m), components.delay_s[mine], components.delay_sigma_s[mine])
-            return total
+            return total  # tempered per CIR
         z = np.asarray(components.delay_s, dtype=np.float64)
         if not np.all(np.isfinite(z)) or np.any(z < 0):
             raise InputError("measured delays must be finite and >= 0")
@@ -420,5 +427,7 @@ class MultipathLikelihood:
         epoch_kernel(scene, KernelEpoch(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), visible, blocked,
                                         idx, comp_start, np.ascontiguousarray(z[order]),
                                         np.ascontiguousarray(s[order] ** 2)), out)
+        if self.tempering != 1.0:
+            out *= self.tempering
         return out
 

@@ -16,6 +16,7 @@ ceiling images at the true position, 20 s at 5 Hz, 500 MHz and 1 GHz):
   Cramér–Rao σ the extractor reports: unresolved neighbours and the order-2 paths under
   a pulse pull it. The model σ is ``√(σ_CRLB² + (REFLECTION_SIGMA_PERIODS / B)²)``, never
   below the sampling bin's ``1 / (2B √12)``;
+* consecutive epochs see the same map error: the term is tempered (:data:`TEMPERING`);
 * components that none of the modelled paths explains number 0.8–2.0 per CIR
   (:data:`CLUTTER_PER_CIR`), spread over the first few tens of ns after the direct path
   (95 % within 31 ns in the office, 70 ns in the mall): uniform over the plan's diagonal
@@ -50,6 +51,12 @@ REFLECTION_SIGMA_PERIODS = 0.3
 
 CLUTTER_PER_CIR = 1.5
 """Components per CIR that no modelled path explains (measured 0.8–2.0; module doc)."""
+
+TEMPERING = 0.5
+"""The term's log-likelihood weight (``MultipathLikelihood.tempering``): its delay error is the
+map's, the same at a place epoch after epoch. L-corridor, all anchors, 500 MHz, 60 s, seeds
+0-2: RMSE 0.281 m at 1 (the first-path PF 0.202 m), 0.181 m at 0.5, 0.187 m at 0.25; NEES
+21 -> 1.8."""
 
 FADING_DB = 3.5
 """σ of a component's SNR around its link budget, dB (measured 3.3 dB: office, six anchors, 20 s, 1 GHz)."""
@@ -107,7 +114,7 @@ def reflection_term(
     model_sigma_s = max(REFLECTION_SIGMA_PERIODS / b, 1.0 / (2.0 * b * math.sqrt(12.0)))
     settings = {"map_sigma_s": model_sigma_s, "sigma_s": model_sigma_s, "resolution_s": 1.5 / b,
                 "clutter_rate": CLUTTER_PER_CIR, "max_delay_s": diagonal_m / SPEED_OF_LIGHT_M_S,
-                "first_path": "explained", **options}
+                "first_path": "explained", "tempering": TEMPERING, **options}
     los = FloorPlanLos(plan, anchors, raster_m=los_raster_m)
     return MultipathLikelihood(virtual_anchors(refl, anchors), refl, plan, tag_height_m=float(height_m),
                                vertical_mirrors_m=tuple(vertical_mirrors_m), line_of_sight=los, **settings)
