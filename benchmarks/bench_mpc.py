@@ -1,13 +1,16 @@
 """Multipath-assisted particle filter (``pf-mpc``) against the first-path map-aware one (``pf``).
 
-``pf-mpc`` here is ``pf`` itself (the traced first-path density, walls, motion, particles,
-constraints) with the reflections' term of :func:`raytrack.tracking.reflection_term.reflection_term`
-added: the multipath components can only add to what ``pf`` weighs.
+With all anchors ``pf-mpc`` is ``pf`` itself (the traced first-path density, walls, motion,
+particles, constraints) with the reflections' term of
+:func:`raytrack.tracking.reflection_term.reflection_term` added (link-budget detection
+probabilities, tempered): the multipath components can only add to what ``pf`` weighs.
 
     python benchmarks/bench_mpc.py [--seconds 60] [--rate-hz 10] [--particles 5000]
                                    [--single-maps office lcorridor] [--anchor A1]
                                    [--bandwidths 1e9 5e8] [--all-maps mall lcorridor]
-                                   [--all-bandwidth 5e8] [--step-steps 100] [--seeds 0] [--json]
+                                   [--all-bandwidth 5e8] [--step-steps 100] [--seeds 0]
+                                   [--lost-probability 0.01] [--single-first-path scored]
+                                   [--tempering 0.5] [--json]
 
 Three parts; the measurements, CIRs and ``pf`` through :func:`raytrack.simulation.scenario.run_scenario`
 (as ``raytrack simulate --measurements mpc`` makes them), ``pf-mpc`` on the same epochs:
