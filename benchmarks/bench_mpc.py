@@ -9,7 +9,7 @@ probabilities, tempered): the multipath components can only add to what ``pf`` w
                                    [--single-maps office lcorridor] [--anchor A1]
                                    [--bandwidths 1e9 5e8] [--all-maps mall lcorridor]
                                    [--all-bandwidth 5e8] [--step-steps 100] [--seeds 0]
-                                   [--lost-probability 0.01] [--single-first-path scored]
+                                   [--lost-probability 1e-4] [--single-first-path scored]
                                    [--tempering 0.5] [--json]
 
 Three parts; the measurements, CIRs and ``pf`` through :func:`raytrack.simulation.scenario.run_scenario`
@@ -23,7 +23,9 @@ Three parts; the measurements, CIRs and ``pf`` through :func:`raytrack.simulatio
    seeds 0-2, it beat the traced density plus the reflections on all four cases: office
    1 GHz 2.04 against 3.29 m), and the lost-track prior of
    :mod:`raytrack.tracking.reacquisition` (``--lost-probability`` per epoch): a track lost
-   where the anchor does not see the tag is found again where it does.
+   where the anchor does not see the tag is found again where it does (60 s, seeds 0-2,
+   office 1 GHz: 1.39 m without, 1.41 m at ε = 1e-4, 2.04 m at 0.01; 500 MHz: 3.94 m
+   without, one seed lost for good, 1.13 m at 1e-4, 1.97 m at 0.01).
 2. **All anchors** (each ``--all-maps`` map, ``--all-bandwidth``): ``pf-mpc`` vs ``pf``
    (no lost-track prior: the first paths alone keep the track; measured on the L-corridor,
    30 s, seed 0, it cost RMSE: 0.21 m without, 0.27 m with ε = 0.01).
@@ -190,7 +192,7 @@ def main() -> None:
     ap.add_argument("--all-bandwidth", type=float, default=5e8)
     ap.add_argument("--step-steps", type=int, default=100, help="timed steps of part 3 (0: skip it)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
-    ap.add_argument("--lost-probability", type=float, default=0.01,
+    ap.add_argument("--lost-probability", type=float, default=1e-4,
                     help="one-anchor pf-mpc's lost-track prior per epoch (raytrack.tracking.reacquisition; 0: off)")
     ap.add_argument("--tempering", type=float, default=TEMPERING, help="pf-mpc's term weight (MultipathLikelihood)")
     ap.add_argument("--single-first-path", choices=("explained", "scored"), default="scored",

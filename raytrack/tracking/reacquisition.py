@@ -46,14 +46,16 @@ class ReacquisitionConfig:
     Parameters
     ----------
     lost_probability : float
-        ε of eq. (1), per epoch.
+        ε of eq. (1), per epoch. Larger re-acquires sooner and jumps to wrong places more
+        often where the measurements say little (one anchor out of sight); with one office
+        anchor at 10 Hz 1e-4 tracked best of 0, 1e-4 and 1e-2 (benchmarks/bench_mpc.py).
     fraction : float
         Share of the particles drawn from the uniform part each epoch.
     candidates : int
         Uniform draws per epoch behind them (and behind ``Z_u``).
     """
 
-    lost_probability: float = 1e-3
+    lost_probability: float = 1e-4
     fraction: float = 0.02
     candidates: int = 2000
 
