@@ -60,49 +60,30 @@ from raytrack.simulation.scenario import (
     scenario_tracker,
     vertical_mirrors_m,
 )
+from raytrack.simulation.mpcfilter import LOST_PROBABILITY, epoch_mode, make_mpc_filter
 from raytrack.tracking.metrics import track_metrics
-from raytrack.tracking.models import make_measurement_model
 from raytrack.tracking.multipath import split_epochs
 from raytrack.tracking.noise import ToaModel
-from raytrack.tracking.reacquisition import ReacquiringFilter, ReacquisitionConfig
-from raytrack.tracking.reflection_term import TEMPERING, building_budget, reflection_term
-from raytrack.tracking.reflectors import reflectors_of
+from raytrack.tracking.reflection_term import TEMPERING
 from raytrack.tracking.results import TrackResult
-from raytrack.tracking.runner import make_tracker
 
 
 def mpc_tracker(cfg: ScenarioConfig, building, plan, anchors_m: np.ndarray, bias_map, rng: np.random.Generator,
                 lost_probability: float = 0.0, first_path: str = "explained", tempering: float = TEMPERING):
-    """``pf`` (the traced first-path density) with the reflections' term added (no missed-TOA evidence:
-    the term pays a CIR's missed direct path); with ``lost_probability`` > 0 under the lost-track prior.
-    ``first_path="scored"``: the term scores the direct path too, in place of the TOA density (the
-    floor plan's LOS/NLOS mixture then weighs only anchors without components)."""
-    if first_path == "scored":
-        model = make_measurement_model(anchors_m, building.tracking_height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
-                                       likelihood="floorplan", wall_map=plan, robust=cfg.robust, missed=False)
-    else:
-        model = make_measurement_model(anchors_m, building.tracking_height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
-                                       likelihood="traced", traced_map=bias_map, robust=cfg.robust, missed=False)
-    refl, mirrors = reflectors_of(plan), vertical_mirrors_m(building)
-    budget = building_budget(building, refl, mirrors, frequency_hz=cfg.radio.frequency_hz or building.frequency_hz,
-                             bandwidth_hz=cfg.radio.bandwidth_hz, noise_power=cfg.radio.noise_power_relative())
-    term = reflection_term(plan, anchors_m, building.tracking_height_m, cfg.radio.bandwidth_hz,
-                           vertical_mirrors_m=mirrors, reflectors=refl, budget=budget, first_path=first_path,
-                           tempering=tempering)
-    pf = make_tracker("pf", model, wall_map=plan, limits=cfg.limits, num_particles=cfg.particles,
-                      accel_psd_m2_s3=cfg.accel_psd_m2_s3, rng=rng,
-                      constraints=receiver_constraints(cfg.radio, cfg.toa_sigma_s), multipath=term)
-    if lost_probability <= 0:
-        return pf
-    return ReacquiringFilter(pf, ReacquisitionConfig(lost_probability=lost_probability), rng)
+    """``raytrack simulate``'s ``pf-mpc`` (:func:`~raytrack.simulation.mpcfilter.make_mpc_filter`) with this
+    benchmark's choices of first-path treatment, lost-track prior and tempering."""
+    return make_mpc_filter(building, plan, anchors_m, cfg.radio, ToaModel(sigma_s=cfg.toa_sigma_s), bias_map,
+                           limits=cfg.limits, num_particles=cfg.particles, accel_psd_m2_s3=cfg.accel_psd_m2_s3,
+                           constraints=receiver_constraints(cfg.radio, cfg.toa_sigma_s), rng=rng, robust=cfg.robust,
+                           first_path=first_path, lost_probability=lost_probability, tempering=tempering,
+                           vertical_mirrors_m=vertical_mirrors_m(building))
 
 
 def run_mpc(result, cfg: ScenarioConfig, lost_probability: float, first_path: str,
             tempering: float = TEMPERING) -> tuple[object, float]:
     """``pf-mpc`` over the scenario's epochs: its metrics and ms per step."""
     meas, building = result.measurements, result.building
-    epochs = split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids),
-                          first_paths="replaced" if first_path == "scored" else "kept")
+    epochs = split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids), first_paths=epoch_mode(first_path))
     seeds = np.random.SeedSequence(cfg.seed).spawn(4 + len(cfg.filters) + 1)
     tracker = mpc_tracker(cfg, building, result.floor_plan, meas.anchors_m, result.bias_map,
                           np.random.default_rng(seeds[-2]), lost_probability, first_path, tempering)
@@ -192,7 +173,7 @@ def main() -> None:
     ap.add_argument("--all-bandwidth", type=float, default=5e8)
     ap.add_argument("--step-steps", type=int, default=100, help="timed steps of part 3 (0: skip it)")
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
-    ap.add_argument("--lost-probability", type=float, default=1e-4,
+    ap.add_argument("--lost-probability", type=float, default=LOST_PROBABILITY,
                     help="one-anchor pf-mpc's lost-track prior per epoch (raytrack.tracking.reacquisition; 0: off)")
     ap.add_argument("--tempering", type=float, default=TEMPERING, help="pf-mpc's term weight (MultipathLikelihood)")
     ap.add_argument("--single-first-path", choices=("explained", "scored"), default="scored",

@@ -319,7 +319,8 @@ def _warn_implausible(meas, ids, anchors: np.ndarray, where: str) -> None:
 def _track(args: argparse.Namespace, v_max: float, a_max: float, q: float, radio):  # noqa: ANN202
     from raytrack.simulation.scenario import receiver_constraints, vertical_mirrors_m
     from raytrack.tracking.csvio import read_anchors, read_measurements, write_estimates
-    from raytrack.tracking.models import make_measurement_model, make_multipath_likelihood
+    from raytrack.simulation.mpcfilter import epoch_mode, first_path_mode, make_mpc_filter
+    from raytrack.tracking.models import make_measurement_model
     from raytrack.tracking.motion import MotionLimits
     from raytrack.tracking.noise import RssModel, ToaModel
     from raytrack.tracking.runner import make_tracker, run_filter
@@ -354,21 +355,26 @@ def _track(args: argparse.Namespace, v_max: float, a_max: float, q: float, radio
     if args.rss_ref_dbm is not None:
         rss_model = RssModel(ref_dbm=args.rss_ref_dbm, exponent=args.path_loss_exponent, sigma_db=args.rss_sigma_db)
     kind = args.likelihood if (wall_map is not None and args.filter == "pf") else "mixture"
-    traced = _traced_map(args, building, wall_map, anchors, height, radio) if kind == "traced" else None
     robust = args.filter == "pf" and not args.no_robust
-    components = multipath = None
-    if args.mpc is not None:
-        components = _mpc_epochs(args.mpc, str(args.measurements), meas.times_s, ids)
-        multipath = make_multipath_likelihood(wall_map, anchors, height, radio.bandwidth_hz,
-                                              vertical_mirrors_m=vertical_mirrors_m(building))
-    # the multipath term is the missed-detection evidence of the anchors it scores
-    model = make_measurement_model(anchors, height, toa_model, likelihood=kind, traced_map=traced, wall_map=wall_map,
-                                   rss=rss_model, robust=robust, missed=robust and multipath is None,
-                                   los_raster_m=args.los_raster_m if args.los_raster_m > 0 else None)
-    tracker = make_tracker(args.filter, model, wall_map=wall_map, limits=MotionLimits(v_max, a_max),
-                           accel_psd_m2_s3=q, num_particles=args.particles, rng=np.random.default_rng(args.seed),
-                           constraints=receiver_constraints(radio, args.toa_sigma_s), wall_policy=args.wall_policy,
-                           multipath=multipath)
+    limits, constraints = MotionLimits(v_max, a_max), receiver_constraints(radio, args.toa_sigma_s)
+    components = None
+    if args.mpc is not None:  # simulate's pf-mpc: one factory
+        first_path = first_path_mode(len(anchors))
+        components = _mpc_epochs(args.mpc, str(args.measurements), meas.times_s, ids, epoch_mode(first_path))
+        traced = _traced_map(args, building, wall_map, anchors, height, radio) if first_path == "explained" else None
+        tracker = make_mpc_filter(building, wall_map, anchors, radio, toa_model, traced, limits=limits,
+                                  num_particles=args.particles, accel_psd_m2_s3=q, constraints=constraints,
+                                  rng=np.random.default_rng(args.seed), robust=robust,
+                                  vertical_mirrors_m=vertical_mirrors_m(building), wall_policy=args.wall_policy)
+        kind = "traced + multipath" if first_path == "explained" else "floorplan + multipath"
+    else:
+        traced = _traced_map(args, building, wall_map, anchors, height, radio) if kind == "traced" else None
+        model = make_measurement_model(anchors, height, toa_model, likelihood=kind, traced_map=traced,
+                                       wall_map=wall_map, rss=rss_model, robust=robust, missed=robust,
+                                       los_raster_m=args.los_raster_m if args.los_raster_m > 0 else None)
+        tracker = make_tracker(args.filter, model, wall_map=wall_map, limits=limits, accel_psd_m2_s3=q,
+                               num_particles=args.particles, rng=np.random.default_rng(args.seed),
+                               constraints=constraints, wall_policy=args.wall_policy)
     result = run_filter(tracker, meas.times_s, meas.toa_s, meas.rss_dbm if rss_model is not None else None,
                         components=components)
     out = write_estimates(args.out, result)
@@ -382,14 +388,14 @@ MPC_TIME_TOLERANCE_S = 1e-9
 """An MPC epoch matches a measurement epoch whose time is this close (both files' own rounding)."""
 
 
-def _mpc_epochs(path: Path, meas_path: str, times_s: np.ndarray, ids) -> list:  # noqa: ANN001
+def _mpc_epochs(path: Path, meas_path: str, times_s: np.ndarray, ids, first_paths: str) -> list:  # noqa: ANN001
     """The MPC file's epochs on the measurement epochs (None where it has none); an MPC time that
     is no measurement epoch is an error naming its row."""
     from raytrack.channel.mpc import read_mpc
     from raytrack.tracking.multipath import split_epochs
 
     table = read_mpc(path, ids)
-    epochs = split_epochs(table.components, len(table.times_s), len(ids))
+    epochs = split_epochs(table.components, len(table.times_s), len(ids), first_paths=first_paths)  # type: ignore[arg-type]
     at = np.searchsorted(times_s, table.times_s)
     out: list = [None] * len(times_s)
     for k, (t, j) in enumerate(zip(table.times_s, at)):

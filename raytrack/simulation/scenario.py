@@ -31,7 +31,8 @@ from raytrack.tracing import Tracer, TraceConfig
 from raytrack.channel.toa import causality_margin_s
 from raytrack.tracking.constraints import ConstraintSet
 from raytrack.tracking.metrics import TrackMetrics, track_metrics
-from raytrack.tracking.models import make_measurement_model, make_multipath_likelihood
+from raytrack.simulation.mpcfilter import epoch_mode, first_path_mode, make_mpc_filter
+from raytrack.tracking.models import make_measurement_model
 from raytrack.tracking.multipath import split_epochs
 from raytrack.tracking.motion import MotionLimits
 from raytrack.tracking.noise import ToaModel
@@ -231,34 +232,32 @@ def receiver_constraints(radio: RadioConfig, toa_sigma_s: float) -> ConstraintSe
 
 def scenario_tracker(name: str, cfg: ScenarioConfig, anchors_m: np.ndarray, height_m: float, plan: FloorPlan,
                      bias_map: TracedBiasMap | None, rng: np.random.Generator,
-                     mirrors_m: tuple[float, ...] = ()):
+                     mirrors_m: tuple[float, ...] = (), building: Building | None = None):
     """The tracker ``name`` of :data:`FILTERS` exactly as ``raytrack simulate`` runs it.
 
     ``"pf"`` weighs with the traced map (and the floor plan's walls), ``"pf-free"`` with
     the map-free mixture; with ``cfg.robust`` both mix in the adaptive outlier component
-    and ``pf`` takes missing TOAs as evidence. ``"pf-mpc"`` is ``pf``'s filter (walls,
-    motion, particles, constraints) whose anchors report multipath components, scored
-    against the floor plan's virtual anchors and the horizontal mirrors ``mirrors_m``; its
-    TOA model (for anchors without components) is the floor plan's LOS/NLOS mixture,
-    without missed-detection evidence (the multipath term has its own).
+    and ``pf`` takes missing TOAs as evidence. ``"pf-mpc"`` is
+    :func:`~raytrack.simulation.mpcfilter.make_mpc_filter`: ``pf``'s filter with each CIR's
+    reflections scored against the floor plan's virtual anchors and the horizontal mirrors
+    ``mirrors_m``; it needs the ``building`` (its walls' detection budget).
     """
-    kind = "pf" if name.startswith("pf") else name
-    mapped = name in ("pf", "pf-mpc")
-    multipath = None
+    constraints = receiver_constraints(cfg.radio, cfg.toa_sigma_s)
     if name == "pf-mpc":
-        model = make_measurement_model(anchors_m, height_m, ToaModel(sigma_s=cfg.toa_sigma_s), likelihood="floorplan",
-                                       wall_map=plan, robust=cfg.robust, missed=False)
-        multipath = make_multipath_likelihood(plan, anchors_m, height_m, cfg.radio.bandwidth_hz,
-                                              vertical_mirrors_m=mirrors_m)
-    else:
-        model = make_measurement_model(
-            anchors_m, height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
-            likelihood="traced" if name == "pf" else "mixture", traced_map=bias_map,
-            robust=cfg.robust and kind == "pf", missed=cfg.robust,
-        )
-    return make_tracker(kind, model, wall_map=plan if mapped else None, limits=cfg.limits,
+        if building is None:
+            raise InputError("tracker 'pf-mpc' needs the building (its walls' detection budget)")
+        return make_mpc_filter(building, plan, anchors_m, cfg.radio, ToaModel(sigma_s=cfg.toa_sigma_s), bias_map,
+                               limits=cfg.limits, num_particles=cfg.particles, accel_psd_m2_s3=cfg.accel_psd_m2_s3,
+                               constraints=constraints, rng=rng, robust=cfg.robust, vertical_mirrors_m=mirrors_m)
+    kind = "pf" if name.startswith("pf") else name
+    model = make_measurement_model(
+        anchors_m, height_m, ToaModel(sigma_s=cfg.toa_sigma_s),
+        likelihood="traced" if name == "pf" else "mixture", traced_map=bias_map,
+        robust=cfg.robust and kind == "pf", missed=cfg.robust,
+    )
+    return make_tracker(kind, model, wall_map=plan if name == "pf" else None, limits=cfg.limits,
                         num_particles=cfg.particles, accel_psd_m2_s3=cfg.accel_psd_m2_s3, rng=rng,
-                        constraints=receiver_constraints(cfg.radio, cfg.toa_sigma_s), multipath=multipath)
+                        constraints=constraints)
 
 
 def scenario_bias_map(building: Building, plan: FloorPlan, cfg: ScenarioConfig, rng: np.random.Generator,
@@ -290,16 +289,18 @@ def run_scenario(building: Building, cfg: ScenarioConfig, *,
     tracers = {a.id: Tracer(building, tcfg) for a in building.anchors}
     meas = simulate_measurements(building, truth.time_s, truth.position_m, rng_meas, radio=cfg.radio, tracers=tracers,
                                  multipath=cfg.measurements == "mpc")
-    epochs = None if meas.components is None else split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids))
+    epochs = None if meas.components is None else split_epochs(
+        meas.components, meas.num_epochs, len(meas.anchor_ids), first_paths=epoch_mode(first_path_mode(len(meas.anchor_ids))))
     report("measurements", 0.3)
-    if "pf" in cfg.filters and bias_map is None:
+    if ("pf" in cfg.filters or "pf-mpc" in cfg.filters) and bias_map is None:  # pf-mpc adds to pf's density
         bias_map = scenario_bias_map(building, plan, cfg, np.random.default_rng(seeds[-1]), tracers)
         report("bias map", 0.5)
     runs = {}
     for i, name in enumerate(cfg.filters):
         kind = "pf" if name.startswith("pf") else name
         tracker = scenario_tracker(name, cfg, meas.anchors_m, building.tracking_height_m, plan, bias_map,
-                                   np.random.default_rng(seeds[3 + i]), mirrors_m=vertical_mirrors_m(building))
+                                   np.random.default_rng(seeds[3 + i]), mirrors_m=vertical_mirrors_m(building),
+                                   building=building)
         clouds, weights, steps, elapsed = [], [], [], 0.0
         for k in range(meas.num_epochs):
             t0 = time.perf_counter()
