@@ -23,6 +23,21 @@ def test_simulate_mpc_with_one_anchor_prints_a_pf_mpc_row(capsys):
     assert out.splitlines()[0].split()[:3] == ["tracker", "RMSE", "m"]  # the table keeps its columns
 
 
+def test_simulate_mpc_recording_shows_the_virtual_anchors(tmp_path, capsys):
+    from raytrack.viz import summarize_rrd
+
+    rrd = tmp_path / "mpc.rrd"
+    code = main(["simulate", "office", "--measurements", "mpc", "--anchors", "A1", "--seconds", "1", "--quiet",
+                 "--rrd", str(rrd), "--particles", "300", "--filters", "pf-mpc", "--bandwidth-hz", "1e9"])
+    assert code == 0, capsys.readouterr().out
+    s = summarize_rrd(rrd)
+    assert s["world/virtual_anchors/A1"]["static_rows"] == 1, sorted(s)
+    epochs = s["world/estimates/pf-mpc"]["temporal_rows"]
+    assert epochs == 10  # 1 s at 10 Hz
+    assert s["world/virtual_anchors/A1/visible"]["temporal_rows"] == epochs
+    assert s["world/associated_paths/A1"]["temporal_rows"] == epochs
+
+
 @pytest.mark.parametrize("flags, needle", [
     (["--anchors", "A9"], "--anchors: unknown anchor id(s) 'A9'"),
     (["--anchors", ""], "--anchors: give one or more anchor ids"),

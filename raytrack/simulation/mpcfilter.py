@@ -13,7 +13,7 @@ through its detection budget (:func:`~raytrack.tracking.reflection_term.building
 
 from __future__ import annotations
 
-from typing import Literal
+from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
@@ -27,6 +27,9 @@ from raytrack.tracking.reacquisition import ReacquiringFilter, ReacquisitionConf
 from raytrack.tracking.reflection_term import TEMPERING, building_budget, reflection_term
 from raytrack.tracking.reflectors import reflectors_of
 from raytrack.tracking.runner import make_tracker
+
+if TYPE_CHECKING:
+    from raytrack.tracking.mpc_likelihood import MultipathLikelihood
 
 LOST_PROBABILITY = 1e-4
 """One anchor: the per-epoch probability that the tag is anywhere (bench_mpc.py measured 0, 1e-4, 1e-2)."""
@@ -42,6 +45,18 @@ def first_path_mode(num_anchors: int) -> FirstPath:
 def epoch_mode(first_path: FirstPath) -> Literal["replaced", "kept"]:
     """The ``first_paths`` of :func:`~raytrack.tracking.multipath.split_epochs` that goes with ``first_path``."""
     return "replaced" if first_path == "scored" else "kept"
+
+
+def mpc_term(building: Building, plan, anchors_m: np.ndarray, radio: RadioConfig, *, first_path: FirstPath,
+             tempering: float = TEMPERING, vertical_mirrors_m: tuple[float, ...] = ()) -> "MultipathLikelihood":
+    """The multipath term of :func:`make_mpc_filter` (also what a recording draws the virtual anchors from)."""
+    anchors = np.asarray(anchors_m, dtype=np.float64).reshape(-1, 3)
+    refl = reflectors_of(plan)
+    budget = building_budget(building, refl, vertical_mirrors_m, frequency_hz=radio.frequency_hz or building.frequency_hz,
+                             bandwidth_hz=radio.bandwidth_hz, noise_power=radio.noise_power_relative())
+    return reflection_term(plan, anchors, building.tracking_height_m, radio.bandwidth_hz,
+                           vertical_mirrors_m=vertical_mirrors_m, reflectors=refl, budget=budget, first_path=first_path,
+                           tempering=tempering)
 
 
 def make_mpc_filter(building: Building, plan, anchors_m: np.ndarray, radio: RadioConfig, toa: ToaModel,
@@ -80,11 +95,8 @@ def make_mpc_filter(building: Building, plan, anchors_m: np.ndarray, radio: Radi
     else:
         model = make_measurement_model(anchors, height, toa, likelihood="traced", traced_map=traced_map,
                                        robust=robust, missed=False)
-    refl = reflectors_of(plan)
-    budget = building_budget(building, refl, vertical_mirrors_m, frequency_hz=radio.frequency_hz or building.frequency_hz,
-                             bandwidth_hz=radio.bandwidth_hz, noise_power=radio.noise_power_relative())
-    term = reflection_term(plan, anchors, height, radio.bandwidth_hz, vertical_mirrors_m=vertical_mirrors_m,
-                           reflectors=refl, budget=budget, first_path=mode, tempering=tempering)
+    term = mpc_term(building, plan, anchors, radio, first_path=mode, tempering=tempering,
+                    vertical_mirrors_m=vertical_mirrors_m)
     pf = make_tracker("pf", model, wall_map=plan, limits=limits, num_particles=num_particles,
                       accel_psd_m2_s3=accel_psd_m2_s3, rng=rng, constraints=constraints, multipath=term,
                       **tracker_options)

@@ -8,7 +8,9 @@ last :data:`~raytrack.viz.blueprint.TRAIL_STEPS` of them: pass
 at most ``max_particles``, coloured by weight: the full clouds are most of a file), the
 traced paths of each anchor to the target and its power-delay profile (cleared when the
 link has no path, so no stale chart stays on screen). The error/ESS/NEES series go as
-one column each at the end (``send_columns``), not one message per epoch.
+one column each at the end (``send_columns``), not one message per epoch. With a ``pf-mpc`` run
+the virtual anchors (static), those visible from its estimate and the paths behind its
+associated components are logged too (:mod:`raytrack.viz.multipath`).
 """
 
 from __future__ import annotations
@@ -17,6 +19,7 @@ import numpy as np
 import rerun as rr
 
 from raytrack.viz.channel import log_cir
+from raytrack.viz.multipath import log_multipath_epoch, log_virtual_anchors
 from raytrack.viz.recording import entity_path
 from raytrack.viz.scene import log_anchors, log_building, log_floor_plan, log_paths
 from raytrack.viz.tracking import (
@@ -32,6 +35,21 @@ from raytrack.viz.tracking import (
 
 MAX_PARTICLES = 500
 """Particles drawn per cloud and epoch by default (a strided subset; None: all)."""
+
+
+def _multipath_view(recording: rr.RecordingStream, result):  # noqa: ANN202 - (term, epochs)
+    """pf-mpc's term and epochs, rebuilt as the filter had them, with its virtual anchors logged (static)."""
+    from raytrack.simulation.mpcfilter import epoch_mode, first_path_mode, mpc_term
+    from raytrack.simulation.scenario import vertical_mirrors_m
+    from raytrack.tracking.multipath import split_epochs
+
+    meas = result.measurements
+    mode = first_path_mode(len(meas.anchor_ids))
+    term = mpc_term(result.building, result.floor_plan, meas.anchors_m, result.config.radio, first_path=mode,
+                    vertical_mirrors_m=vertical_mirrors_m(result.building))
+    epochs = split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids), first_paths=epoch_mode(mode))
+    log_virtual_anchors(recording, term.virtual, list(meas.anchor_ids))
+    return term, epochs
 
 
 def record_scenario(recording: rr.RecordingStream, result, *, paths_every: int = 1,
@@ -66,6 +84,7 @@ def record_scenario(recording: rr.RecordingStream, result, *, paths_every: int =
     log_truth_style(recording)
     for name in result.runs:
         log_estimate_style(recording, name)
+    multipath = _multipath_view(recording, result) if "pf-mpc" in result.runs else None
     for k in range(T):
         set_epoch(recording, k, float(meas.time_s[k]))
         log_truth(recording, truth.position_m[k], styled=False)
@@ -88,6 +107,10 @@ def record_scenario(recording: rr.RecordingStream, result, *, paths_every: int =
                 scalar(f"nees/{name}", k, float(e @ np.linalg.solve(r.covariances[k, :2, :2], e)))
             except np.linalg.LinAlgError:
                 pass
+        if multipath is not None and k % paths_every == 0:
+            term, epochs = multipath
+            log_multipath_epoch(recording, term, result.runs["pf-mpc"].result.states[k, :2], epochs[k],
+                                list(meas.anchor_ids), h)
         if k % paths_every == 0:
             for m, anchor in enumerate(meas.anchor_ids):
                 sub = meas.paths[m].select(np.arange(splits[m][k], splits[m][k + 1]))
