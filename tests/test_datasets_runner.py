@@ -336,3 +336,21 @@ def test_a_refused_folder_is_left_as_it_was(tmp_path):
     with pytest.raises(InputError, match="not empty"):
         run_dataset(replace(CFG, episodes=1), other, workers=1)
     assert sorted(p.name for p in other.iterdir()) == ["todo.txt"]
+
+
+def test_wall_model_and_allow_outside_reach_the_maps(tmp_path, capsys):
+    """``--wall-model`` and ``--allow-outside`` as trace and simulate take them: recorded, and applied to every map."""
+    import json
+
+    out = tmp_path / "thin"
+    argv = ["dataset", "office", "--out", str(out), "--episodes", "1", "--seconds", "1", "--workers", "1", "--quiet"]
+    assert main([*argv, "--wall-model", "thin", "--allow-outside"]) == 0, capsys.readouterr().err
+    config = json.loads((out / "dataset.json").read_text())["config"]
+    assert config["wall_model"] == "thin" and config["allow_outside"] is True
+    from raytrack.datasets.episode import load_context
+
+    ctx = load_context("office", DatasetConfig.from_dict(config))
+    assert ctx.building.wall_model == "thin" and ctx.building.allow_outside
+    assert load_context("office", replace(CFG, maps=("office",))).building.wall_model != "thin"
+    with pytest.raises(InputError, match="wall_model"):
+        replace(CFG, wall_model="hollow")

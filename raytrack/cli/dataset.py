@@ -5,6 +5,8 @@ from __future__ import annotations
 import argparse
 import sys
 
+from raytrack.cli.arguments import add_allow_outside, add_wall_model
+
 HELP = "generate a dataset of simulated episodes (Parquet) for other trackers and models"
 DESCRIPTION = """\
 Generate a dataset of simulated tracking episodes for other people's trackers and
@@ -75,6 +77,8 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--frequency-hz", type=float, default=None, metavar="F", help="carrier (default: the map's)")
     r.add_argument("--bandwidth-hz", type=float, default=500e6, metavar="B", help="receiver bandwidth (default 500e6)")
     r.add_argument("--with-cir", action="store_true", help="also write the band-limited CIR of every link")
+    add_wall_model(r)
+    add_allow_outside(r)
     o = p.add_argument_group("files")
     o.add_argument("--episodes-per-shard", type=int, default=100, metavar="K",
                    help="most episodes in one file of a table (default 100)")
@@ -106,7 +110,8 @@ def run(args: argparse.Namespace) -> int:
     cfg = DatasetConfig(maps=tuple(args.maps), episodes=args.episodes, seconds=args.seconds, rate_hz=args.rate_hz,
                         trajectory=args.trajectory, v_max_m_s=args.v_max_m_s, a_max_m_s2=args.a_max_m_s2,
                         min_anchors=args.min_anchors, radio=radio, with_cir=args.with_cir, seed=args.seed,
-                        episodes_per_shard=args.episodes_per_shard, license=args.license)
+                        episodes_per_shard=args.episodes_per_shard, license=args.license,
+                        wall_model=args.wall_model, allow_outside=args.allow_outside)
 
     def log(msg: str) -> None:
         if not args.quiet:

@@ -68,6 +68,11 @@ class DatasetConfig:
     license : str
         Licence of the data, as the dataset card's front matter names it (a Hugging Face
         licence identifier such as ``cc-by-4.0``, ``apache-2.0`` or ``other``).
+    wall_model : {"auto", "thin", "solid"} or None
+        How every map's bodies are read (``load_building(wall_model=)``); None: each map's
+        sidecar.
+    allow_outside : bool
+        Open scenes: anchors and walks may leave the mesh's bounding box.
     """
 
     maps: tuple[str, ...]
@@ -84,6 +89,8 @@ class DatasetConfig:
     seed: int = 0
     episodes_per_shard: int = 100
     license: str = "cc-by-4.0"
+    wall_model: str | None = None
+    allow_outside: bool = False
 
     def __post_init__(self) -> None:
         maps = (self.maps,) if isinstance(self.maps, str) else tuple(str(m) for m in self.maps)
@@ -114,6 +121,10 @@ class DatasetConfig:
         if not (isinstance(self.license, str) and _LICENSE.match(self.license)):
             raise InputError(f"license must be a licence identifier such as 'cc-by-4.0' (lower case letters, digits, "
                              f"'.', '-', '+'), got {self.license!r}")
+        if self.wall_model not in (None, "auto", "thin", "solid"):
+            raise InputError(f"wall_model must be 'auto', 'thin', 'solid' or None, got {self.wall_model!r}")
+        if not isinstance(self.allow_outside, bool):
+            raise InputError(f"allow_outside must be True or False, got {self.allow_outside!r}")
         r = self.radio
         if not isinstance(r, RadioConfig):
             raise InputError(f"radio must be a RadioConfig, got {type(r).__name__}")

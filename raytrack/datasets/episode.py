@@ -11,7 +11,7 @@ the result is the same.
 from __future__ import annotations
 
 import threading
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -53,7 +53,9 @@ def load_context(spec: str, cfg: DatasetConfig) -> MapContext:
     """Load ``spec`` at the configured carrier and build its floor plan and tracer."""
     from raytrack.io import load_building
 
-    building = load_building(spec, frequency_hz=cfg.radio.frequency_hz)
+    building = load_building(spec, frequency_hz=cfg.radio.frequency_hz, wall_model=cfg.wall_model)
+    if cfg.allow_outside:  # as the sidecar's allow_outside = true would set it
+        building = replace(building, allow_outside=True)
     tcfg = TraceConfig(max_order=cfg.radio.max_order, frequency_hz=cfg.radio.frequency_hz,
                        transmission=cfg.radio.transmission)  # type: ignore[arg-type]
     return MapContext(spec=spec, building=building, plan=floor_plan(building), tracer=Tracer(building, tcfg))
@@ -67,7 +69,7 @@ def cached_context(spec: str, cfg: DatasetConfig) -> MapContext:
     cache = getattr(_LOCAL, "contexts", None)
     if cache is None:
         cache = _LOCAL.contexts = {}
-    key = (spec, cfg.radio.frequency_hz, cfg.radio.max_order, cfg.radio.transmission)
+    key = (spec, cfg.radio.frequency_hz, cfg.radio.max_order, cfg.radio.transmission, cfg.wall_model, cfg.allow_outside)
     if key not in cache:
         if len(cache) >= 8:  # a worker serving many maps keeps the most recent few
             cache.pop(next(iter(cache)))
