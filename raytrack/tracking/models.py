@@ -19,15 +19,14 @@ with a fixed LOS share their NLOS part explains the spread of positive residuals
 likelihood's best σ is narrower than the LOS noise and the spread would be overconfident
 (measured: 95 % coverage 0.92 → 0.60 on the office, RMSE unchanged).
 
-:func:`make_multipath_likelihood` is the factory of the multipath term
-(:class:`~raytrack.tracking.mpc_likelihood.MultipathLikelihood`): the floor plan's
-reflectors and order-1 virtual anchors of the tracker's anchors, built once, with the
-receiver's bandwidth setting the model's delay error.
+The multipath term and the filter around it have their own factory,
+:func:`raytrack.simulation.mpcfilter.make_mpc_filter` (the term from
+:func:`~raytrack.tracking.reflection_term.reflection_term`).
 """
 
 from __future__ import annotations
 
-from typing import TYPE_CHECKING, Literal
+from typing import Literal
 
 import numpy as np
 
@@ -38,10 +37,6 @@ from raytrack.tracking.los import FloorPlanLos
 from raytrack.tracking.measurement import MeasurementModel
 from raytrack.tracking.noise import RssModel, ToaModel
 from raytrack.tracking.tracedmap import TracedBiasMap
-
-if TYPE_CHECKING:
-    from raytrack.geometry.floorplan import FloorPlan
-    from raytrack.tracking.mpc_likelihood import MultipathLikelihood
 
 LikelihoodKind = Literal["traced", "floorplan", "mixture"]
 LIKELIHOODS: tuple[str, ...] = ("traced", "floorplan", "mixture")
@@ -108,65 +103,3 @@ def make_measurement_model(
         prior = FloorPlanLos(wall_map, anchors, nlos_bias_mean_s=toa.nlos_bias_mean_s, raster_m=los_raster_m)
         return MeasurementModel(anchors, height_m, toa, rss, los_prior=prior, outlier=out, noise=noise)
     return MeasurementModel(anchors, height_m, toa, rss, outlier=out, noise=noise)
-
-
-MAP_SIGMA_PERIODS = 0.4
-"""The multipath term's model delay error in units of ``1 / bandwidth``: paths closer than
-about a pulse period merge into one component whose delay lies between them, an error the
-single-pulse Cramér–Rao σ of :func:`~raytrack.channel.mpc.extract_mpc` does not include."""
-
-
-CLUTTER_PER_CIR = 1.0
-"""False components expected per CIR by the multipath term (the order-2 reflections it does not
-model, the extractor's ghosts of merged pairs). 2 lowered pf-mpc's RMSE with all anchors
-(lcorridor, 500 MHz, 60 s: 0.43 → 0.39 m) but lost the single-anchor office track
-(A1, 1 GHz: 0.99 → 2.95 m); benchmarks/bench_mpc.py."""
-
-
-def make_multipath_likelihood(
-    plan: "FloorPlan",
-    anchors_m: np.ndarray,
-    height_m: float,
-    bandwidth_hz: float,
-    *,
-    vertical_mirrors_m: tuple[float, ...] = (),
-    los_raster_m: float | None = 0.05,
-    **options: float,
-) -> "MultipathLikelihood":
-    """The multipath term of a floor plan and anchors (order-1 virtual anchors, hard form).
-
-    Parameters
-    ----------
-    plan : FloorPlan
-        Walls (reflectors, occluders) at the tracking height.
-    anchors_m : (M, 3) float64
-    height_m : float
-        The tag's height (3-D delays).
-    bandwidth_hz : float
-        The receiver's; sets ``map_sigma_s = MAP_SIGMA_PERIODS / bandwidth_hz``, the
-        delay σ of a component that reports none and ``resolution_s`` (the raised-cosine
-        pulse period, ``1.5 / bandwidth_hz``), unless ``options`` give them; the clutter
-        rate is :data:`CLUTTER_PER_CIR`.
-    vertical_mirrors_m : tuple of float
-        Floor and ceiling heights (their reflections are expected components).
-    los_raster_m : float or None
-        Raster of the direct path's line of sight (None: exact segment tests, slower).
-    **options
-        Further :class:`~raytrack.tracking.mpc_likelihood.MultipathLikelihood` fields.
-    """
-    from raytrack.channel.cir import pulse_period_s
-    from raytrack.tracking.mpc_likelihood import MultipathLikelihood
-    from raytrack.tracking.reflectors import reflectors_of
-    from raytrack.tracking.virtual_anchors import virtual_anchors
-
-    if not (np.isfinite(bandwidth_hz) and bandwidth_hz > 0):
-        raise InputError(f"bandwidth_hz must be a finite number > 0, got {bandwidth_hz}")
-    anchors = np.asarray(anchors_m, dtype=np.float64).reshape(-1, 3)
-    refl = reflectors_of(plan)
-    los = FloorPlanLos(plan, anchors, raster_m=los_raster_m)
-    # the receiver's pulse (the simulator's and extract_mpc's raised cosine) resolves paths a period apart
-    settings = {"map_sigma_s": MAP_SIGMA_PERIODS / bandwidth_hz, "sigma_s": MAP_SIGMA_PERIODS / bandwidth_hz,
-                "resolution_s": pulse_period_s(bandwidth_hz, "raised_cosine", 0.5), "clutter_rate": CLUTTER_PER_CIR,
-                **options}
-    return MultipathLikelihood(virtual_anchors(refl, anchors), refl, plan, tag_height_m=float(height_m),
-                               vertical_mirrors_m=tuple(vertical_mirrors_m), line_of_sight=los, **settings)

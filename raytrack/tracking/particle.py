@@ -20,9 +20,11 @@ re-initialises around its last estimate in free space, flags the step ``recovere
 carries on; it never reports NaN.
 
 Multipath: a filter built with a :class:`~raytrack.tracking.likelihood.MultipathTerm`
-takes an epoch's multipath components (``step(..., components=MultipathEpoch)``); the term
-replaces the first-path TOA of the anchors whose CIRs it scores, for that epoch. Without
-components a step is what it always was.
+takes an epoch's multipath components (``step(..., components=MultipathEpoch)``). The
+epoch's ``first_paths`` says who weighs each CIR's direct path: ``"replaced"`` — the term,
+in place of that anchor's first-path TOA; ``"kept"`` — the TOA density as without
+components, the term adding only the later arrivals. Without components a step is what it
+always was.
 """
 
 from __future__ import annotations
