@@ -11,7 +11,8 @@ from raytrack.cli import main
 from raytrack.geometry.floorplan import floor_plan, free_space_points
 from raytrack.io import load_building
 from raytrack.tracing import TraceConfig, Tracer
-from raytrack.tracing.images import _beam_excludes, _beam_excludes_rows, _bounds, _chain_floor
+from raytrack.tracing.beams import _beam_excludes, _beam_excludes_rows
+from raytrack.tracing.images import _bounds, _chain_floor
 from tests.scenes import l_room, shoebox
 
 

@@ -39,7 +39,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from raytrack.tracing import proposals
-from raytrack.tracing.beams import _beam_excludes, _beam_excludes_rows, _reachable_pairs  # noqa: F401 (tests)
+from raytrack.tracing.beams import _reachable_pairs
 from raytrack.tracing.proposals import ray_sequences
 from raytrack.tracing.scene import TraceScene
 
