@@ -40,15 +40,19 @@ def test_cache_reused_and_rebuilt_on_any_change(shoebox, tmp_path):
     assert status == "built" and len(list(cache.glob("*.npz"))) == 1
     again, status = _build(shoebox, cache)
     assert status == "cached"
-    np.testing.assert_array_equal(again.log_density, first.log_density)
-    np.testing.assert_array_equal(again.attempts, first.attempts)
+    assert again.factors == first.factors and again.start == first.start and again.num_hypotheses == 3
+    for a, b in zip(again.maps, first.maps):  # every wall-delay hypothesis comes back as it was built
+        np.testing.assert_array_equal(a.log_density, b.log_density)
+        np.testing.assert_array_equal(a.attempts, b.attempts)
+    # a map of other wall-delay hypotheses is another map
+    assert _build(shoebox, cache, replace(SPEC, wall_delay_hypotheses=((1.0, 1.0),), wall_delay_start=0))[1] == "built"
     # another receiver, other anchors, another mesh: each a map of its own
     assert _build(shoebox, cache, replace(SPEC, radio=replace(SPEC.radio, bandwidth_hz=1e9)))[1] == "built"
     moved = load_building(str(shoebox)).anchor_positions_m() + [0.1, 0.0, 0.0]
     assert _build(shoebox, cache, anchors=moved)[1] == "built"
     shoebox.write_text(shoebox.read_text() + "<!-- edited -->\n")  # same geometry, other bytes: the digest decides
     assert _build(shoebox, cache)[1] == "built"
-    assert len(list(cache.glob("*.npz"))) == 4
+    assert len(list(cache.glob("*.npz"))) == 5
 
 
 def test_corrupt_or_foreign_cache_is_rebuilt_not_trusted(shoebox, tmp_path):

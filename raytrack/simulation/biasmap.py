@@ -32,8 +32,28 @@ from raytrack.simulation.measurements import RadioConfig
 from raytrack.tracing import Tracer, TraceConfig
 from raytrack.tracking.tracedkernels import NEIGHBOUR_STEPS
 from raytrack.tracking.tracedmap import TracedBiasMap, check_kernel, tabulate_traced_map
+from raytrack.tracking.walldelay import WallDelayMaps
 
-__all__ = ["TracedBiasMap", "traced_bias_map"]
+__all__ = ["TracedBiasMap", "WallDelayMaps", "traced_bias_map", "traced_bias_maps"]
+
+
+WALL_DELAY_HYPOTHESES = ((0.0, 0.0), (0.0, 1.5), (1.0, 1.0))
+"""The walls' delay hypotheses of :func:`traced_bias_maps`: none (a thin-wall world), the marginal
+over ``f ~ U(0, 1.5)`` (where a track starts), the nominal slab."""
+
+
+def traced_bias_maps(building: Building, floor_plan, rng: np.random.Generator, *,
+                     hypotheses: tuple = WALL_DELAY_HYPOTHESES, start: int = 1, **options) -> WallDelayMaps:
+    """:func:`traced_bias_map` for each wall-delay factor range of ``hypotheses``, from one trace.
+
+    The sample points, their paths and the anchors are shared; each hypothesis has its own
+    detections (its delays, its noise draws). ``options`` are :func:`traced_bias_map`'s.
+    """
+    if "wall_delay_factor" in options:
+        raise InputError("traced_bias_maps takes hypotheses=, not wall_delay_factor=")
+    ranges = tuple((float(lo), float(hi)) for lo, hi in hypotheses)
+    maps = _traced(building, floor_plan, rng, ranges, **options)
+    return WallDelayMaps(maps=tuple(maps), factors=ranges, start=int(start))
 
 
 def traced_bias_map(
@@ -95,14 +115,30 @@ def traced_bias_map(
         Bounds of the uniform factor each sample point draws on its paths' wall excess delay
         (see the module doc); ``(1, 1)`` trusts the nominal slabs.
     """
+    return _traced(building, floor_plan, rng, (tuple(wall_delay_factor),), radio=radio, cell_m=cell_m,
+                   samples_per_cell=samples_per_cell, kernel_sigma_s=kernel_sigma_s, height_m=height_m,
+                   tracers=tracers, clearance_m=clearance_m, outlier_weight=outlier_weight, min_samples=min_samples,
+                   snr_db=snr_db, anchors_m=anchors_m, progress=progress, spatial_weight=spatial_weight)[0]
+
+
+def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tuple, *,
+            radio: RadioConfig | None = None, cell_m: float = 0.5, samples_per_cell: int = 8,
+            kernel_sigma_s: float = 1e-9, height_m: float | None = None, tracers: dict | None = None,
+            clearance_m: float = 0.05, outlier_weight: float = 0.03, min_samples: int = 2,
+            snr_db: float | None = None, anchors_m: np.ndarray | None = None, progress=None,
+            spatial_weight: float = 0.5) -> list[TracedBiasMap]:
+    """One traced map per wall-delay factor range of ``ranges`` (see :func:`traced_bias_map`)."""
     if not cell_m > 0:
         raise InputError(f"cell_m must be > 0, got {cell_m}")
     if samples_per_cell < 1:
         raise InputError(f"samples_per_cell must be >= 1, got {samples_per_cell}")
     check_kernel(kernel_sigma_s, outlier_weight)
-    f_lo, f_hi = (float(v) for v in wall_delay_factor)
-    if not (np.isfinite(f_lo) and np.isfinite(f_hi) and 0.0 <= f_lo <= f_hi):
-        raise InputError(f"wall_delay_factor must be 0 <= low <= high, got {wall_delay_factor}")
+    if not ranges:
+        raise InputError("no wall-delay factor range given")
+    for r in ranges:
+        f_lo, f_hi = (float(v) for v in r)
+        if not (np.isfinite(f_lo) and np.isfinite(f_hi) and 0.0 <= f_lo <= f_hi):
+            raise InputError(f"wall_delay_factor must be 0 <= low <= high, got {r}")
     if anchors_m is None:
         if not building.anchors:
             raise InputError(f"{building.name}: no anchors")
@@ -123,8 +159,8 @@ def traced_bias_map(
     corner = np.column_stack([minx + ix * cell_m, miny + iy * cell_m])
     xy = (corner[:, None, :] + rng.uniform(0.0, cell_m, (C, J, 2))).reshape(-1, 2)
     ok = floor_plan.contains(xy) & (floor_plan.distance_to_wall(xy) > clearance_m)
-    M = len(positions)
-    bias = np.full((M, C * J), np.nan)
+    M, K = len(positions), len(ranges)
+    bias = np.full((K, M, C * J), np.nan)
     los = np.zeros((M, C * J), dtype=bool)
     tried = np.zeros((M, C * J), dtype=bool)
     cfg = TraceConfig(max_order=radio.max_order, frequency_hz=radio.frequency_hz, transmission=radio.transmission,
@@ -139,15 +175,18 @@ def traced_bias_map(
         if tracer is None:
             shared = shared or Tracer(building, cfg, cache_size=max(16, M))
             tracer = shared
-        paths = tracer.trace(anchor_m, pts[idx], diffraction=radio.diffraction)  # the radio decides, not the tracer
-        if (f_lo, f_hi) != (1.0, 1.0):
-            f = rng.uniform(f_lo, f_hi, len(idx))[paths.rx_index]
-            extra = (f - 1.0) * paths.excess_delay_s  # τ = L/c + f·Δτ_wall
-            paths = replace(paths, delay_s=paths.delay_s + extra, excess_delay_s=paths.excess_delay_s + extra)
+        traced = tracer.trace(anchor_m, pts[idx], diffraction=radio.diffraction)  # the radio decides, not the tracer
         level = {"noise_power": noise} if snr_db is None else {"snr_db": float(snr_db)}
-        toa = measure_toa(paths, len(idx), bandwidth_hz=radio.bandwidth_hz, rng=rng, method=radio.detection,  # type: ignore[arg-type]
-                          threshold_db=radio.threshold_db, **level)
-        bias[m, idx] = toa.toa_s - np.linalg.norm(pts[idx] - anchor_m, axis=1) / SPEED_OF_LIGHT_M_S
+        distance_s = np.linalg.norm(pts[idx] - anchor_m, axis=1) / SPEED_OF_LIGHT_M_S
+        for k, (f_lo, f_hi) in enumerate(ranges):
+            paths = traced
+            if (f_lo, f_hi) != (1.0, 1.0):
+                f = rng.uniform(f_lo, f_hi, len(idx))[paths.rx_index]
+                extra = (f - 1.0) * paths.excess_delay_s  # τ = L/c + f·Δτ_wall
+                paths = replace(paths, delay_s=paths.delay_s + extra, excess_delay_s=paths.excess_delay_s + extra)
+            toa = measure_toa(paths, len(idx), bandwidth_hz=radio.bandwidth_hz, rng=rng, method=radio.detection,  # type: ignore[arg-type]
+                              threshold_db=radio.threshold_db, **level)
+            bias[k, m, idx] = toa.toa_s - distance_s
         los[m, idx] = toa.los
         tried[m, idx] = True
         if progress is not None:
@@ -155,11 +194,11 @@ def traced_bias_map(
     valid = ok.reshape(C, J)
     los_frac = np.sum(los.reshape(M, C, J) & valid, axis=2) / np.maximum(valid.sum(axis=1), 1)
     attempts = tried.reshape(M, C, J).sum(axis=2)
-    return tabulate_traced_map(np.array([minx, miny]), float(cell_m), bias.reshape(M, C, J),
-                               (los_frac > 0.5).reshape(M, nx, ny), attempts.reshape(M, nx, ny),
-                               kernel_sigma_s, outlier_weight, min_samples=min_samples,
-                               connected=neighbour_links(floor_plan, xy.reshape(C, J, 2), valid, nx, ny),
-                               spatial_weight=spatial_weight)
+    links = neighbour_links(floor_plan, xy.reshape(C, J, 2), valid, nx, ny)
+    return [tabulate_traced_map(np.array([minx, miny]), float(cell_m), bias[k].reshape(M, C, J),
+                                (los_frac > 0.5).reshape(M, nx, ny), attempts.reshape(M, nx, ny),
+                                kernel_sigma_s, outlier_weight, min_samples=min_samples, connected=links,
+                                spatial_weight=spatial_weight) for k in range(K)]
 
 
 def neighbour_links(floor_plan, xy: np.ndarray, valid: np.ndarray, nx: int, ny: int) -> np.ndarray:

@@ -33,11 +33,12 @@ from raytrack.cachedir import cache_dir
 from raytrack.catalog import map_digest
 from raytrack.errors import InputError
 from raytrack.geometry.building import Building
-from raytrack.simulation.biasmap import traced_bias_map
+from raytrack.simulation.biasmap import WALL_DELAY_HYPOTHESES, traced_bias_maps
 from raytrack.simulation.measurements import RadioConfig
-from raytrack.tracking.tracedmap import TracedBiasMap, tabulate_traced_map
+from raytrack.tracking.tracedmap import tabulate_traced_map
+from raytrack.tracking.walldelay import WallDelayMaps
 
-CACHE_FORMAT = 2
+CACHE_FORMAT = 3
 """Version of the ``.npz`` layout; part of the key."""
 
 
@@ -61,9 +62,11 @@ class TracedMapSpec:
         Sample positions and receiver noise of the trace.
     spatial_weight : float
         β of the neighbour blending (eq. 2 of :mod:`raytrack.tracking.tracedmap`).
-    wall_delay_factor : (float, float)
-        Bounds of the uniform factor on the walls' excess delay per sample
-        (:func:`~raytrack.simulation.biasmap.traced_bias_map`).
+    wall_delay_hypotheses : tuple of (float, float)
+        The walls' delay hypotheses, each a uniform factor range on the slab delay per
+        sample (:func:`~raytrack.simulation.biasmap.traced_bias_maps`); a track chooses
+        among them online and starts from ``wall_delay_start``.
+    wall_delay_start : int
     """
 
     radio: RadioConfig = field(default_factory=RadioConfig)
@@ -74,7 +77,8 @@ class TracedMapSpec:
     snr_db: float | None = None
     seed: int = 0
     spatial_weight: float = 0.5
-    wall_delay_factor: tuple[float, float] = (0.0, 1.5)
+    wall_delay_hypotheses: tuple = WALL_DELAY_HYPOTHESES
+    wall_delay_start: int = 1
 
 
 def default_cache_dir() -> Path:
@@ -97,26 +101,32 @@ def cache_key(mesh_path: str | Path, anchors_m: np.ndarray, height_m: float, spe
     return hashlib.sha256(json.dumps(record, sort_keys=True, default=repr).encode()).hexdigest()
 
 
-def _read(path: Path, key: str) -> TracedBiasMap:
+def _read(path: Path, key: str) -> WallDelayMaps:
     """Load a cached map; any mismatch raises ValueError."""
     with np.load(path, allow_pickle=False) as z:
         if int(z["format"]) != CACHE_FORMAT or str(z["key"]) != key:
             raise ValueError("written for another map, receiver or raytrack version")
-        return tabulate_traced_map(z["origin_xy_m"], float(z["cell_m"]), z["bias_samples_s"], z["los"], z["attempts"],
-                                   float(z["kernel_sigma_s"]), float(z["outlier_weight"]),
-                                   min_samples=int(z["min_samples"]), connected=z["connected"],
-                                   spatial_weight=float(z["spatial_weight"]))
+        samples = z["bias_samples_s"]
+        maps = tuple(tabulate_traced_map(z["origin_xy_m"], float(z["cell_m"]), samples[k], z["los"], z["attempts"],
+                                         float(z["kernel_sigma_s"]), float(z["outlier_weight"]),
+                                         min_samples=int(z["min_samples"]), connected=z["connected"],
+                                         spatial_weight=float(z["spatial_weight"])) for k in range(len(samples)))
+        factors = tuple((float(lo), float(hi)) for lo, hi in z["factors"])
+        return WallDelayMaps(maps=maps, factors=factors, start=int(z["start"]))
 
 
-def _write(path: Path, key: str, tm: TracedBiasMap) -> None:
+def _write(path: Path, key: str, maps: WallDelayMaps) -> None:
     # durable: the cache is the product of seconds of tracing, keep it across a power loss
+    tm = maps.maps[0]  # the hypotheses share the raster, the detections' LOS and the blending
     with atomic_file(path, "wb", durable=True) as fh:
         np.savez_compressed(
             fh, format=np.int64(CACHE_FORMAT), key=np.str_(key), origin_xy_m=tm.origin_xy_m, cell_m=np.float64(tm.cell_m),
-            bias_samples_s=tm.bias_samples_s.astype(np.float64), los=tm.los, attempts=tm.attempts,
-            kernel_sigma_s=np.float64(tm.fallback.sigma_s), outlier_weight=np.float64(tm.outlier_weight),
-            min_samples=np.int64(tm.min_samples), spatial_weight=np.float64(tm.spatial_weight),
+            bias_samples_s=np.stack([m.bias_samples_s.astype(np.float64) for m in maps.maps]), los=tm.los,
+            attempts=tm.attempts, kernel_sigma_s=np.float64(tm.fallback.sigma_s),
+            outlier_weight=np.float64(tm.outlier_weight), min_samples=np.int64(tm.min_samples),
+            spatial_weight=np.float64(tm.spatial_weight),
             connected=tm.connected if tm.connected is not None else np.ones((4, *tm.known.shape[1:]), dtype=bool),
+            factors=np.asarray(maps.factors, dtype=np.float64), start=np.int64(maps.start),
         )
 
 
@@ -131,8 +141,8 @@ def load_or_build(
     cache_dir: str | Path | None = None,
     use_cache: bool = True,
     progress: Callable[[int, int], None] | None = None,
-) -> tuple[TracedBiasMap, str]:
-    """The traced map of ``building`` for ``anchors_m``, from the cache when it holds it.
+) -> tuple[WallDelayMaps, str]:
+    """The traced maps (one per wall-delay hypothesis) of ``building`` for ``anchors_m``, from the cache when it holds them.
 
     Parameters
     ----------
@@ -153,19 +163,20 @@ def load_or_build(
 
     Returns
     -------
-    traced_map : TracedBiasMap
+    traced_maps : WallDelayMaps
     status : {"cached", "built", "rebuilt", "uncached"}
         ``"rebuilt"``: a cache file existed but could not be trusted (a warning says why).
     """
     h = float(building.tracking_height_m if height_m is None else height_m)
     anchors = np.asarray(anchors_m, dtype=np.float64).reshape(-1, 3)
 
-    def build() -> TracedBiasMap:
-        return traced_bias_map(building, floor_plan, np.random.default_rng(spec.seed), radio=spec.radio,
-                               cell_m=spec.cell_m, samples_per_cell=spec.samples_per_cell,
-                               kernel_sigma_s=spec.kernel_sigma_s, height_m=h, outlier_weight=spec.outlier_weight,
-                               snr_db=spec.snr_db, anchors_m=anchors, progress=progress,
-                               spatial_weight=spec.spatial_weight, wall_delay_factor=spec.wall_delay_factor)
+    def build() -> WallDelayMaps:
+        return traced_bias_maps(building, floor_plan, np.random.default_rng(spec.seed), radio=spec.radio,
+                                cell_m=spec.cell_m, samples_per_cell=spec.samples_per_cell,
+                                kernel_sigma_s=spec.kernel_sigma_s, height_m=h, outlier_weight=spec.outlier_weight,
+                                snr_db=spec.snr_db, anchors_m=anchors, progress=progress,
+                                spatial_weight=spec.spatial_weight, hypotheses=spec.wall_delay_hypotheses,
+                                start=spec.wall_delay_start)
 
     if not use_cache:
         return build(), "uncached"

@@ -16,7 +16,8 @@ that changes (a door opens, a crowd gathers) while one epoch cannot swing it.
 
 The timing noise's scale is a continuous parameter with no latent label per link; it is
 chosen on a grid of levels by windowed maximum likelihood (:func:`adapt_noise_level`,
-:class:`~raytrack.tracking.likelihood.NoiseScaleModel`).
+:class:`~raytrack.tracking.likelihood.NoiseScaleModel`); so is the walls' delay hypothesis
+(:func:`adapt_wall_index`, :mod:`raytrack.tracking.walldelay`).
 """
 
 from __future__ import annotations
@@ -78,14 +79,42 @@ def adapt_noise_level(model: MeasurementModel, state: AdaptiveState, level_log_l
         ``noise_level + 1`` (−inf beyond the bounds; NaN: no evidence this epoch).
     """
     noise = model.noise
-    ll = np.asarray(level_log_likelihood, dtype=np.float64).reshape(3)
-    if noise is None or not np.isfinite(ll[1]):
+    if noise is None:
         return state
-    a = noise.forgetting
-    scores = (1 - a) * state.noise_scores + a * ll  # −inf stays −inf: a bound is never crossed
-    dwell = state.noise_dwell + 1
-    best = int(np.argmax(scores))
-    if dwell >= noise.dwell and best != 1 and scores[best] > scores[1]:
+    moved = _windowed_step(state.noise_level, state.noise_scores, state.noise_dwell, level_log_likelihood,
+                           noise.forgetting, noise.dwell)
+    if moved is None:
+        return state
+    level, scores, dwell = moved
+    return replace(state, noise_level=level, noise_scores=scores, noise_dwell=dwell)
+
+
+def adapt_wall_index(model: MeasurementModel, state: AdaptiveState, index_log_likelihood: np.ndarray) -> AdaptiveState:
+    """One epoch of :class:`~raytrack.tracking.walldelay.WallDelayModel`: the same windowed maximum likelihood
+    on the wall-delay hypothesis (``index_log_likelihood`` at ``wall_index − 1``, itself, ``+ 1``)."""
+    wall = model.wall
+    if wall is None:
+        return state
+    moved = _windowed_step(state.wall_index, state.wall_scores, state.wall_dwell, index_log_likelihood,
+                           wall.forgetting, wall.dwell, wall.margin)
+    if moved is None:
+        return state
+    index, scores, dwell = moved
+    return replace(state, wall_index=index, wall_scores=scores, wall_dwell=dwell)
+
+
+def _windowed_step(level: int, scores: np.ndarray, dwell: int, log_likelihood: np.ndarray, forgetting: float,
+                   dwell_needed: int, margin: float = 0.0) -> tuple[int, np.ndarray, int] | None:
+    """Average the neighbours' scores; after ``dwell_needed`` epochs move to one that beats the current
+    by more than ``margin`` (nats per epoch of the average). None: no evidence this epoch."""
+    ll = np.asarray(log_likelihood, dtype=np.float64).reshape(3)
+    if not np.isfinite(ll[1]):
+        return None
+    a = forgetting
+    new = (1 - a) * scores + a * ll  # −inf stays −inf: a bound is never crossed
+    dwell = dwell + 1
+    best = int(np.argmax(new))
+    if dwell >= dwell_needed and best != 1 and new[best] > new[1] + margin:
         # a neighbour explains the window better: move, and score the new neighbours afresh
-        return replace(state, noise_level=state.noise_level + best - 1, noise_scores=np.zeros(3), noise_dwell=0)
-    return replace(state, noise_scores=scores, noise_dwell=dwell)
+        return level + best - 1, np.zeros(3), 0
+    return level, new, dwell

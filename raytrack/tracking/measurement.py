@@ -38,6 +38,7 @@ from raytrack.tracking.likelihood import (
     ToaLikelihood,
 )
 from raytrack.tracking.noise import RssModel, ToaModel, mixture_logpdf
+from raytrack.tracking.walldelay import WallDelayMaps, WallDelayModel
 
 _TEN_OVER_LN10 = 10.0 / np.log(10.0)
 
@@ -77,6 +78,12 @@ class AdaptiveState:
         and ``noise_level + 1``.
     noise_dwell : int
         Epochs since the level last moved.
+    wall_index : int
+        The wall-delay hypothesis in force (:mod:`raytrack.tracking.walldelay`).
+    wall_scores : (3,) float64
+        Moving averages of the predictive log-likelihood at ``wall_index − 1``, itself and ``+ 1``.
+    wall_dwell : int
+        Epochs since the hypothesis last moved.
     """
 
     outlier_weight: np.ndarray
@@ -84,6 +91,9 @@ class AdaptiveState:
     noise_level: int = 0
     noise_scores: np.ndarray = field(default_factory=lambda: np.zeros(3))
     noise_dwell: int = 0
+    wall_index: int = 0
+    wall_scores: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    wall_dwell: int = 0
 
 
 @dataclass(frozen=True, slots=True)
@@ -112,6 +122,9 @@ class MeasurementModel:
     noise : NoiseScaleModel or None
         The timing noise's scale, chosen online; the TOA density must then be a
         :class:`~raytrack.tracking.likelihood.ScalableToaLikelihood`.
+    wall : WallDelayModel or None
+        The walls' delay hypothesis, chosen online; the TOA density must then be a
+        :class:`~raytrack.tracking.walldelay.WallDelayMaps`.
     """
 
     anchors_m: np.ndarray
@@ -124,6 +137,7 @@ class MeasurementModel:
     missed: MissedDetectionModel | None = None
     outlier: OutlierModel | None = None
     noise: NoiseScaleModel | None = None
+    wall: WallDelayModel | None = None
 
     def __post_init__(self) -> None:
         a = np.asarray(self.anchors_m, dtype=np.float64)
@@ -136,6 +150,9 @@ class MeasurementModel:
         if self.noise is not None and not isinstance(self.toa_density, ScalableToaLikelihood):
             raise InputError(f"a noise-scale model needs a density with at_noise_scale; "
                              f"{type(self.toa_density).__name__} has none")
+        if self.wall is not None and not isinstance(self.toa_density, WallDelayMaps):
+            raise InputError(f"a wall-delay model needs WallDelayMaps as the density; got "
+                             f"{type(self.toa_density).__name__}")
         object.__setattr__(self, "anchors_m", a)
 
     @property
@@ -153,9 +170,13 @@ class MeasurementModel:
         """The timing-noise scale at ``level`` of :class:`NoiseScaleModel` (1 without one)."""
         return 1.0 if self.noise is None else self.noise.scale(level)
 
-    def density_at(self, level: int) -> ToaLikelihood:
-        """The TOA density at noise level ``level`` (:class:`NoiseScaleModel`; level 0 or no model: as is)."""
+    def density_at(self, level: int, wall_index: int | None = None) -> ToaLikelihood:
+        """The TOA density at noise level ``level`` (:class:`NoiseScaleModel`; level 0 or no model: as is)
+        and, with a wall-delay model, of hypothesis ``wall_index``."""
         density = self.toa_density
+        if self.wall is not None and wall_index is not None:
+            assert isinstance(density, WallDelayMaps)  # checked at construction
+            density = density.hypothesis(wall_index)
         if self.noise is None or level == 0:
             return density
         assert isinstance(density, ScalableToaLikelihood)  # checked at construction
@@ -166,7 +187,8 @@ class MeasurementModel:
         M = self.num_anchors
         eps = 0.0 if self.outlier is None else self.outlier.initial_weight
         q = 0.0 if self.missed is None else self.missed.initial_dropout
-        return AdaptiveState(np.full(M, eps), np.full(M, q))
+        start = self.toa_density.start if isinstance(self.toa_density, WallDelayMaps) else 0
+        return AdaptiveState(np.full(M, eps), np.full(M, q), wall_index=int(start))
 
     def ranges_m(self, xy: np.ndarray) -> np.ndarray:
         """``(n, M)`` 3D ranges from ``(n, 2)`` positions."""
@@ -282,7 +304,7 @@ def epoch_log_likelihood(
     resp = None
     if len(measured):
         r = toa[measured] - d[:, measured] / SPEED_OF_LIGHT_M_S  # residual of eq. 16, seconds
-        density = model.density_at(state.noise_level) if likelihood is None else likelihood
+        density = model.density_at(state.noise_level, state.wall_index) if likelihood is None else likelihood
         ll = np.asarray(density.log_pdf(xy, r, measured), dtype=np.float64)
         if inlier_log_weight is not None:
             ll = ll + inlier_log_weight

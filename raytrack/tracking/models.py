@@ -37,6 +37,7 @@ from raytrack.tracking.los import FloorPlanLos
 from raytrack.tracking.measurement import MeasurementModel
 from raytrack.tracking.noise import RssModel, ToaModel
 from raytrack.tracking.tracedmap import TracedBiasMap
+from raytrack.tracking.walldelay import WallDelayMaps, WallDelayModel
 
 LikelihoodKind = Literal["traced", "floorplan", "mixture"]
 LIKELIHOODS: tuple[str, ...] = ("traced", "floorplan", "mixture")
@@ -48,7 +49,7 @@ def make_measurement_model(
     toa: ToaModel,
     *,
     likelihood: LikelihoodKind = "mixture",
-    traced_map: TracedBiasMap | None = None,
+    traced_map: TracedBiasMap | WallDelayMaps | None = None,
     wall_map: WallMap | None = None,
     rss: RssModel | None = None,
     robust: bool = True,
@@ -66,8 +67,10 @@ def make_measurement_model(
     height_m : float
     toa : ToaModel
     likelihood : {"traced", "floorplan", "mixture"}
-    traced_map : TracedBiasMap
-        Required for ``"traced"``; built for the same anchors.
+    traced_map : TracedBiasMap or WallDelayMaps
+        Required for ``"traced"``; built for the same anchors. Several wall-delay hypotheses
+        (``WallDelayMaps``) with ``robust``: the track chooses among them online
+        (:mod:`raytrack.tracking.walldelay`).
     wall_map : WallMap
         Required for ``"floorplan"``.
     rss : RssModel or None
@@ -93,10 +96,12 @@ def make_measurement_model(
             raise InputError("likelihood 'traced' needs a traced map (traced_bias_map)")
         if traced_map.num_anchors != len(anchors):
             raise InputError(f"the traced map has {traced_map.num_anchors} anchors, the model {len(anchors)}")
+        # several wall-delay hypotheses: with the robust terms the track chooses among them online
+        wall = WallDelayModel() if robust and isinstance(traced_map, WallDelayMaps) else None
         return MeasurementModel(anchors, height_m, toa, rss, toa_likelihood=traced_map, los_prior=traced_map,
                                 detection=traced_map if missed else None,
                                 missed=(missed_model or MissedDetectionModel()) if missed else None, outlier=out,
-                                noise=scale)
+                                noise=scale, wall=wall)
     if likelihood == "floorplan":
         if wall_map is None:
             raise InputError("likelihood 'floorplan' needs a wall map (a floor plan)")

@@ -38,7 +38,7 @@ import numpy as np
 
 from raytrack.errors import InputError
 from raytrack.tracking import constraints as C
-from raytrack.tracking.adaptation import adapt_noise_level, adapt_state
+from raytrack.tracking.adaptation import adapt_noise_level, adapt_state, adapt_wall_index
 from raytrack.tracking.likelihood import MultipathTerm, ToaLikelihood
 from raytrack.tracking.measurement import AdaptiveState, EpochTerms, MeasurementModel, epoch_log_likelihood, position_fix
 from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, clip_norm, propagate_particles
@@ -223,20 +223,27 @@ def noise_level_log_likelihood(
     arrivals_s: np.ndarray | None,
     state: AdaptiveState,
     current: np.ndarray,
+    field: str = "noise_level",
 ) -> np.ndarray:
     """``(3,)`` predictive log-likelihood ``log mean_i p(z | x_i, level)`` at the noise level − 1, itself and + 1.
 
     ``states`` are equally weighted draws from the prior and ``current`` their
     :func:`measurement_log_weights` at ``state``'s own level (the filter has them already);
-    the same draws score the neighbours. −inf beyond the model's bounds.
+    the same draws score the neighbours. −inf beyond the model's bounds. ``field="wall_index"``
+    scores the wall-delay hypotheses instead (:mod:`raytrack.tracking.walldelay`).
     """
-    noise = model.noise
-    assert noise is not None
+    if field == "noise_level":
+        assert model.noise is not None
+        lo, hi = model.noise.min_level, model.noise.max_level
+    else:
+        assert model.wall is not None and field == "wall_index"
+        lo, hi = 0, model.toa_density.num_hypotheses - 1  # type: ignore[attr-defined]
+    at = int(getattr(state, field))
     out = np.full(3, -np.inf)
-    for j, level in enumerate(range(state.noise_level - 1, state.noise_level + 2)):
-        if noise.min_level <= level <= noise.max_level:
+    for j, level in enumerate(range(at - 1, at + 2)):
+        if lo <= level <= hi:
             lw = current if j == 1 else measurement_terms(model, constraints, states, toa_s, rss_dbm, arrivals_s,
-                                                          None, replace(state, noise_level=level))[0]
+                                                          None, replace(state, **{field: level}))[0]
             top = float(np.max(lw))
             if np.isfinite(top):
                 out[j] = top + float(np.log(np.mean(np.exp(lw - top))))
@@ -495,16 +502,21 @@ class ParticleFilter:
             lw = self.log_weights + lw_move
         lw[np.isnan(lw)] = -np.inf
         w_prior, log_prior_norm = normalise_log_weights(lw) if np.isfinite(lw).any() else (None, -np.inf)
-        level_ll = None
+        level_ll = wall_ll = None
         terms = None
         if num_used or self.model.missed is not None or components is not None:
             lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
                                                likelihood, self._adaptive)
-            if self.model.noise is not None and likelihood is None and num_toa and w_prior is not None:
+            adaptive = [m for m in (self.model.noise, self.model.wall) if m is not None]
+            if adaptive and likelihood is None and num_toa and w_prior is not None:
                 # the levels are scored on the TOA part: the multipath term has no noise level
-                pick = self._resample(w_prior, self.rng, min(self.model.noise.subsample, len(lw)))
-                level_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa, rss,
-                                                      arrivals, self._adaptive, lw_meas[pick])
+                pick = self._resample(w_prior, self.rng, min(max(m.subsample for m in adaptive), len(lw)))
+                if self.model.noise is not None:
+                    level_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa,
+                                                          rss, arrivals, self._adaptive, lw_meas[pick])
+                if self.model.wall is not None:
+                    wall_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa, rss,
+                                                         arrivals, self._adaptive, lw_meas[pick], "wall_index")
             lw = lw + lw_meas + self._multipath_log_weights(states, components)
             lw[np.isnan(lw)] = -np.inf
         self.particles, self.log_weights = states, lw
@@ -521,6 +533,8 @@ class ParticleFilter:
             self._adaptive = adapt_state(self.model, self._adaptive, terms, w)
         if level_ll is not None and not recovered:
             self._adaptive = adapt_noise_level(self.model, self._adaptive, level_ll)
+        if wall_ll is not None and not recovered:
+            self._adaptive = adapt_wall_index(self.model, self._adaptive, wall_ll)
 
         state, cov, multimodal = self._estimate(w)
         ess = effective_sample_size(w)
