@@ -32,7 +32,11 @@ class WallDelayModel:
     Parameters
     ----------
     forgetting : float
-        Step of the scores' moving average, in (0, 1].
+        Step of the scores' moving average, in (0, 1]: 0.02, a window of about 50 epochs,
+        twice the noise scale's. The hypothesis is confounded with a drifting estimate over
+        a short window; with 0.05 and a dwell of 20 a track on raytrack's own mall moved to
+        "no wall delay" while its error grew (RMSE 0.176 m against 0.101 m now) and one on
+        Sionna RT's office wandered between all three (0.096 against 0.072 m).
     dwell : int
         Epochs at a hypothesis before the next move (>= 1).
     subsample : int
@@ -44,8 +48,8 @@ class WallDelayModel:
         margin keeps a wrong one as well as a right one.
     """
 
-    forgetting: float = 0.05
-    dwell: int = 20
+    forgetting: float = 0.02
+    dwell: int = 40
     subsample: int = 512
     margin: float = 0.0
 
