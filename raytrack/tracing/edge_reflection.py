@@ -35,6 +35,7 @@ from raytrack.em.jones import path_gain, reflection_dyad
 from raytrack.em.utd import diffraction_dyad, to_path_basis
 from raytrack.materials import material_table
 from raytrack.tracing.diffraction import edge_cylindrical
+from raytrack.tracing.images import mirror
 from raytrack.tracing.occlusion import segments_clear
 from raytrack.tracing.paths import Paths
 from raytrack.tracing.scene import TraceScene
@@ -88,8 +89,9 @@ def _unit(v: np.ndarray) -> np.ndarray:
 
 
 def _mirror(points_m: np.ndarray, normal: np.ndarray, offset_m: float) -> np.ndarray:
-    """x − 2 (n·x − d) n: the image of points in the plane n·x = d."""
-    return points_m - 2.0 * (points_m @ normal - offset_m)[:, None] * normal
+    """The image of ``(k, 3)`` points in the one plane ``normal · x = offset_m`` (:func:`images.mirror`)."""
+    k = len(points_m)
+    return mirror(points_m, np.broadcast_to(normal, (k, 3)), np.full(k, offset_m))
 
 
 def find_edge_reflections(scene: TraceScene, wedges: Wedges, tx_m: np.ndarray, rx_m: np.ndarray,
