@@ -164,22 +164,16 @@ def reference(city: str, write: bool = True) -> Path | dict:
     import mitsuba as mi
     import sionna.rt
     from scipy.constants import speed_of_light
-    from sionna.rt import PathSolver, PlanarArray, Receiver, Transmitter, load_scene
+    from sionna.rt import PathSolver, load_scene
 
     sys.path.insert(0, str(HERE))
-    from make_reference import FREQUENCY_HZ, SEED, extract, sig
+    from make_reference import FREQUENCY_HZ, SEED, equip, extract, sig
 
     spec = CITIES[city]
     with tempfile.TemporaryDirectory() as tmp:
         xml = unpack(HERE / f"city_{city}.npz", Path(tmp))
         scene = load_scene(str(xml), merge_shapes=False)
-    scene.frequency = FREQUENCY_HZ
-    scene.tx_array = PlanarArray(num_rows=1, num_cols=1, pattern="iso", polarization="V")
-    scene.rx_array = PlanarArray(num_rows=1, num_cols=1, pattern="iso", polarization="V")
-    for i, p in enumerate(spec["tx"]):
-        scene.add(Transmitter(f"tx{i}", position=mi.Point3f(*p)))
-    for i, p in enumerate(spec["rx"]):
-        scene.add(Receiver(f"rx{i}", position=mi.Point3f(*p)))
+    equip(scene, spec["tx"], spec["rx"])
     settings = dict(max_depth=spec["max_depth"], max_num_paths_per_src=MAX_NUM_PATHS_PER_SRC,
                     samples_per_src=SAMPLES_PER_SRC, synthetic_array=True, los=True, specular_reflection=True,
                     diffuse_reflection=False, refraction=False, diffraction=False, edge_diffraction=False, seed=SEED)

@@ -137,18 +137,25 @@ def sig(x: float, digits: int = 9) -> float:
 
 
 def setup(name: str):
-    import mitsuba as mi
-    from sionna.rt import PlanarArray, Receiver, Transmitter, load_scene
+    from sionna.rt import load_scene
 
     spec = SCENES[name]
     # merge_shapes=False keeps one object per PLY so that the hit shape can be named.
     scene = load_scene(str(HERE / name / f"{name}.xml"), merge_shapes=False)
+    return equip(scene, spec["tx"], spec["rx"])
+
+
+def equip(scene, tx_m, rx_m):
+    """The carrier, one isotropic V-polarised antenna at each end, and transmitters ``tx{i}`` / receivers ``rx{i}``."""
+    import mitsuba as mi
+    from sionna.rt import PlanarArray, Receiver, Transmitter
+
     scene.frequency = FREQUENCY_HZ
     scene.tx_array = PlanarArray(num_rows=1, num_cols=1, pattern="iso", polarization="V")
     scene.rx_array = PlanarArray(num_rows=1, num_cols=1, pattern="iso", polarization="V")
-    for i, p in enumerate(spec["tx"]):
+    for i, p in enumerate(tx_m):
         scene.add(Transmitter(f"tx{i}", position=mi.Point3f(*p)))
-    for i, p in enumerate(spec["rx"]):
+    for i, p in enumerate(rx_m):
         scene.add(Receiver(f"rx{i}", position=mi.Point3f(*p)))
     return scene
 
