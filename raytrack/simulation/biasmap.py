@@ -7,15 +7,17 @@ detector and link budget as the receiver (``raytrack.channel.toa``). The cell's 
 ``b = τ̂ − d/c`` is then a set of samples — several positions and noise realisations, so
 the spread within the cell and the detector's misses of weak through-wall paths are in
 it; the share of samples detected is the cell's detection probability.
+:func:`~raytrack.tracking.tracedmap.tabulate_traced_map` turns them into eq. (1) of
+:mod:`raytrack.tracking.tracedmap`, the density the particle filter weighs with.
 
 The walls' excess group delay (``Paths.excess_delay_s``, the slab term of a penetrated
 wall) is the least certain part of the prediction: it scales with ``√ε_r`` and the
 thickness, both known to tens of per cent at best, and a thin-wall simulator (Sionna RT)
 leaves it out entirely. Each sample point therefore draws its own factor
 ``f ~ U(wall_delay_factor)`` on that delay — the density is marginalised over the
-wall-delay uncertainty instead of trusting the nominal slab.
-:func:`~raytrack.tracking.tracedmap.tabulate_traced_map` turns them into eq. (1) of
-:mod:`raytrack.tracking.tracedmap`, the density the particle filter weighs with.
+wall-delay uncertainty instead of trusting the nominal slab. :func:`traced_bias_maps`
+builds one density per hypothesis about that delay from one trace, for a track to choose
+among online (:mod:`raytrack.tracking.walldelay`).
 """
 
 from __future__ import annotations
@@ -56,26 +58,8 @@ def traced_bias_maps(building: Building, floor_plan, rng: np.random.Generator, *
     return WallDelayMaps(maps=tuple(maps), factors=ranges, start=int(start))
 
 
-def traced_bias_map(
-    building: Building,
-    floor_plan,
-    rng: np.random.Generator,
-    *,
-    radio: RadioConfig | None = None,
-    cell_m: float = 0.5,
-    samples_per_cell: int = 8,
-    kernel_sigma_s: float = 1e-9,
-    height_m: float | None = None,
-    tracers: dict | None = None,
-    clearance_m: float = 0.05,
-    outlier_weight: float = 0.03,
-    min_samples: int = 2,
-    snr_db: float | None = None,
-    anchors_m: np.ndarray | None = None,
-    progress=None,
-    spatial_weight: float = 0.5,
-    wall_delay_factor: tuple[float, float] = (0.0, 1.5),
-) -> TracedBiasMap:
+def traced_bias_map(building: Building, floor_plan, rng: np.random.Generator, *,
+                    wall_delay_factor: tuple[float, float] = (0.0, 1.5), **options) -> TracedBiasMap:
     """Trace and detect ``samples_per_cell`` points per raster cell for every anchor.
 
     Parameters
@@ -115,10 +99,7 @@ def traced_bias_map(
         Bounds of the uniform factor each sample point draws on its paths' wall excess delay
         (see the module doc); ``(1, 1)`` trusts the nominal slabs.
     """
-    return _traced(building, floor_plan, rng, (tuple(wall_delay_factor),), radio=radio, cell_m=cell_m,
-                   samples_per_cell=samples_per_cell, kernel_sigma_s=kernel_sigma_s, height_m=height_m,
-                   tracers=tracers, clearance_m=clearance_m, outlier_weight=outlier_weight, min_samples=min_samples,
-                   snr_db=snr_db, anchors_m=anchors_m, progress=progress, spatial_weight=spatial_weight)[0]
+    return _traced(building, floor_plan, rng, (tuple(wall_delay_factor),), **options)[0]
 
 
 def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tuple, *,
@@ -127,7 +108,8 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
             clearance_m: float = 0.05, outlier_weight: float = 0.03, min_samples: int = 2,
             snr_db: float | None = None, anchors_m: np.ndarray | None = None, progress=None,
             spatial_weight: float = 0.5) -> list[TracedBiasMap]:
-    """One traced map per wall-delay factor range of ``ranges`` (see :func:`traced_bias_map`)."""
+    """One traced map per wall-delay factor range of ``ranges``; the options and their defaults of
+    :func:`traced_bias_map` and :func:`traced_bias_maps` (documented there) are these."""
     if not cell_m > 0:
         raise InputError(f"cell_m must be > 0, got {cell_m}")
     if samples_per_cell < 1:
