@@ -128,6 +128,7 @@ def find_edge_reflections(scene: TraceScene, wedges: Wedges, tx_m: np.ndarray, r
             if sign * side_tx[s] > tol:  # reflection first: TX's image is the source
                 image = _mirror(tx[None], n[s], off[s])
                 w = np.flatnonzero(reach)
+                w = w[_through_box(scene, s, sign, image[0], wedges, w, tol)]
                 t_i, rho_i, phi_i = (c[0] for c in edge_cylindrical(wedges.select(w), image))
                 seen = _sees(wedges.n[w], rho_i, phi_i, min_segment_m)
                 side = _Mirror(scene, wedges, s, sign, tx, rx, True, min_segment_m, tol)
@@ -138,6 +139,52 @@ def find_edge_reflections(scene: TraceScene, wedges: Wedges, tx_m: np.ndarray, r
                 side = _Mirror(scene, wedges, s, sign, tx, rx, False, min_segment_m, tol)
                 parts += _pairs(side, w, (t_tx[w], rho_tx[w]), r_side, _mirror(rx[r_side], n[s], off[s]), tx, chunk)
     return _points(parts)
+
+
+def _through_box(scene: TraceScene, s: int, sign: float, image_m: np.ndarray, wedges: Wedges, w: np.ndarray,
+                 tol: float) -> np.ndarray:
+    """``(|w|,)`` bool: some point Q of the edge on σ's reflecting side is seen from ``image_m`` (the TX
+    mirrored in σ) through σ's (u, v) box — a necessary condition of a reflection-first path via σ.
+
+    Along the edge Q(t) = O + t ê the crossing R(t) of the line image → Q(t) with σ's plane has
+    coordinates (N_u(t)/D(t), N_v(t)/D(t)), N and D linear in t, and D = d_image − d_Q(t) keeps one
+    sign while Q stays on the reflecting side; so each bound of the box, like the side itself, is
+    one linear inequality in t, and the edge passes iff their intersection with [0, length] is
+    not empty. Exact for the box: the polygon inside it is tested per path later.
+    """
+    if not len(w):
+        return np.zeros(0, dtype=bool)
+    bs = scene.building.surfaces
+    axes = np.stack([scene.normal[s], bs.u_axis[s], bs.v_axis[s]])  # d, u, v
+    base = np.array([scene.offset_m[s], bs.origin_m[s] @ bs.u_axis[s], bs.origin_m[s] @ bs.v_axis[s]])
+    a = image_m @ axes.T - base  # the image's (d, u, v); sign · d_a < 0
+    q0 = wedges.origin_m[w] @ axes.T - base  # Q(t) = q0 + t q1 in (d, u, v)
+    q1 = wedges.edge[w] @ axes.T
+    # R = a + f (Q − a), f = d_a / (d_a − d_Q):  D·R_uv = d_a Q_uv − d_Q a_uv  with D = d_a − d_Q
+    d0, d1 = a[0] - q0[:, 0], -q1[:, 0]  # D(t) = d0 + d1 t, sign · D < 0 on the reflecting side
+    lo = np.zeros(len(w))
+    hi = wedges.length_m[w].astype(np.float64).copy()
+
+    def keep_where(c0: np.ndarray, c1: np.ndarray) -> None:
+        """Narrow [lo, hi] to c0 + c1 t >= 0."""
+        with np.errstate(divide="ignore", invalid="ignore"):
+            root = -c0 / c1
+        up = c1 > 0
+        lo[up] = np.maximum(lo[up], root[up])
+        down = c1 < 0
+        hi[down] = np.minimum(hi[down], root[down])
+        flat = c1 == 0
+        hi[flat & (c0 < 0)] = -np.inf
+
+    keep_where(sign * q0[:, 0] - tol, sign * q1[:, 0])  # Q on the reflecting side
+    uv_lo, uv_hi = scene.uv_min[s] - tol, scene.uv_max[s] + tol
+    for k in (1, 2):
+        n0 = a[0] * q0[:, k] - q0[:, 0] * a[k]  # D·R_k = n0 + n1 t
+        n1 = a[0] * q1[:, k] - q1[:, 0] * a[k]
+        g = -sign  # sign of D on the reflecting side: multiply through by it
+        keep_where(g * (n0 - uv_lo[k - 1] * d0), g * (n1 - uv_lo[k - 1] * d1))  # R_k >= lo
+        keep_where(g * (uv_hi[k - 1] * d0 - n0), g * (uv_hi[k - 1] * d1 - n1))  # R_k <= hi
+    return lo <= hi + tol
 
 
 def _sees(n: np.ndarray, rho: np.ndarray, phi: np.ndarray, min_segment_m: float) -> np.ndarray:
