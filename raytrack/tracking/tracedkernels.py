@@ -24,15 +24,23 @@ GRID_MARGIN = 8.0
 def residual_grid(bias_samples_s: np.ndarray, kernel_sigma_s: float) -> tuple[float, float, int]:
     """``(start_s, step_s, G)`` of the residual grid eq. (1) is tabulated on.
 
-    Quantiles, not extremes: one false alarm tens of ns early must not coarsen the grid
-    (residuals beyond it get ε · p_free, as they would under eq. (1)). The step is σ/10
-    (linear interpolation of a log-Gaussian then loses < 0.1 % of the mass) unless the span
-    needs more than :data:`MAX_GRID` points.
+    Every sample ± :data:`GRID_MARGIN` kernels when that span fits :data:`MAX_GRID` points at
+    σ/10 (linear interpolation of a log-Gaussian then loses < 0.1 % of the mass), so that each
+    cell's density, and its neighbours' blended into it, keeps its mass on the grid: a
+    diffracted arrival detected 25 ns late in one cell of the office had fallen past the
+    quantiles and taken 5–16 % of its neighbours' mass with it. Otherwise the quantiles
+    ``[q, 1 − q]``: one false alarm tens of ns early must not coarsen the grid (residuals
+    beyond it get ε · p_free, as they would under eq. (1)).
     """
     finite = bias_samples_s[np.isfinite(bias_samples_s)]
-    q_lo, q_hi = np.quantile(finite, [GRID_QUANTILE, 1.0 - GRID_QUANTILE]) if len(finite) else (0.0, 0.0)
-    lo = float(q_lo) - GRID_MARGIN * kernel_sigma_s
-    hi = float(q_hi) + GRID_MARGIN * kernel_sigma_s
+    if not len(finite):
+        finite = np.zeros(1)
+    lo = float(finite.min()) - GRID_MARGIN * kernel_sigma_s
+    hi = float(finite.max()) + GRID_MARGIN * kernel_sigma_s
+    if (hi - lo) / (kernel_sigma_s / 10.0) > MAX_GRID - 1:
+        q_lo, q_hi = np.quantile(finite, [GRID_QUANTILE, 1.0 - GRID_QUANTILE])
+        lo = float(q_lo) - GRID_MARGIN * kernel_sigma_s
+        hi = float(q_hi) + GRID_MARGIN * kernel_sigma_s
     step = max(kernel_sigma_s / 10.0, (hi - lo) / (MAX_GRID - 1))
     return lo, float(step), int(np.ceil((hi - lo) / step)) + 1
 
