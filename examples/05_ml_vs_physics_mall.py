@@ -47,7 +47,7 @@ parser.add_argument("--quick", action="store_true", help="short walk, small trai
 parser.add_argument("--seed", type=int, default=0, help="seed of every random draw")
 args = parser.parse_args([] if "ipykernel" in sys.modules else None)
 rng = np.random.default_rng(args.seed)
-seconds, num_train, num_particles, bias_cell_m = (4.0, 400, 1000, 1.0) if args.quick else (30.0, 2000, 4000, 0.5)
+seconds, num_train, num_particles, bias_cell_m = (4.0, 400, 1000, 2.0) if args.quick else (30.0, 2000, 4000, 0.5)
 
 # %% The mall, a circle on the concourse, traced measurements
 building = load_building("mall")

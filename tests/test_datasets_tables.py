@@ -19,6 +19,7 @@ from raytrack.datasets.layout import plan_shards
 from raytrack.datasets.tables import CIR_ROLLOFF
 from raytrack.geometry.floorplan import floor_plan
 from raytrack.io import load_building
+from raytrack.em.interactions import DIFFRACTION
 from raytrack.tracing import REFLECTION, TRANSMISSION, TraceConfig, Tracer
 
 MAPS = ("office", "lcorridor", "shoebox")
@@ -142,6 +143,7 @@ def test_measurements_obey_causality_and_match_geometry(ds):
 
 
 def test_paths_are_consistent_with_the_measurements(ds):
+    seen_codes: set = set()
     for e in ds.episodes:
         p = ds.table("paths", [e])
         m = ds.table("measurements", [e])
@@ -183,13 +185,20 @@ def test_paths_are_consistent_with_the_measurements(ds):
         np.testing.assert_array_equal(los_m, np.bincount(link[los], minlength=m.num_rows) > 0)
         kinds = p.column("interactions").to_pylist()
         codes = {c for k in kinds for c in k}
-        assert codes <= {1, 4}, f"episode {e}: interaction codes {sorted(codes)} (Sionna RT: 1 SPECULAR, 4 REFRACTION)"
-        counts = np.array([[k.count(REFLECTION), k.count(TRANSMISSION), len(k)] for k in kinds]).reshape(-1, 3)
-        np.testing.assert_array_equal(counts[:, 0], order, err_msg="order = number of reflections")
+        assert codes <= {1, 4, 8}, \
+            f"episode {e}: interaction codes {sorted(codes)} (Sionna RT: 1 SPECULAR, 4 REFRACTION, 8 DIFFRACTION)"
+        seen_codes |= codes
+        counts = np.array([[k.count(REFLECTION) + k.count(DIFFRACTION), k.count(TRANSMISSION), len(k)]
+                           for k in kinds]).reshape(-1, 3)
+        np.testing.assert_array_equal(counts[:, 0], order, err_msg="order = number of reflections and diffractions")
+        diffracted = np.array([DIFFRACTION in k for k in kinds], dtype=bool)
+        assert np.all(ntx[diffracted] == 0), "walls are opaque to diffracted paths"
         np.testing.assert_array_equal(counts[:, 1], ntx, err_msg="num_transmissions = number of transmissions")
         for col in ("surfaces", "materials", "vertices_x_m", "vertices_y_m", "vertices_z_m"):
             lengths = np.array([len(v) for v in p.column(col).to_pylist()])
             np.testing.assert_array_equal(lengths, counts[:, 2], err_msg=f"{col}: one entry per interaction")
+    # the default radio traces diffraction to the receivers in a wall's shadow
+    assert DIFFRACTION in seen_codes, sorted(seen_codes)
 
 
 def test_doppler_is_the_rate_of_each_paths_delay(ds):

@@ -1,4 +1,4 @@
-"""Simulated measurements and traced maps with ``RadioConfig(diffraction=True)``, and ``simulate --diffraction``.
+"""Simulated measurements and traced maps with ``RadioConfig(diffraction=...)``, and ``simulate --diffraction``.
 
 Oracle: behind the L corridor's corner the diffracted path is shorter than any reflection,
 so the noise-free first-path excess delay must drop when diffraction is on; the radio's
@@ -39,7 +39,7 @@ def _measure(building, radio, tracers=None):
 
 
 def test_diffracted_first_arrivals_around_the_corner(lcorridor):
-    off = _measure(lcorridor, RadioConfig())
+    off = _measure(lcorridor, RadioConfig(diffraction=False))
     on = _measure(lcorridor, RadioConfig(diffraction=True))
     assert not np.any(off.paths[0].interaction == DIFFRACTION)
     assert np.any(on.paths[0].interaction == DIFFRACTION)
@@ -56,22 +56,26 @@ def test_diffracted_first_arrivals_around_the_corner(lcorridor):
     plain = {"A1": Tracer(lcorridor, TraceConfig(max_order=2))}
     again = _measure(lcorridor, RadioConfig(diffraction=True), tracers=plain)
     np.testing.assert_array_equal(again.first_path_excess_delay_s, on.first_path_excess_delay_s)
+    # All four are in the walls' shadow: the default radio ("shadow") finds the same first paths.
+    default = _measure(lcorridor, RadioConfig())
+    assert RadioConfig().diffraction == "shadow"
+    np.testing.assert_array_equal(default.first_path_excess_delay_s, on.first_path_excess_delay_s)
 
 
 def test_traced_map_follows_the_switch_and_its_cache_key_too(lcorridor):
     plan = floor_plan(lcorridor)
     a1 = lcorridor.anchor_positions_m()[:1]
     kw = dict(cell_m=2.0, samples_per_cell=1, anchors_m=a1, snr_db=40.0)
-    off = traced_bias_map(lcorridor, plan, np.random.default_rng(1), radio=RadioConfig(), **kw)
+    off = traced_bias_map(lcorridor, plan, np.random.default_rng(1), radio=RadioConfig(diffraction=False), **kw)
     on = traced_bias_map(lcorridor, plan, np.random.default_rng(1), radio=RadioConfig(diffraction=True), **kw)
     b_off, b_on = off.bias_samples_s, on.bias_samples_s
     both = np.isfinite(b_off) & np.isfinite(b_on)
     assert both.sum() > 5
     assert np.any(b_on[both] < b_off[both] - 0.1e-9), "no cell's first arrival came earlier with diffraction"
     spec = TracedMapSpec()
-    keys = {cache_key("maps/lcorridor.obj", a1, 1.2, s)
-            for s in (spec, replace(spec, radio=RadioConfig(diffraction=True)))}
-    assert len(keys) == 2, "a map traced without diffraction would be reused with it"
+    keys = {cache_key("maps/lcorridor.obj", a1, 1.2, replace(spec, radio=RadioConfig(diffraction=d)))
+            for d in (False, True, "shadow")}
+    assert len(keys) == 3, "a map traced with one diffraction mode would be reused with another"
 
 
 def test_simulate_cli_passes_the_switch(monkeypatch, capsys):
@@ -89,8 +93,9 @@ def test_simulate_cli_passes_the_switch(monkeypatch, capsys):
     args = ["simulate", "lcorridor", "--seconds", "1", "--rate-hz", "2", "--filters", "ekf", "--no-rrd", "--quiet",
             "--max-order", "1", "--anchors", "A4"]
     assert main([*args, "--diffraction"]) == 0, capsys.readouterr().err
+    assert main([*args, "--diffraction", "off"]) == 0, capsys.readouterr().err
     assert main(args) == 0, capsys.readouterr().err
-    (on, m_on), (off, m_off) = seen
-    assert on is True and off is False
+    (on, m_on), (off, m_off), (default, _) = seen
+    assert on is True and off is False and default == "shadow"
     assert any(np.any(p.interaction == DIFFRACTION) for p in m_on.paths)
     assert not any(np.any(p.interaction == DIFFRACTION) for p in m_off.paths)

@@ -80,6 +80,6 @@ def test_wedges_are_extracted_once_per_tracer(lcorridor, monkeypatch):
 
 
 @pytest.mark.parametrize("value", ["yes", 1, None])
-def test_the_switch_is_a_bool(value):
-    with pytest.raises(InputError, match="diffraction must be True or False"):
+def test_the_switch_is_a_bool_or_shadow(value):
+    with pytest.raises(InputError, match="diffraction must be True, False or .shadow."):
         TraceConfig(diffraction=value)

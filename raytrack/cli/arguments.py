@@ -117,12 +117,22 @@ def add_allow_outside(parser: argparse.ArgumentParser) -> None:
 
 
 
-def add_diffraction(parser: argparse.ArgumentParser) -> None:
-    """``--diffraction``: ``TraceConfig(diffraction=True)``, the edge-diffracted paths too."""
-    parser.add_argument("--diffraction", action="store_true",
+def add_diffraction(parser, default: object = False, help_tail: str = "off by default") -> None:
+    """``--diffraction [on|shadow|off]``: ``TraceConfig.diffraction`` (bare: on)."""
+    parser.add_argument("--diffraction", nargs="?", const=True, default=default, type=diffraction_mode,
+                        metavar="on|shadow|off",
                         help="also trace the edge-diffracted paths TX -> edge -> RX (UTD; walls are opaque to "
                              "them) and, with reflections traced, those with one reflection before or after the "
-                             "edge; off by default")
+                             "edge; 'shadow' only to the receivers whose direct path a wall takes 10 dB or more "
+                             f"from, where a diffracted path can arrive first; bare --diffraction is on; {help_tail}")
+
+
+def diffraction_mode(text: str) -> bool | str:
+    """An argparse type: ``on``/``off``/``shadow`` → True/False/"shadow"."""
+    modes = {"on": True, "off": False, "shadow": "shadow"}
+    if text not in modes:
+        raise argparse.ArgumentTypeError(f"{text!r} is not a diffraction mode (on, shadow or off)")
+    return modes[text]
 
 
 def unit_interval(what: str) -> Callable[[str], float]:

@@ -15,8 +15,10 @@ models. An episode is a map, its anchors, a trajectory that a person could walk
 per epoch and anchor: TOA, RSS, the LOS/NLOS label, the true distance, the first-path
 excess delay, the walls crossed and every traced path (delay, gain, order, angles,
 Doppler shift, surfaces, materials); with --with-cir also the band-limited CIR.
---diffraction and --scattering add the edge-diffracted and the diffusely scattered paths
-to the trace (interaction codes 8 and 2); dataset.json's radio records them.
+The edge-diffracted paths (interaction code 8) are traced to the receivers in a wall's
+shadow (--diffraction shadow, the default; on: to every receiver; off: none);
+--scattering adds the diffusely scattered paths (code 2); dataset.json's radio records
+both.
 
 Output in DIR (readable with pandas, polars, DuckDB or Hugging Face datasets, no
 raytrack needed):
@@ -78,7 +80,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     r.add_argument("--max-order", type=int, default=2, metavar="K", help="reflections traced (default 2)")
     r.add_argument("--frequency-hz", type=float, default=None, metavar="F", help="carrier (default: the map's)")
     r.add_argument("--bandwidth-hz", type=float, default=500e6, metavar="B", help="receiver bandwidth (default 500e6)")
-    add_diffraction(r)
+    add_diffraction(r, default="shadow", help_tail="default shadow")
     add_scattering(r)
     r.add_argument("--with-cir", action="store_true", help="also write the band-limited CIR of every link")
     add_wall_model(r)

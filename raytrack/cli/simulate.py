@@ -17,12 +17,14 @@ Simulate a target walking through a building and track it:
   1. ground truth from a trajectory (the map's default walk, a circle, a random walk
      that never crosses a wall, or one of the map's named trajectories);
   2. for every anchor and epoch, every specular path traced through the building
-     (exact image-source method, walls penetrated by the direct path; with
-     --diffraction also the edge-diffracted paths, alone or with a reflection before
-     or after the edge; with --scattering also the paths scattered diffusely off
-     rough walls, TX -> a wall tile -> RX), the first path detected on the noisy
-     band-limited CIR (UWB: 6.5 GHz, 500 MHz) — so NLOS bias comes from the physics —
-     and the RSS; the pf's traced map is built with the same paths;
+     (exact image-source method, walls penetrated by the direct path), and the
+     edge-diffracted paths (alone or with a reflection before or after the edge) to
+     the receivers in a wall's shadow, where one can arrive first (--diffraction
+     shadow, the default; on: to every receiver; off: none); with --scattering also
+     the paths scattered diffusely off rough walls (TX -> a wall tile -> RX); the
+     first path detected on the noisy band-limited CIR (UWB: 6.5 GHz, 500 MHz) — so
+     NLOS bias comes from the physics — and the RSS; the pf's traced map is built
+     with the same paths;
   3. the chosen trackers run on those measurements;
   4. a metrics table per tracker: RMSE, p95, max error, largest step-to-step jump,
      share of steps implying a speed above v_max, estimate-path wall crossings,
@@ -99,7 +101,7 @@ def register(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--bandwidth-hz", type=positive_finite("hertz"), default=None, metavar="B",
                    help="receiver bandwidth (default 5e8)")
     p.add_argument("--max-order", type=int, default=2, metavar="K", help="reflections traced (default 2)")
-    add_diffraction(p)
+    add_diffraction(p, default="shadow", help_tail="default shadow")
     add_scattering(p)
     p.add_argument("--particles", type=particle_count, default=4000, metavar="N", help="particles per filter (default 4000)")
     p.add_argument("--seed", type=int, default=0, metavar="N", help="seed of every random draw (default 0)")

@@ -51,7 +51,7 @@ json).
 
   json     one object (--json is short for --format json):
              {"map": NAME, "frequency_hz": F, "tx_m": [x, y, z],
-              "rx_m": [[x, y, z], ...], "max_order": K, "diffraction": BOOL,
+              "rx_m": [[x, y, z], ...], "max_order": K, "diffraction": BOOL or "shadow",
               "paths": [{"rx_index", "order", "interactions", "surfaces", "materials",
                          "vertices_m", "length_m", "delay_s", "gain_re", "gain_im",
                          "power_db", "aod_theta_rad", "aod_phi_rad", "aoa_theta_rad",
@@ -70,7 +70,8 @@ json).
 "reflection"/"transmission"/"diffraction"/"scattering" from TX to RX, "surfaces" the surface ids,
 "materials" their material names, "vertices_m" the interaction points (for a diffraction,
 the point on the edge; its surface is the wedge's 0-face; for a scattering, the tile's
-centre). "diffraction" says whether diffracted paths were traced at all; with
+centre). "diffraction" says whether diffracted paths were traced at all ("shadow": only to
+the receivers whose direct path a wall takes 10 dB or more from); with
 --scattering the header also holds "scattering": true, "scattering_tile_m" and
 "scattering_coefficient" (null: the materials' own). gain_re/gain_im are the complex
 amplitude of the path without the propagation phase exp(-j2πfτ) (Sionna RT's
@@ -183,7 +184,7 @@ def scattering_of(cfg) -> dict:
 
 
 def write_output(fmt: str, out: str | None, building, paths, receivers: dict, max_order: int,
-                 diffraction: bool = False, scattering: dict | None = None) -> None:
+                 diffraction: bool | str = False, scattering: dict | None = None) -> None:
     """Encode in ``fmt`` to stdout, or atomically (and fsynced) to ``out``.
 
     ``scattering`` (from :func:`scattering_of`) is added to the header.
@@ -218,13 +219,14 @@ class _TextSink:
         self._text.flush()
 
 
-def print_table(building, paths, receivers: list[dict], max_order: int, diffraction: bool = False,
+def print_table(building, paths, receivers: list[dict], max_order: int, diffraction: bool | str = False,
                 scattering: bool = False) -> None:
     """One block per receiver; an interaction is its kind's initial and the surface (R3, T7, D2, S5)."""
     from raytrack.tracing import INTERACTION_NAMES
 
     print(f"{building.name}: {plural(len(paths), 'path')}, f = {paths.frequency_hz / 1e9:g} GHz, "
-          f"max order {max_order}" + (", edge diffraction" if diffraction else "")
+          f"max order {max_order}" + (", edge diffraction" + (" in shadow" if diffraction == "shadow" else "")
+                                      if diffraction else "")
           + (", diffuse scattering" if scattering else ""))
     order = np.argsort(paths.rx_index, kind="stable")
     bounds = np.searchsorted(paths.rx_index[order], np.arange(paths.num_rx + 1))

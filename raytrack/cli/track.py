@@ -11,7 +11,7 @@ from pathlib import Path
 
 import numpy as np
 
-from raytrack.cli.arguments import add_scattering, check_output, map_inputs, particle_count
+from raytrack.cli.arguments import add_diffraction, add_scattering, check_output, map_inputs, particle_count
 from raytrack.cli.plural import plural
 from raytrack.errors import InputError, MapError
 
@@ -153,9 +153,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
     r.add_argument("--frequency-hz", type=float, metavar="F", help="carrier (default: the map's)")
     r.add_argument("--bandwidth-hz", type=float, metavar="B", help="signal bandwidth (default: 5e8)")
     r.add_argument("--max-order", type=int, metavar="K", help="reflections traced (default: 2)")
-    r.add_argument("--diffraction", action="store_true", default=None,
-                   help="trace the map with edge diffraction too (UTD; the first arrival around corners; "
-                        "several times slower to trace on a many-walled floor)")
+    add_diffraction(r, default=None, help_tail="the map is traced with the radio's own setting (a --radio-from "
+                                               "dataset's, else off) unless this says otherwise")
     add_scattering(r, unset=True)  # a --radio-from radio keeps its own unless a flag says otherwise
     r.add_argument("--detector", choices=("threshold", "leading_edge"), help="first-path detector (default: threshold)")
     r.add_argument("--threshold-db", type=float, metavar="DB",

@@ -42,6 +42,9 @@ def _traced_here(radio: dict) -> str:
     if not on:
         return "this dataset traced neither."
     what = " and ".join(on)
+    if radio.get("diffraction") == "shadow":
+        what = what.replace("diffraction", "diffraction (to the receivers in a wall's shadow, 10 dB or more "
+                                           "off the direct path)", 1)
     if radio.get("scattering", False):
         s = radio.get("scattering_coefficient")
         what += (f" (tiles of {radio.get('scattering_tile_m', 0.5):g} m, "

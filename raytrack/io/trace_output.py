@@ -53,12 +53,13 @@ _OPT = orjson.OPT_SERIALIZE_NUMPY
 # ----------------------------------------------------------------------------- content
 
 
-def header(map_name: str, paths: Paths, max_order: int, diffraction: bool = False) -> dict:
+def header(map_name: str, paths: Paths, max_order: int, diffraction: bool | str = False) -> dict:
     """The header object: map name, carrier, TX, receivers, highest reflection order, whether
-    edge-diffracted paths were traced."""
+    edge-diffracted paths were traced (``"shadow"``: to the receivers in a wall's shadow only)."""
     return {
         "map": map_name, "frequency_hz": float(paths.frequency_hz), "tx_m": paths.tx_m.tolist(),
-        "rx_m": paths.rx_m.tolist(), "max_order": int(max_order), "diffraction": bool(diffraction),
+        "rx_m": paths.rx_m.tolist(), "max_order": int(max_order),
+        "diffraction": "shadow" if diffraction == "shadow" else bool(diffraction),
     }
 
 

@@ -82,9 +82,14 @@ class RadioConfig:
     toa_jitter_s : float
         Extra zero-mean Gaussian TOA noise (clock and processing jitter of a real
         receiver) added to every detected arrival.
-    diffraction : bool
+    diffraction : bool or "shadow"
         Also trace the edge-diffracted paths (``TraceConfig.diffraction``), so that a
-        first arrival around a corner may be a diffracted one. Off by default.
+        first arrival around a corner may be a diffracted one; ``"shadow"`` (the default)
+        only to the receivers in a wall's shadow (the direct path missing or 10 dB down),
+        where it can be (``TraceConfig.diffraction``): on the bundled maps the detected
+        first arrival then differs from a trace to every receiver at 0.6–2.3 % of links
+        (1.9–8.4 % without diffraction) for a fifth to a half of the cost
+        (``benchmarks/bench_diffraction_shadow.py``).
     scattering : bool
         Also trace the diffusely scattered paths off rough surfaces
         (``TraceConfig.scattering``: TX → surface tile → RX, interaction code 2, and
@@ -110,12 +115,14 @@ class RadioConfig:
     threshold_db: float = 12.0
     transmission: str = "direct"
     toa_jitter_s: float = 0.0
-    diffraction: bool = False
+    diffraction: bool | str = "shadow"
     scattering: bool = False
     scattering_coefficient: float | None = None
     scattering_tile_m: float = 0.5
 
     def __post_init__(self) -> None:
+        if not (isinstance(self.diffraction, (bool, np.bool_)) or self.diffraction == "shadow"):
+            raise InputError(f"radio diffraction must be True, False or 'shadow', got {self.diffraction!r}")
         if not isinstance(self.scattering, (bool, np.bool_)):
             raise InputError(f"radio scattering must be True or False, got {self.scattering!r}")
         s = self.scattering_coefficient

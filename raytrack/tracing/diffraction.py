@@ -278,3 +278,70 @@ def diffracted_paths(scene: TraceScene, tx_m: np.ndarray, rx_m: np.ndarray, freq
         both = find_edge_reflections(scene, wedges, tx_m, rx_m, config.min_segment_m, config.chunk)
         out.append(edge_reflection_paths(scene, wedges, both, tx_m, rx_m, frequency_hz, config))
     return out
+
+
+
+EDGE_REFLECTION_WITHIN_DB = 20.0
+"""``diffraction="shadow"`` traces the reflection–diffraction paths only to the shadowed receivers
+whose first-order diffracted field comes within this much of the strongest specular path: a
+reflection before or after the edge adds a reflection loss to the same edge's field. On the
+office it cut the receivers that need them from 44 % to 13 % of the links with the detected
+first arrival unchanged (``benchmarks/bench_diffraction_shadow.py``)."""
+
+
+def shadow_diffracted_paths(scene: TraceScene, tx_m: np.ndarray, rx_m: np.ndarray, frequency_hz: float,
+                            config: TraceConfig, specular: Paths) -> list[Paths]:
+    """The diffraction stage where a diffracted path can be the first arrival (``diffraction="shadow"``).
+
+    1. The receivers in shadow (:func:`shadowed_receivers` of the ``specular`` trace,
+       ``config.diffraction_shadow_db``) get the first-order diffracted paths.
+    2. Those of them whose strongest first-order diffracted path is within
+       :data:`EDGE_REFLECTION_WITHIN_DB` of their strongest specular path also get the
+       paths with a reflection before or after the edge (``config.max_order >= 1``).
+
+    Every path returned is one :func:`diffracted_paths` finds for the same receiver.
+    """
+    from raytrack.tracing.edge_reflection import edge_reflection_paths, find_edge_reflections
+
+    sel = shadowed_receivers(specular, config.diffraction_shadow_db)
+    if not len(sel):
+        return []
+    wedges = wedges_of(scene)
+    points = find_diffraction_points(scene, wedges, tx_m, rx_m[sel], config.min_segment_m, config.chunk)
+    first = diffraction_paths(scene, wedges, points, tx_m, rx_m[sel], frequency_hz, config)
+    out = [first.on_receivers(rx_m, sel)]
+    if config.max_order >= 1:
+        peak = _peak_power(specular.rx_index, np.abs(specular.gain) ** 2, specular.num_rx)[sel]
+        strong = _peak_power(first.rx_index, np.abs(first.gain) ** 2, len(sel)) \
+            > peak * 10.0 ** (-EDGE_REFLECTION_WITHIN_DB / 10.0)
+        near = sel[strong]
+        if len(near):
+            both = find_edge_reflections(scene, wedges, tx_m, rx_m[near], config.min_segment_m, config.chunk)
+            out.append(edge_reflection_paths(scene, wedges, both, tx_m, rx_m[near], frequency_hz,
+                                             config).on_receivers(rx_m, near))
+    return out
+
+
+def _peak_power(rx_index: np.ndarray, power: np.ndarray, num_rx: int) -> np.ndarray:
+    """``(num_rx,)`` the largest ``power`` of each receiver's paths (0 where it has none)."""
+    out = np.zeros(num_rx)
+    np.maximum.at(out, rx_index, power)
+    return out
+
+
+def shadowed_receivers(paths: Paths, shadow_db: float) -> np.ndarray:
+    """Receivers (indices into ``paths.rx_m``) whose direct path is missing or loses more than
+    ``shadow_db`` to the walls it crosses: where a diffracted path can arrive first.
+
+    The loss is polarimetric and antenna-free, ``‖T‖²_F / 2`` of the direct path's transfer
+    matrix against free space's ``(λ / 4πL)²`` at the same length, so a wall's slab
+    attenuation, not a pattern's null, decides. ``paths`` is a specular trace (order 0 is
+    the direct path, through walls or not).
+    """
+    direct = paths.order == 0
+    length = paths.length_m[direct]
+    free = (SPEED_OF_LIGHT_M_S / paths.frequency_hz / (4.0 * np.pi * length)) ** 2
+    kept = np.sum(np.abs(paths.transfer[direct]) ** 2, axis=(1, 2)) / (2.0 * free)
+    lit = np.zeros(paths.num_rx, dtype=bool)
+    lit[paths.rx_index[direct][kept >= 10.0 ** (-float(shadow_db) / 10.0)]] = True
+    return np.flatnonzero(~lit)

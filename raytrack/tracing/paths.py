@@ -14,7 +14,7 @@ channel functions (``raytrack.channel``) apply ``exp(-j 2π f τ)``.
 from __future__ import annotations
 
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 
 import numpy as np
 
@@ -161,6 +161,11 @@ class Paths:
     def for_rx(self, rx: int) -> "Paths":
         """Paths of receiver ``rx`` only (``rx_m`` is kept whole)."""
         return self.select(self.rx_index == rx)
+
+    def on_receivers(self, rx_m: np.ndarray, index: np.ndarray) -> "Paths":
+        """These paths, traced to ``rx_m[index]``, as paths to all of ``rx_m`` (R, 3)."""
+        return replace(self, rx_m=np.asarray(rx_m, dtype=np.float64),
+                       rx_index=np.asarray(index, dtype=np.int64)[self.rx_index])
 
     def sorted(self) -> "Paths":
         """Sorted by receiver, then delay (a canonical order for comparisons)."""

@@ -7,7 +7,9 @@ ray tracer about the rest) → polarimetric field (``raytrack.em``); with
 ``diffraction=True`` the edge-diffracted paths (``diffraction``, on the building's
 ``wedges``; with a reflection before or after the edge, ``edge_reflection``) are added,
 with ``scattering=True`` the diffusely scattered paths off rough surfaces (``scattering``).
-``trace`` is the one obvious call; :class:`Tracer` keeps the per-building and per-TX
+with ``diffraction="shadow"`` only to the receivers whose direct path a wall
+takes more than ``diffraction_shadow_db`` from (where a diffracted path can be the first
+arrival); ``trace`` is the one obvious call; :class:`Tracer` keeps the per-building and per-TX
 caches between calls.
 """
 
@@ -70,12 +72,24 @@ class TraceConfig:
         accepts them either way.
     chunk : int
         Candidate (image, receiver) pairs processed per batch: bounds memory.
-    diffraction : bool
+    diffraction : bool or "shadow"
         Also trace the edge-diffracted paths TX → edge → RX (UTD,
         :mod:`raytrack.tracing.diffraction`; interaction ``DIFFRACTION``, walls opaque to
         them) and, with ``max_order >= 1``, those with one reflection before or after the
-        edge (:mod:`raytrack.tracing.edge_reflection`). Off by default, so that results
-        and benchmark figures traced without it stay as they were.
+        edge (:mod:`raytrack.tracing.edge_reflection`). ``"shadow"``: only to the receivers
+        in a wall's shadow, whose direct path is missing or loses more than
+        ``diffraction_shadow_db`` to the walls it crosses — where a diffracted path can be
+        the first arrival a receiver detects (and the paths with a reflection at the edge
+        only where the first-order ones are strong,
+        :func:`~raytrack.tracing.diffraction.shadow_diffracted_paths`). In sight, or behind a
+        partition the direct path crosses with little loss, the direct path comes first and
+        is the strongest, and a diffracted one only reshapes the pulse around it. Off by default (the field
+        stage's own default, so that Sionna comparisons trace every wedge or none).
+    diffraction_shadow_db : float
+        With ``diffraction="shadow"``: the direct path's loss through walls (dB, over free
+        space at the same length, polarimetric) beyond which a receiver is in shadow. On the
+        office and the L corridor (``benchmarks/bench_diffraction_shadow.py``) 10 dB kept the
+        detected first arrival within 1 ns of the all-receiver trace at 99.6 % of links.
     scattering : bool
         Also trace the diffusely scattered paths TX → surface tile → RX off every surface
         whose material has a scattering coefficient S > 0 (:mod:`raytrack.tracing.scattering`,
@@ -110,7 +124,8 @@ class TraceConfig:
     max_order_cap: int = 6
     allow_outside: bool = False
     chunk: int = 1_000_000
-    diffraction: bool = False
+    diffraction: bool | Literal["shadow"] = False
+    diffraction_shadow_db: float = 10.0
     scattering: bool = False
     scattering_tile_m: float = 0.5
     scattering_coefficient: float | None = None
@@ -132,8 +147,12 @@ class TraceConfig:
             raise InputError(f"frequency_hz must be positive and finite, got {self.frequency_hz!r}")
         if not self.min_segment_m > 0:
             raise InputError(f"min_segment_m must be > 0, got {self.min_segment_m}")
-        if not isinstance(self.diffraction, (bool, np.bool_)):
-            raise InputError(f"diffraction must be True or False, got {self.diffraction!r}")
+        if not (isinstance(self.diffraction, (bool, np.bool_)) or self.diffraction == "shadow"):
+            raise InputError(f"diffraction must be True, False or 'shadow', got {self.diffraction!r}")
+        d = self.diffraction_shadow_db
+        if isinstance(d, bool) or not isinstance(d, (int, float, np.floating, np.integer)) \
+                or not (math.isfinite(d) and d >= 0):
+            raise InputError(f"diffraction_shadow_db must be a finite number of dB >= 0, got {d!r}")
         if not isinstance(self.scattering, (bool, np.bool_)):
             raise InputError(f"scattering must be True or False, got {self.scattering!r}")
         if not (isinstance(self.scattering_tile_m, (int, float, np.floating, np.integer))
@@ -239,9 +258,12 @@ class Tracer:
         extra: list[Paths] = []
         if cfg.diffraction:
             # imported here: UTD's Fresnel integral loads scipy.special, which a specular trace never needs
-            from raytrack.tracing.diffraction import diffracted_paths
+            from raytrack.tracing.diffraction import diffracted_paths, shadow_diffracted_paths
 
-            extra.extend(diffracted_paths(self.scene, tx_m, rx_m, frequency_hz, cfg))
+            if cfg.diffraction == "shadow":
+                extra.extend(shadow_diffracted_paths(self.scene, tx_m, rx_m, frequency_hz, cfg, paths))
+            else:
+                extra.extend(diffracted_paths(self.scene, tx_m, rx_m, frequency_hz, cfg))
         if cfg.scattering:
             extra.append(self._scattered(tx_m, rx_m, frequency_hz, table, cfg))
         return concatenate([paths, *extra]) if extra else paths
