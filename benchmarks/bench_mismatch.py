@@ -1,7 +1,7 @@
 """Trackers on a world that is not their map: perturbed materials, clutter, a door, another receiver.
 
     python benchmarks/bench_mismatch.py [--maps office lcorridor shoebox] [--seconds 30] [--particles 4000]
-                                        [--seeds 0] [--json]
+                                        [--seeds 0] [--cases ...] [--diffraction on|shadow|off] [--json]
 
 Per map, one ground-truth walk (``raytrack simulate``'s default trajectory) is measured
 in a *world* building by the ray tracer, while every tracker keeps the *map* — the
@@ -106,10 +106,12 @@ def _door(building, plan, truth):
     return None
 
 
-def run_map(spec: str, seconds: float, particles: int, seed: int, only: tuple[str, ...] | None = None) -> list[dict]:
+def run_map(spec: str, seconds: float, particles: int, seed: int, only: tuple[str, ...] | None = None,
+            diffraction: bool | str = "shadow") -> list[dict]:
     building = load_building(spec)
     plan = floor_plan(building)
-    cfg = ScenarioConfig(seconds=seconds, particles=particles, seed=seed)
+    cfg = ScenarioConfig(seconds=seconds, particles=particles, seed=seed,
+                         radio=replace(ScenarioConfig().radio, diffraction=diffraction))
     rng = np.random.default_rng([seed, 7])
     truth = make_truth(building, plan, cfg, rng)
     assumed = cfg.radio
@@ -190,11 +192,14 @@ def main() -> None:
     ap.add_argument("--particles", type=int, default=4000)
     ap.add_argument("--seeds", type=int, nargs="+", default=[0])
     ap.add_argument("--cases", nargs="+", help="run only these cases (default: all)")
+    ap.add_argument("--diffraction", choices=("on", "shadow", "off"), default="shadow",
+                    help="edge diffraction in the world's and the map's traces (default: the radio's, shadow)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     only = tuple(args.cases) if args.cases else None
+    mode = {"on": True, "off": False, "shadow": "shadow"}[args.diffraction]
     rows = [r for spec in args.maps for seed in args.seeds
-            for r in run_map(spec, args.seconds, args.particles, seed, only)]
+            for r in run_map(spec, args.seconds, args.particles, seed, only, mode)]
     if args.json:
         print(json.dumps(rows, indent=2))
         return

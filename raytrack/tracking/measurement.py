@@ -336,6 +336,10 @@ def epoch_log_likelihood(
     return EpochTerms(out, measured, resp, missed, drop_resp)
 
 
+FIX_SLACK_SIGMAS = 5.0
+"""How much earlier than light a range may be at a :func:`position_fix` (TOA σs: the timing noise)."""
+
+
 @dataclass(frozen=True, slots=True)
 class PositionFix:
     """A least-squares multilateration fix from one epoch of TOA.
@@ -361,7 +365,12 @@ def position_fix(
     """Gauss–Newton least-squares position from one epoch of TOA (the KF's pseudo-measurement).
 
     Starts from the linearised (differenced-squares) solution unless ``initial_xy`` is
-    given. Returns None with fewer than 3 anchors or a degenerate geometry.
+    given. Returns None with fewer than 3 anchors, a degenerate geometry, or a solution that
+    needs some TOA to be earlier than light allows (a range shorter than the distance to
+    the fix by more than :data:`FIX_SLACK_SIGMAS` σ): a first arrival is never early, so such
+    a least-squares compromise is no position. On the L corridor, three nearly collinear
+    anchors and a 250 MHz receiver's biased TOAs gave a fix 2 km off, and an EKF that
+    started there gated every later measurement.
     """
     toa = np.asarray(toa_s, dtype=np.float64).reshape(-1)
     ok = np.isfinite(toa)
@@ -392,6 +401,8 @@ def position_fix(
     J = (xy[None, :] - a[:, :2]) / d[:, None]
     JtJ = J.T @ J
     if not (np.all(np.isfinite(xy)) and np.linalg.cond(JtJ) < 1e10):
+        return None
+    if np.any(d - r > FIX_SLACK_SIGMAS * model.toa.sigma_m):
         return None
     cov = model.toa.sigma_m**2 * np.linalg.solve(JtJ, np.eye(2))  # σ_r² (JᵀJ)⁻¹
     return PositionFix(xy, 0.5 * (cov + cov.T), int(ok.sum()), float(np.sqrt(np.mean((r - d) ** 2))))
