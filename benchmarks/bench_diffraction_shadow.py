@@ -1,7 +1,8 @@
 """Where edge diffraction changes the first arrival, and what ``diffraction="shadow"`` costs against tracing it everywhere.
 
     python benchmarks/bench_diffraction_shadow.py [--maps office lcorridor mall] [--step 0.5]
-                                                  [--shadow-db 10] [--json]
+                                                  [--shadow-db 10] [--track-maps lcorridor office]
+                                                  [--seeds 0 1 2] [--simulate lcorridor] [--json]
 
 Per map: every anchor as transmitter, the receivers on a ``--step`` grid over the free space
 at the tracking height. Each link is traced three ways by the tracer, ``TraceConfig``
@@ -17,12 +18,23 @@ link's first arrival *changes* when it is detected in one trace and not in the o
 moves by more than 1 ns. Per map and mode: the share of links whose first arrival differs
 from "on"'s, the mean |difference|, the share of links the diffraction stage ran for, and the
 seconds of the diffraction stage (trace time minus "off"'s, one anchor after another).
+
+Then, per ``--track-maps`` map and seed, ``raytrack simulate``'s default run (its walk, 30 s,
+``pf`` and ``pf-free``, 4 000 particles) twice: with the radio's ``diffraction`` off and
+"shadow" — the measurements *and* the pf's traced map follow it, as in ``simulate
+--diffraction``. Per map and mode: mean RMSE and 95 % coverage over the seeds.
+
+Last, per ``--simulate`` map: the wall time of the whole ``raytrack simulate MAP --no-rrd
+--quiet --diffraction MODE`` process for off, shadow and on (one run each, in that order,
+after one untimed run that fills the compiled kernels' cache).
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import subprocess
+import sys
 import time
 from dataclasses import replace
 
@@ -100,12 +112,44 @@ def run_map(spec: str, step_m: float, shadow_db: float) -> dict:
     return row
 
 
+def run_tracking(spec: str, seeds: list[int]) -> list[dict]:
+    """``simulate``'s default run per seed with diffraction off and "shadow" (measurements and map)."""
+    from raytrack.simulation.scenario import ScenarioConfig, run_scenario
+
+    building = load_building(spec)
+    rows = []
+    for mode in (False, "shadow"):
+        for seed in seeds:
+            cfg = ScenarioConfig(seconds=30.0, filters=("pf", "pf-free"), particles=4000, seed=seed,
+                                 radio=replace(RadioConfig(), diffraction=mode))
+            for r in run_scenario(building, cfg).table():
+                rows.append({"map": spec, "diffraction": mode or "off", "seed": seed, "tracker": r["tracker"],
+                             "rmse_m": r["rmse_m"], "coverage_95": r["coverage_95"]})
+    return rows
+
+
+def simulate_seconds(spec: str) -> dict:
+    """Wall seconds of ``raytrack simulate spec`` per diffraction mode (the whole process)."""
+    base = [sys.executable, "-m", "raytrack", "simulate", spec, "--no-rrd", "--quiet"]
+    subprocess.run([*base, "--seconds", "1"], check=True, capture_output=True)  # warm the kernel cache
+    out = {}
+    for mode in ("off", "shadow", "on"):
+        t0 = time.perf_counter()
+        subprocess.run([*base, "--diffraction", mode], check=True, capture_output=True)
+        out[mode] = time.perf_counter() - t0
+    return out
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("--maps", nargs="+", default=["office", "lcorridor", "mall"])
     ap.add_argument("--step", type=float, default=0.5, help="receiver grid step (m)")
     ap.add_argument("--shadow-db", type=float, default=10.0, help="TraceConfig.diffraction_shadow_db")
-    ap.add_argument("--json", action="store_true", help="one JSON object per map instead of the table")
+    ap.add_argument("--track-maps", nargs="*", default=["lcorridor", "office"],
+                    help="maps of the tracking part (none: skip it)")
+    ap.add_argument("--seeds", type=int, nargs="+", default=[0, 1, 2], help="seeds of the tracking part")
+    ap.add_argument("--simulate", nargs="*", default=["lcorridor"], help="maps of the simulate timing (none: skip it)")
+    ap.add_argument("--json", action="store_true", help="one JSON object per row instead of the tables")
     args = ap.parse_args(argv)
     if not args.json:
         print("| map | links | in shadow | first arrival differs from `on`: off | shadow | "
@@ -119,6 +163,27 @@ def main(argv: list[str] | None = None) -> int:
             print(f"| {r['map']} | {r['links']} | {r['shadowed_share']:.0%} | {r['off_changed_share']:.2%} | "
                   f"{r['shadow_changed_share']:.2%} | {r['off_mean_abs_ns']:.3f} | {r['shadow_mean_abs_ns']:.3f} | "
                   f"{r['shadow_diffraction_s']:.1f} | {r['on_diffraction_s']:.1f} | {r['off_s']:.1f} |", flush=True)
+    if args.track_maps and not args.json:
+        print("\n| map | diffraction | pf RMSE m | pf cov | pf-free RMSE m | pf-free cov |")
+        print("|---|---|---|---|---|---|")
+    for spec in args.track_maps or ():
+        rows = run_tracking(spec, args.seeds)
+        if args.json:
+            for r in rows:
+                print(json.dumps(r), flush=True)
+            continue
+        for mode in ("off", "shadow"):
+            def mean(tracker, key):
+                return float(np.mean([r[key] for r in rows if r["diffraction"] == mode and r["tracker"] == tracker]))
+            print(f"| {spec} | {mode} | {mean('pf', 'rmse_m'):.3f} | {mean('pf', 'coverage_95'):.2f} | "
+                  f"{mean('pf-free', 'rmse_m'):.3f} | {mean('pf-free', 'coverage_95'):.2f} |", flush=True)
+    for spec in args.simulate or ():
+        t = simulate_seconds(spec)
+        if args.json:
+            print(json.dumps({"map": spec, "simulate_s": t}), flush=True)
+        else:
+            print(f"\nraytrack simulate {spec}: off {t['off']:.1f} s, shadow {t['shadow']:.1f} s "
+                  f"({t['shadow'] / t['off']:.2f}x), on {t['on']:.1f} s ({t['on'] / t['off']:.2f}x)", flush=True)
     return 0
 
 

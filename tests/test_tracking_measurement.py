@@ -101,17 +101,16 @@ def test_position_fix_noise_free_and_covariance():
     assert position_fix(two, model) is None, "two anchors cannot fix a 2D position"
 
 
-def test_a_fix_that_needs_a_toa_earlier_than_light_is_no_fix():
-    model = MeasurementModel(ANCHORS, 1.2, ToaModel(sigma_s=1e-9))
-    truth = np.array([3.3, 5.1])
-    toa = model.toa_s(truth[None])[0]
-    late = toa + np.array([0.0, 3e-9, 8e-9, 1e-9])  # NLOS: every range at or beyond the distance
-    fix = position_fix(late, model)
-    assert fix is not None, "first arrivals late by NLOS biases still fix a position"
-    # one range 4 m shorter than any point could give: the LS compromise has d > r by metres
-    early = toa.copy()
-    early[0] -= 4.0 / C
-    assert position_fix(early, model) is None
+def test_a_fix_that_needs_a_toa_far_earlier_than_light_is_no_fix():
+    # three nearly collinear anchors (a corridor): one NLOS-biased range sends least squares km away
+    anchors = np.array([[0.0, 0.0, 2.5], [10.0, 0.0, 2.5], [20.0, 0.3, 2.5]])
+    model = MeasurementModel(anchors, 1.2, ToaModel(sigma_s=1e-9))
+    toa = model.toa_s(np.array([[5.0, 1.0]]))[0]
+    assert position_fix(toa + np.array([0.0, 3.0, 0.0]) / C, model) is None
+    assert position_fix(toa + np.array([0.0, 5.0, 1.0]) / C, model) is None
+    # a bias the geometry absorbs (the mirror-side solution) is still a fix, within the ranges
+    fix = position_fix(toa + np.array([2.0, 0.0, 0.0]) / C, model)
+    assert fix is not None and np.all(model.ranges_m(fix.xy_m[None])[0] < C * toa + 3.0)
 
 
 def test_models_validate_parameters():

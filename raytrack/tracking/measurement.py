@@ -337,7 +337,7 @@ def epoch_log_likelihood(
 
 
 FIX_SLACK_SIGMAS = 5.0
-"""How much earlier than light a range may be at a :func:`position_fix` (TOA σs: the timing noise)."""
+"""Timing-noise σs of slack in :func:`position_fix`'s test of a fix against the ranges."""
 
 
 @dataclass(frozen=True, slots=True)
@@ -366,11 +366,12 @@ def position_fix(
 
     Starts from the linearised (differenced-squares) solution unless ``initial_xy`` is
     given. Returns None with fewer than 3 anchors, a degenerate geometry, or a solution that
-    needs some TOA to be earlier than light allows (a range shorter than the distance to
-    the fix by more than :data:`FIX_SLACK_SIGMAS` σ): a first arrival is never early, so such
-    a least-squares compromise is no position. On the L corridor, three nearly collinear
-    anchors and a 250 MHz receiver's biased TOAs gave a fix 2 km off, and an EKF that
-    started there gated every later measurement.
+    needs some TOA to be far earlier than light allows: farther from an anchor than twice
+    its range plus :data:`FIX_SLACK_SIGMAS` σ. A first arrival is never early; a fix a little
+    beyond a range is the least-squares compromise of NLOS-biased ones (an office walk's
+    first epoch is), but one at several times a range is no position. On the L corridor,
+    three nearly collinear anchors and a 250 MHz receiver's biased TOAs gave a fix 2 km off,
+    and an EKF that started there gated every later measurement.
     """
     toa = np.asarray(toa_s, dtype=np.float64).reshape(-1)
     ok = np.isfinite(toa)
@@ -402,7 +403,7 @@ def position_fix(
     JtJ = J.T @ J
     if not (np.all(np.isfinite(xy)) and np.linalg.cond(JtJ) < 1e10):
         return None
-    if np.any(d - r > FIX_SLACK_SIGMAS * model.toa.sigma_m):
+    if np.any(d > 2.0 * r + FIX_SLACK_SIGMAS * model.toa.sigma_m):
         return None
     cov = model.toa.sigma_m**2 * np.linalg.solve(JtJ, np.eye(2))  # σ_r² (JᵀJ)⁻¹
     return PositionFix(xy, 0.5 * (cov + cov.T), int(ok.sum()), float(np.sqrt(np.mean((r - d) ** 2))))
