@@ -79,6 +79,8 @@ def run_map(spec: str, step_m: float, shadow_db: float) -> dict:
     noise = radio.noise_power_relative()
     detect = dict(bandwidth_hz=radio.bandwidth_hz, method=radio.detection, threshold_db=radio.threshold_db,
                   noise_power=noise)
+    for mode in MODES:  # compile the kernels (and fill their disk cache) outside the timed calls
+        tracer.trace(building.anchor_positions_m()[0], points[:8], diffraction=mode, diffraction_shadow_db=shadow_db)
     bias = {m: [] for m in MODES}
     seconds = dict.fromkeys(MODES, 0.0)
     shadowed = links = 0
