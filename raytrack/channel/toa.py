@@ -145,12 +145,10 @@ def _noise_power(paths: Paths, r: int, snr_db, noise_power, reference: str) -> n
     snr = _per_rx(snr_db, r, "snr_db")
     if np.any(np.isnan(snr)) or np.any(snr == -np.inf):
         raise InputError("snr_db must not be NaN or -inf (+inf means no noise)")
-    power = paths.power
     if reference == "peak":
-        ref = np.zeros(r)
-        np.maximum.at(ref, paths.rx_index, power)
+        ref = paths.peak_power  # r == paths.num_rx (measure_toa checks it)
     elif reference == "energy":
-        ref = np.bincount(paths.rx_index, weights=power, minlength=r)[:r]
+        ref = np.bincount(paths.rx_index, weights=paths.power, minlength=r)[:r]
     else:
         raise InputError(f"snr_reference must be 'peak' or 'energy', got {reference!r}")
     return ref / 10.0 ** (snr / 10.0)  # eq. (1)

@@ -51,6 +51,7 @@ from raytrack.constants import BOLTZMANN_J_K
 from raytrack.errors import InputError
 from raytrack.geometry.building import Building
 from raytrack.tracing import Paths, Tracer, TraceConfig
+from raytrack.tracing.tracer import is_diffraction_mode
 
 DOPPLER_SIGMA_HZ = 3.0
 """Doppler measurement noise (Hz): eq. (3) of the module doc at a first-path SNR of 15 dB, 10 ms apart."""
@@ -121,7 +122,7 @@ class RadioConfig:
     scattering_tile_m: float = 0.5
 
     def __post_init__(self) -> None:
-        if not (isinstance(self.diffraction, (bool, np.bool_)) or self.diffraction == "shadow"):
+        if not is_diffraction_mode(self.diffraction):
             raise InputError(f"radio diffraction must be True, False or 'shadow', got {self.diffraction!r}")
         if not isinstance(self.scattering, (bool, np.bool_)):
             raise InputError(f"radio scattering must be True or False, got {self.scattering!r}")

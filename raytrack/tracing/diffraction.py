@@ -280,7 +280,6 @@ def diffracted_paths(scene: TraceScene, tx_m: np.ndarray, rx_m: np.ndarray, freq
     return out
 
 
-
 EDGE_REFLECTION_WITHIN_DB = 20.0
 """``diffraction="shadow"`` traces the reflection–diffraction paths only to the shadowed receivers
 whose first-order diffracted field comes within this much of the strongest specular path: a
@@ -311,21 +310,12 @@ def shadow_diffracted_paths(scene: TraceScene, tx_m: np.ndarray, rx_m: np.ndarra
     first = diffraction_paths(scene, wedges, points, tx_m, rx_m[sel], frequency_hz, config)
     out = [first.on_receivers(rx_m, sel)]
     if config.max_order >= 1:
-        peak = _peak_power(specular.rx_index, np.abs(specular.gain) ** 2, specular.num_rx)[sel]
-        strong = _peak_power(first.rx_index, np.abs(first.gain) ** 2, len(sel)) \
-            > peak * 10.0 ** (-EDGE_REFLECTION_WITHIN_DB / 10.0)
+        strong = first.peak_power > specular.peak_power[sel] * 10.0 ** (-EDGE_REFLECTION_WITHIN_DB / 10.0)
         near = sel[strong]
         if len(near):
             both = find_edge_reflections(scene, wedges, tx_m, rx_m[near], config.min_segment_m, config.chunk)
             out.append(edge_reflection_paths(scene, wedges, both, tx_m, rx_m[near], frequency_hz,
                                              config).on_receivers(rx_m, near))
-    return out
-
-
-def _peak_power(rx_index: np.ndarray, power: np.ndarray, num_rx: int) -> np.ndarray:
-    """``(num_rx,)`` the largest ``power`` of each receiver's paths (0 where it has none)."""
-    out = np.zeros(num_rx)
-    np.maximum.at(out, rx_index, power)
     return out
 
 

@@ -154,9 +154,7 @@ def _through_box(scene: TraceScene, s: int, sign: float, image_m: np.ndarray, we
     """
     if not len(w):
         return np.zeros(0, dtype=bool)
-    bs = scene.building.surfaces
-    axes = np.stack([scene.normal[s], bs.u_axis[s], bs.v_axis[s]])  # d, u, v
-    base = np.array([scene.offset_m[s], bs.origin_m[s] @ bs.u_axis[s], bs.origin_m[s] @ bs.v_axis[s]])
+    axes, base = _plane_frame(scene, s)
     a = image_m @ axes.T - base  # the image's (d, u, v); sign · d_a < 0
     q0 = wedges.origin_m[w] @ axes.T - base  # Q(t) = q0 + t q1 in (d, u, v)
     q1 = wedges.edge[w] @ axes.T
@@ -187,6 +185,14 @@ def _through_box(scene: TraceScene, s: int, sign: float, image_m: np.ndarray, we
     return lo <= hi + tol
 
 
+def _plane_frame(scene: TraceScene, s: int) -> tuple[np.ndarray, np.ndarray]:
+    """σ's plane and polygon frame: ``x @ axes.T - base`` is a point's (signed distance d, u, v)."""
+    bs = scene.building.surfaces
+    axes = np.stack([scene.normal[s], bs.u_axis[s], bs.v_axis[s]])  # (3, 3): d, u, v
+    base = np.array([scene.offset_m[s], bs.origin_m[s] @ bs.u_axis[s], bs.origin_m[s] @ bs.v_axis[s]])
+    return axes, base
+
+
 def _sees(n: np.ndarray, rho: np.ndarray, phi: np.ndarray, min_segment_m: float) -> np.ndarray:
     """A point off the edge, strictly inside the wedge's exterior angle 0 < φ < nπ."""
     return (rho >= min_segment_m) & (phi > _ANGLE_TOL_RAD) & (phi < n * np.pi - _ANGLE_TOL_RAD)
@@ -215,9 +221,7 @@ def _pairs(side: _Mirror, w: np.ndarray, fixed: tuple[np.ndarray, np.ndarray], r
     t_a, rho_a = fixed
     # σ's plane (signed distance d) and polygon frame (u, v), each linear along the edges:
     # Q's are origin + t ê, so the side and box tests below run on (receiver, wedge) matrices.
-    bs = scene.building.surfaces
-    axes = np.stack([scene.normal[s], bs.u_axis[s], bs.v_axis[s]])  # (3, 3): d, u, v
-    base = np.array([scene.offset_m[s], bs.origin_m[s] @ bs.u_axis[s], bs.origin_m[s] @ bs.v_axis[s]])
+    axes, base = _plane_frame(scene, s)
     at_origin = sub.origin_m @ axes.T - base  # (|w|, 3)
     along = sub.edge @ axes.T
     lo_uv, hi_uv = scene.uv_min[s] - tol, scene.uv_max[s] + tol

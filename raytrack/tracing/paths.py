@@ -147,6 +147,13 @@ class Paths:
         """``(N,)`` path power |gain|² (linear, relative to transmit power)."""
         return np.abs(self.gain) ** 2
 
+    @property
+    def peak_power(self) -> np.ndarray:
+        """``(R,)`` each receiver's strongest path power |gain|² (0 where no path arrives)."""
+        out = np.zeros(self.num_rx)
+        np.maximum.at(out, self.rx_index, self.power)
+        return out
+
     def select(self, mask: np.ndarray) -> "Paths":
         """The paths where ``mask`` (boolean or integer index over N) holds."""
         idx = np.asarray(mask)

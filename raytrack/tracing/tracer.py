@@ -6,10 +6,10 @@ exact reflection points per receiver (``specular``) → occlusion and wall penet
 ray tracer about the rest) → polarimetric field (``raytrack.em``); with
 ``diffraction=True`` the edge-diffracted paths (``diffraction``, on the building's
 ``wedges``; with a reflection before or after the edge, ``edge_reflection``) are added,
-with ``scattering=True`` the diffusely scattered paths off rough surfaces (``scattering``).
-with ``diffraction="shadow"`` only to the receivers whose direct path a wall
-takes more than ``diffraction_shadow_db`` from (where a diffracted path can be the first
-arrival); ``trace`` is the one obvious call; :class:`Tracer` keeps the per-building and per-TX
+with ``diffraction="shadow"`` only to the receivers whose direct path a wall takes more than
+``diffraction_shadow_db`` from (where a diffracted path can be the first arrival); with
+``scattering=True`` the diffusely scattered paths off rough surfaces (``scattering``).
+``trace`` is the one obvious call; :class:`Tracer` keeps the per-building and per-TX
 caches between calls.
 """
 
@@ -34,6 +34,11 @@ from raytrack.tracing.paths import NONE, REFLECTION, TRANSMISSION, Paths, concat
 from raytrack.tracing.repeats import merge_coplanar
 from raytrack.tracing.scene import TraceScene, build_trace_scene
 from raytrack.tracing.specular import backtrack
+
+
+def is_diffraction_mode(value: object) -> bool:
+    """True, False or ``"shadow"``: the values of ``TraceConfig.diffraction`` (and of a radio's)."""
+    return isinstance(value, (bool, np.bool_)) or value == "shadow"
 
 
 @dataclass(frozen=True, slots=True)
@@ -83,8 +88,8 @@ class TraceConfig:
         only where the first-order ones are strong,
         :func:`~raytrack.tracing.diffraction.shadow_diffracted_paths`). In sight, or behind a
         partition the direct path crosses with little loss, the direct path comes first and
-        is the strongest, and a diffracted one only reshapes the pulse around it. Off by default (the field
-        stage's own default, so that Sionna comparisons trace every wedge or none).
+        is the strongest, and a diffracted one only reshapes the pulse around it. Off by
+        default (as Sionna RT's: a comparison traces every wedge or none).
     diffraction_shadow_db : float
         With ``diffraction="shadow"``: the direct path's loss through walls (dB, over free
         space at the same length, polarimetric) beyond which a receiver is in shadow. On the
@@ -147,7 +152,7 @@ class TraceConfig:
             raise InputError(f"frequency_hz must be positive and finite, got {self.frequency_hz!r}")
         if not self.min_segment_m > 0:
             raise InputError(f"min_segment_m must be > 0, got {self.min_segment_m}")
-        if not (isinstance(self.diffraction, (bool, np.bool_)) or self.diffraction == "shadow"):
+        if not is_diffraction_mode(self.diffraction):
             raise InputError(f"diffraction must be True, False or 'shadow', got {self.diffraction!r}")
         d = self.diffraction_shadow_db
         if isinstance(d, bool) or not isinstance(d, (int, float, np.floating, np.integer)) \
