@@ -142,7 +142,8 @@ def bench(wall_map, anchors: np.ndarray, n: int, steps: int, los: str, rng: np.r
                                  outlier=OutlierModel() if robust else None)
     d = model.ranges_m(truth)
     if los == "traced":  # measurements from the same physics: a traced sample of the truth's cell per link
-        nominal = traced.hypothesis(len(traced.maps) - 1)  # the nominal slab's samples
+        walls = traced.walls  # the stated receiver's wall-delay hypotheses
+        nominal = walls.hypothesis(walls.num_hypotheses - 1)  # the nominal slab's samples
         cell, _ = nominal.cell_index(truth)
         samples = nominal.bias_samples_s[:, cell]  # (M, T, J)
         pick = rng.integers(0, samples.shape[2], samples.shape[:2])
@@ -207,11 +208,11 @@ def main() -> None:
         if "traced" in args.los:
             from dataclasses import replace
 
-            from raytrack.simulation.biasmap import traced_bias_maps
+            from raytrack.simulation.biasmap import traced_band_maps
 
             six = replace(building, anchors=building.anchors[:6])
-            # the wall-delay hypotheses the trackers use: the robust step also scores them
-            traced = traced_bias_maps(six, wall_map, np.random.default_rng(args.seed), samples_per_cell=4,
+            # the wall-delay and bandwidth hypotheses the trackers use: the robust step also scores them
+            traced = traced_band_maps(six, wall_map, np.random.default_rng(args.seed), samples_per_cell=4,
                                       height_m=HEIGHT_M)
         label = f"map {args.map} ({len(wall_map.walls_m)} wall segments, {len(anchors)} anchors)"
     else:

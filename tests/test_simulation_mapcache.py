@@ -40,19 +40,25 @@ def test_cache_reused_and_rebuilt_on_any_change(shoebox, tmp_path):
     assert status == "built" and len(list(cache.glob("*.npz"))) == 1
     again, status = _build(shoebox, cache)
     assert status == "cached"
-    assert again.factors == first.factors and again.start == first.start and again.num_hypotheses == 3
-    for a, b in zip(again.maps, first.maps):  # every wall-delay hypothesis comes back as it was built
-        np.testing.assert_array_equal(a.log_density, b.log_density)
-        np.testing.assert_array_equal(a.attempts, b.attempts)
-    # a map of other wall-delay hypotheses is another map
+    assert again.bandwidths_hz == first.bandwidths_hz and again.start == first.start and again.num_hypotheses == 2
+    for band_a, band_b in zip(again.bands, first.bands):
+        assert band_a.factors == band_b.factors and band_a.start == band_b.start and band_a.num_hypotheses == 3
+        for a, b in zip(band_a.maps, band_b.maps):  # every hypothesis comes back as it was built
+            np.testing.assert_array_equal(a.log_density, b.log_density)
+            np.testing.assert_array_equal(a.attempts, b.attempts)
+    # each bandwidth detects on its own: the stated receiver's map differs from its half's
+    assert not np.array_equal(first.bands[0].maps[1].bias_samples_s, first.bands[1].maps[1].bias_samples_s,
+                              equal_nan=True)
+    # a map of other wall-delay or bandwidth hypotheses is another map
     assert _build(shoebox, cache, replace(SPEC, wall_delay_hypotheses=((1.0, 1.0),), wall_delay_start=0))[1] == "built"
+    assert _build(shoebox, cache, replace(SPEC, bandwidth_factors=(1.0,), bandwidth_start=0))[1] == "built"
     # another receiver, other anchors, another mesh: each a map of its own
     assert _build(shoebox, cache, replace(SPEC, radio=replace(SPEC.radio, bandwidth_hz=1e9)))[1] == "built"
     moved = load_building(str(shoebox)).anchor_positions_m() + [0.1, 0.0, 0.0]
     assert _build(shoebox, cache, anchors=moved)[1] == "built"
     shoebox.write_text(shoebox.read_text() + "<!-- edited -->\n")  # same geometry, other bytes: the digest decides
     assert _build(shoebox, cache)[1] == "built"
-    assert len(list(cache.glob("*.npz"))) == 5
+    assert len(list(cache.glob("*.npz"))) == 6
 
 
 def test_corrupt_or_foreign_cache_is_rebuilt_not_trusted(shoebox, tmp_path):

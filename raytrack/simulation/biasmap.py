@@ -17,7 +17,9 @@ leaves it out entirely. Each sample point therefore draws its own factor
 ``f ~ U(wall_delay_factor)`` on that delay — the density is marginalised over the
 wall-delay uncertainty instead of trusting the nominal slab. :func:`traced_bias_maps`
 builds one density per hypothesis about that delay from one trace, for a track to choose
-among online (:mod:`raytrack.tracking.walldelay`).
+among online (:mod:`raytrack.tracking.walldelay`); :func:`traced_band_maps` builds them for
+the stated receiver bandwidth and its neighbours, again from the same trace
+(:mod:`raytrack.tracking.receiverband`).
 """
 
 from __future__ import annotations
@@ -33,10 +35,11 @@ from raytrack.geometry.building import Building
 from raytrack.simulation.measurements import RadioConfig
 from raytrack.tracing import Tracer
 from raytrack.tracking.tracedkernels import NEIGHBOUR_STEPS
+from raytrack.tracking.receiverband import BANDWIDTH_FACTORS, BandMaps
 from raytrack.tracking.tracedmap import TracedBiasMap, check_kernel, tabulate_traced_map
 from raytrack.tracking.walldelay import WallDelayMaps
 
-__all__ = ["TracedBiasMap", "WallDelayMaps", "traced_bias_map", "traced_bias_maps"]
+__all__ = ["BandMaps", "TracedBiasMap", "WallDelayMaps", "traced_band_maps", "traced_bias_map", "traced_bias_maps"]
 
 
 WALL_DELAY_HYPOTHESES = ((0.0, 0.0), (0.0, 1.5), (1.0, 1.0))
@@ -54,8 +57,30 @@ def traced_bias_maps(building: Building, floor_plan, rng: np.random.Generator, *
     if "wall_delay_factor" in options:
         raise InputError("traced_bias_maps takes hypotheses=, not wall_delay_factor=")
     ranges = tuple((float(lo), float(hi)) for lo, hi in hypotheses)
-    maps = _traced(building, floor_plan, rng, ranges, **options)
+    maps = _traced(building, floor_plan, rng, ranges, (1.0,), **options)[0]
     return WallDelayMaps(maps=tuple(maps), factors=ranges, start=int(start))
+
+
+def traced_band_maps(building: Building, floor_plan, rng: np.random.Generator, *,
+                     bandwidth_factors: tuple = BANDWIDTH_FACTORS, bandwidth_start: int = 1,
+                     hypotheses: tuple = WALL_DELAY_HYPOTHESES, start: int = 1, **options) -> BandMaps:
+    """:func:`traced_bias_maps` at each of ``bandwidth_factors`` × the radio's bandwidth, from one trace.
+
+    Each bandwidth detects the same traced paths with its own pulse and its own noise power
+    (thermal noise scales with the bandwidth); the wall-delay factors each sample point
+    draws are shared. ``bandwidth_start`` indexes the factor a track starts from (the
+    stated receiver's, 1.0); the other arguments are :func:`traced_bias_maps`'.
+    """
+    if "wall_delay_factor" in options:
+        raise InputError("traced_band_maps takes hypotheses=, not wall_delay_factor=")
+    factors = tuple(float(f) for f in bandwidth_factors)
+    if not factors or not all(np.isfinite(f) and f > 0 for f in factors) or list(factors) != sorted(set(factors)):
+        raise InputError(f"bandwidth_factors must be distinct, finite, > 0 and increasing, got {bandwidth_factors}")
+    ranges = tuple((float(lo), float(hi)) for lo, hi in hypotheses)
+    per_band = _traced(building, floor_plan, rng, ranges, factors, **options)
+    base = (options.get("radio") or RadioConfig()).bandwidth_hz
+    bands = tuple(WallDelayMaps(maps=tuple(maps), factors=ranges, start=int(start)) for maps in per_band)
+    return BandMaps(bands=bands, bandwidths_hz=tuple(base * f for f in factors), start=int(bandwidth_start))
 
 
 def traced_bias_map(building: Building, floor_plan, rng: np.random.Generator, *,
@@ -99,17 +124,18 @@ def traced_bias_map(building: Building, floor_plan, rng: np.random.Generator, *,
         Bounds of the uniform factor each sample point draws on its paths' wall excess delay
         (see the module doc); ``(1, 1)`` trusts the nominal slabs.
     """
-    return _traced(building, floor_plan, rng, (tuple(wall_delay_factor),), **options)[0]
+    return _traced(building, floor_plan, rng, (tuple(wall_delay_factor),), (1.0,), **options)[0][0]
 
 
-def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tuple, *,
+def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tuple, band_factors: tuple, *,
             radio: RadioConfig | None = None, cell_m: float = 0.5, samples_per_cell: int = 8,
             kernel_sigma_s: float = 1e-9, height_m: float | None = None, tracers: dict | None = None,
             clearance_m: float = 0.05, outlier_weight: float = 0.03, min_samples: int = 2,
             snr_db: float | None = None, anchors_m: np.ndarray | None = None, progress=None,
-            spatial_weight: float = 0.5) -> list[TracedBiasMap]:
-    """One traced map per wall-delay factor range of ``ranges``; the options and their defaults of
-    :func:`traced_bias_map` and :func:`traced_bias_maps` (documented there) are these."""
+            spatial_weight: float = 0.5) -> list[list[TracedBiasMap]]:
+    """Per factor of ``band_factors`` on the radio's bandwidth, one traced map per wall-delay factor range
+    of ``ranges``; the options and their defaults of :func:`traced_bias_map` and
+    :func:`traced_bias_maps` (documented there) are these."""
     if not cell_m > 0:
         raise InputError(f"cell_m must be > 0, got {cell_m}")
     if samples_per_cell < 1:
@@ -141,12 +167,12 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
     corner = np.column_stack([minx + ix * cell_m, miny + iy * cell_m])
     xy = (corner[:, None, :] + rng.uniform(0.0, cell_m, (C, J, 2))).reshape(-1, 2)
     ok = floor_plan.contains(xy) & (floor_plan.distance_to_wall(xy) > clearance_m)
-    M, K = len(positions), len(ranges)
-    bias = np.full((K, M, C * J), np.nan)
+    M, K, B = len(positions), len(ranges), len(band_factors)
+    bias = np.full((B, K, M, C * J), np.nan)
     los = np.zeros((M, C * J), dtype=bool)
     tried = np.zeros((M, C * J), dtype=bool)
     cfg = radio.trace_config()
-    noise = radio.noise_power_relative()
+    receivers = [replace(radio, bandwidth_hz=radio.bandwidth_hz * f) for f in band_factors]
     pts = np.column_stack([xy, np.full(len(xy), h)])
     shared: Tracer | None = None  # one scene, an image tree cached per anchor
     for m, (key, anchor_m) in enumerate(zip(keys, positions)):
@@ -157,7 +183,6 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
             shared = shared or Tracer(building, cfg, cache_size=max(16, M))
             tracer = shared
         traced = tracer.trace(anchor_m, pts[idx], **radio.trace_fields())  # the radio decides, not the tracer
-        level = {"noise_power": noise} if snr_db is None else {"snr_db": float(snr_db)}
         distance_s = np.linalg.norm(pts[idx] - anchor_m, axis=1) / SPEED_OF_LIGHT_M_S
         for k, (f_lo, f_hi) in enumerate(ranges):
             paths = traced
@@ -165,10 +190,12 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
                 f = rng.uniform(f_lo, f_hi, len(idx))[paths.rx_index]
                 extra = (f - 1.0) * paths.excess_delay_s  # τ = L/c + f·Δτ_wall
                 paths = replace(paths, delay_s=paths.delay_s + extra, excess_delay_s=paths.excess_delay_s + extra)
-            toa = measure_toa(paths, len(idx), bandwidth_hz=radio.bandwidth_hz, rng=rng, method=radio.detection,  # type: ignore[arg-type]
-                              threshold_db=radio.threshold_db, **level)
-            bias[k, m, idx] = toa.toa_s - distance_s
-        los[m, idx] = toa.los
+            for band, rx in enumerate(receivers):
+                level = {"noise_power": rx.noise_power_relative()} if snr_db is None else {"snr_db": float(snr_db)}
+                toa = measure_toa(paths, len(idx), bandwidth_hz=rx.bandwidth_hz, rng=rng, method=rx.detection,  # type: ignore[arg-type]
+                                  threshold_db=rx.threshold_db, **level)
+                bias[band, k, m, idx] = toa.toa_s - distance_s
+        los[m, idx] = toa.los  # geometry: a direct path exists, whatever the receiver
         tried[m, idx] = True
         if progress is not None:
             progress(m + 1, M)
@@ -176,10 +203,10 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
     los_frac = np.sum(los.reshape(M, C, J) & valid, axis=2) / np.maximum(valid.sum(axis=1), 1)
     attempts = tried.reshape(M, C, J).sum(axis=2)
     links = neighbour_links(floor_plan, xy.reshape(C, J, 2), valid, nx, ny)
-    return [tabulate_traced_map(np.array([minx, miny]), float(cell_m), bias[k].reshape(M, C, J),
-                                (los_frac > 0.5).reshape(M, nx, ny), attempts.reshape(M, nx, ny),
-                                kernel_sigma_s, outlier_weight, min_samples=min_samples, connected=links,
-                                spatial_weight=spatial_weight) for k in range(K)]
+    return [[tabulate_traced_map(np.array([minx, miny]), float(cell_m), bias[band, k].reshape(M, C, J),
+                                 (los_frac > 0.5).reshape(M, nx, ny), attempts.reshape(M, nx, ny),
+                                 kernel_sigma_s, outlier_weight, min_samples=min_samples, connected=links,
+                                 spatial_weight=spatial_weight) for k in range(K)] for band in range(B)]
 
 
 def neighbour_links(floor_plan, xy: np.ndarray, valid: np.ndarray, nx: int, ny: int) -> np.ndarray:

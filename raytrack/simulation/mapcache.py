@@ -33,12 +33,13 @@ from raytrack.cachedir import cache_dir
 from raytrack.catalog import map_digest
 from raytrack.errors import InputError
 from raytrack.geometry.building import Building
-from raytrack.simulation.biasmap import WALL_DELAY_HYPOTHESES, traced_bias_maps
+from raytrack.simulation.biasmap import WALL_DELAY_HYPOTHESES, traced_band_maps
 from raytrack.simulation.measurements import RadioConfig
+from raytrack.tracking.receiverband import BANDWIDTH_FACTORS, BandMaps
 from raytrack.tracking.tracedmap import tabulate_traced_map
 from raytrack.tracking.walldelay import WallDelayMaps
 
-CACHE_FORMAT = 3
+CACHE_FORMAT = 4
 """Version of the ``.npz`` layout; part of the key."""
 
 
@@ -67,6 +68,11 @@ class TracedMapSpec:
         sample (:func:`~raytrack.simulation.biasmap.traced_bias_maps`); a track chooses
         among them online and starts from ``wall_delay_start``.
     wall_delay_start : int
+    bandwidth_factors : tuple of float
+        The receiver-bandwidth hypotheses, as factors on ``radio.bandwidth_hz``
+        (:func:`~raytrack.simulation.biasmap.traced_band_maps`); a track starts from
+        ``bandwidth_start``.
+    bandwidth_start : int
     """
 
     radio: RadioConfig = field(default_factory=RadioConfig)
@@ -79,6 +85,8 @@ class TracedMapSpec:
     spatial_weight: float = 0.5
     wall_delay_hypotheses: tuple = WALL_DELAY_HYPOTHESES
     wall_delay_start: int = 1
+    bandwidth_factors: tuple = BANDWIDTH_FACTORS
+    bandwidth_start: int = 1
 
 
 def default_cache_dir() -> Path:
@@ -101,32 +109,43 @@ def cache_key(mesh_path: str | Path, anchors_m: np.ndarray, height_m: float, spe
     return hashlib.sha256(json.dumps(record, sort_keys=True, default=repr).encode()).hexdigest()
 
 
-def _read(path: Path, key: str) -> WallDelayMaps:
+def _read(path: Path, key: str) -> BandMaps:
     """Load a cached map; any mismatch raises ValueError."""
     with np.load(path, allow_pickle=False) as z:
         if int(z["format"]) != CACHE_FORMAT or str(z["key"]) != key:
             raise ValueError("written for another map, receiver or raytrack version")
-        samples = z["bias_samples_s"]
-        maps = tuple(tabulate_traced_map(z["origin_xy_m"], float(z["cell_m"]), samples[k], z["los"], z["attempts"],
-                                         float(z["kernel_sigma_s"]), float(z["outlier_weight"]),
-                                         min_samples=int(z["min_samples"]), connected=z["connected"],
-                                         spatial_weight=float(z["spatial_weight"])) for k in range(len(samples)))
+        samples = z["bias_samples_s"]  # (bandwidths, wall-delay hypotheses, M, C, J)
         factors = tuple((float(lo), float(hi)) for lo, hi in z["factors"])
-        return WallDelayMaps(maps=maps, factors=factors, start=int(z["start"]))
+        if samples.ndim != 5 or samples.shape[:2] != (len(z["bandwidths_hz"]), len(factors)):
+            raise ValueError(f"bias samples of shape {samples.shape} for {len(z['bandwidths_hz'])} bandwidths "
+                             f"and {len(factors)} wall-delay hypotheses")
+
+        def tabulate(s: np.ndarray):  # noqa: ANN202
+            return tabulate_traced_map(z["origin_xy_m"], float(z["cell_m"]), s, z["los"], z["attempts"],
+                                       float(z["kernel_sigma_s"]), float(z["outlier_weight"]),
+                                       min_samples=int(z["min_samples"]), connected=z["connected"],
+                                       spatial_weight=float(z["spatial_weight"]))
+
+        bands = tuple(WallDelayMaps(maps=tuple(tabulate(s) for s in band), factors=factors, start=int(z["start"]))
+                      for band in samples)
+        return BandMaps(bands=bands, bandwidths_hz=tuple(float(b) for b in z["bandwidths_hz"]),
+                        start=int(z["band_start"]))
 
 
-def _write(path: Path, key: str, maps: WallDelayMaps) -> None:
+def _write(path: Path, key: str, maps: BandMaps) -> None:
     # durable: the cache is the product of seconds of tracing, keep it across a power loss
-    tm = maps.maps[0]  # the hypotheses share the raster, the detections' LOS and the blending
+    tm = maps.walls.maps[0]  # the hypotheses share the raster, the detections' LOS and the blending
     with atomic_file(path, "wb", durable=True) as fh:
         np.savez_compressed(
             fh, format=np.int64(CACHE_FORMAT), key=np.str_(key), origin_xy_m=tm.origin_xy_m, cell_m=np.float64(tm.cell_m),
-            bias_samples_s=np.stack([m.bias_samples_s.astype(np.float64) for m in maps.maps]), los=tm.los,
+            bias_samples_s=np.stack([np.stack([m.bias_samples_s.astype(np.float64) for m in band.maps])
+                                     for band in maps.bands]), los=tm.los,
             attempts=tm.attempts, kernel_sigma_s=np.float64(tm.fallback.sigma_s),
             outlier_weight=np.float64(tm.outlier_weight), min_samples=np.int64(tm.min_samples),
             spatial_weight=np.float64(tm.spatial_weight),
             connected=tm.connected if tm.connected is not None else np.ones((4, *tm.known.shape[1:]), dtype=bool),
-            factors=np.asarray(maps.factors, dtype=np.float64), start=np.int64(maps.start),
+            factors=np.asarray(maps.walls.factors, dtype=np.float64), start=np.int64(maps.walls.start),
+            bandwidths_hz=np.asarray(maps.bandwidths_hz, dtype=np.float64), band_start=np.int64(maps.start),
         )
 
 
@@ -141,8 +160,8 @@ def load_or_build(
     cache_dir: str | Path | None = None,
     use_cache: bool = True,
     progress: Callable[[int, int], None] | None = None,
-) -> tuple[WallDelayMaps, str]:
-    """The traced maps (one per wall-delay hypothesis) of ``building`` for ``anchors_m``, from the cache when it holds them.
+) -> tuple[BandMaps, str]:
+    """The traced maps (per bandwidth, one per wall-delay hypothesis) of ``building`` for ``anchors_m``, from the cache when it holds them.
 
     Parameters
     ----------
@@ -163,20 +182,21 @@ def load_or_build(
 
     Returns
     -------
-    traced_maps : WallDelayMaps
+    traced_maps : BandMaps
     status : {"cached", "built", "rebuilt", "uncached"}
         ``"rebuilt"``: a cache file existed but could not be trusted (a warning says why).
     """
     h = float(building.tracking_height_m if height_m is None else height_m)
     anchors = np.asarray(anchors_m, dtype=np.float64).reshape(-1, 3)
 
-    def build() -> WallDelayMaps:
-        return traced_bias_maps(building, floor_plan, np.random.default_rng(spec.seed), radio=spec.radio,
+    def build() -> BandMaps:
+        return traced_band_maps(building, floor_plan, np.random.default_rng(spec.seed), radio=spec.radio,
                                 cell_m=spec.cell_m, samples_per_cell=spec.samples_per_cell,
                                 kernel_sigma_s=spec.kernel_sigma_s, height_m=h, outlier_weight=spec.outlier_weight,
                                 snr_db=spec.snr_db, anchors_m=anchors, progress=progress,
                                 spatial_weight=spec.spatial_weight, hypotheses=spec.wall_delay_hypotheses,
-                                start=spec.wall_delay_start)
+                                start=spec.wall_delay_start, bandwidth_factors=spec.bandwidth_factors,
+                                bandwidth_start=spec.bandwidth_start)
 
     if not use_cache:
         return build(), "uncached"

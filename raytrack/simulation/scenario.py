@@ -24,7 +24,7 @@ import numpy as np
 from raytrack.errors import InputError
 from raytrack.geometry.building import Building
 from raytrack.geometry.floorplan import FloorPlan, floor_plan
-from raytrack.simulation.biasmap import TracedBiasMap, WallDelayMaps, traced_bias_maps
+from raytrack.simulation.biasmap import BandMaps, TracedBiasMap, WallDelayMaps, traced_band_maps
 from raytrack.simulation.measurements import Measurements, RadioConfig, measure_doppler, simulate_measurements
 from raytrack.simulation.trajectory import (
     TruthTrajectory,
@@ -174,7 +174,7 @@ class ScenarioResult:
     truth: TruthTrajectory
     measurements: Measurements
     runs: dict = field(default_factory=dict)
-    bias_map: TracedBiasMap | WallDelayMaps | None = None
+    bias_map: TracedBiasMap | WallDelayMaps | BandMaps | None = None
 
     def table(self) -> list[dict]:
         """Metrics per tracker as rows (the CLI's table, the report's JSON)."""
@@ -250,7 +250,7 @@ def receiver_constraints(radio: RadioConfig, toa_sigma_s: float) -> ConstraintSe
 
 
 def scenario_tracker(name: str, cfg: ScenarioConfig, anchors_m: np.ndarray, height_m: float, plan: FloorPlan,
-                     bias_map: TracedBiasMap | WallDelayMaps | None, rng: np.random.Generator,
+                     bias_map: TracedBiasMap | WallDelayMaps | BandMaps | None, rng: np.random.Generator,
                      mirrors_m: tuple[float, ...] = (), building: Building | None = None):
     """The tracker ``name`` of :data:`FILTERS` exactly as ``raytrack simulate`` runs it.
 
@@ -289,16 +289,17 @@ def scenario_tracker(name: str, cfg: ScenarioConfig, anchors_m: np.ndarray, heig
 
 
 def scenario_bias_map(building: Building, plan: FloorPlan, cfg: ScenarioConfig, rng: np.random.Generator,
-                      tracers: dict | None = None) -> WallDelayMaps:
+                      tracers: dict | None = None) -> BandMaps:
     """The traced bias maps ``pf`` uses: the scenario's radio and detector, the trackers' σ as kernel, one per
-    wall-delay hypothesis (:data:`~raytrack.simulation.biasmap.WALL_DELAY_HYPOTHESES`)."""
-    return traced_bias_maps(building, plan, rng, radio=cfg.radio, cell_m=cfg.bias_map_cell_m,
+    wall-delay hypothesis (:data:`~raytrack.simulation.biasmap.WALL_DELAY_HYPOTHESES`) and receiver bandwidth
+    (:data:`~raytrack.tracking.receiverband.BANDWIDTH_FACTORS` × the radio's)."""
+    return traced_band_maps(building, plan, rng, radio=cfg.radio, cell_m=cfg.bias_map_cell_m,
                             kernel_sigma_s=cfg.toa_sigma_s, tracers=tracers)
 
 
 def run_scenario(building: Building, cfg: ScenarioConfig, *,
                  progress: Callable[[str, float], None] | None = None, keep_particles: bool = False,
-                 bias_map: TracedBiasMap | WallDelayMaps | None = None) -> ScenarioResult:
+                 bias_map: TracedBiasMap | WallDelayMaps | BandMaps | None = None) -> ScenarioResult:
     """Simulate, track and score (see module doc).
 
     ``progress(stage, fraction)`` is called as stages complete (for a progress bar);

@@ -10,7 +10,11 @@ protocol of :mod:`~raytrack.tracking.likelihood`:
 * ``detection`` with ``missed`` — missing TOAs as evidence;
 * ``outlier`` — a uniform outlier component with adaptive weights;
 * ``noise`` — the timing noise's scale, chosen online (the density must be a
-  :class:`~raytrack.tracking.likelihood.ScalableToaLikelihood`).
+  :class:`~raytrack.tracking.likelihood.ScalableToaLikelihood`);
+* ``wall`` — the traced map's wall-delay hypothesis, chosen online
+  (:mod:`~raytrack.tracking.walldelay`);
+* ``band`` — the receiver's bandwidth, a discrete state of each hypothesis
+  (:mod:`~raytrack.tracking.receiverband`).
 
 :func:`epoch_log_likelihood` evaluates one epoch for many hypotheses and also returns the
 per-link responsibilities the online adaptation (:mod:`~raytrack.tracking.adaptation`)
@@ -38,6 +42,7 @@ from raytrack.tracking.likelihood import (
     ToaLikelihood,
 )
 from raytrack.tracking.noise import RssModel, ToaModel, mixture_logpdf
+from raytrack.tracking.receiverband import BandMaps, BandwidthModel
 from raytrack.tracking.walldelay import WallDelayMaps, WallDelayModel
 
 _TEN_OVER_LN10 = 10.0 / np.log(10.0)
@@ -124,7 +129,11 @@ class MeasurementModel:
         :class:`~raytrack.tracking.likelihood.ScalableToaLikelihood`.
     wall : WallDelayModel or None
         The walls' delay hypothesis, chosen online; the TOA density must then be a
-        :class:`~raytrack.tracking.walldelay.WallDelayMaps`.
+        :class:`~raytrack.tracking.walldelay.WallDelayMaps` (or a ``BandMaps`` of them).
+    band : BandwidthModel or None
+        The receiver's bandwidth as a discrete part of each particle's state; the TOA
+        density must then be a :class:`~raytrack.tracking.receiverband.BandMaps`, and
+        :func:`epoch_log_likelihood` takes each hypothesis's bandwidth (``bands``).
     """
 
     anchors_m: np.ndarray
@@ -138,6 +147,7 @@ class MeasurementModel:
     outlier: OutlierModel | None = None
     noise: NoiseScaleModel | None = None
     wall: WallDelayModel | None = None
+    band: BandwidthModel | None = None
 
     def __post_init__(self) -> None:
         a = np.asarray(self.anchors_m, dtype=np.float64)
@@ -150,8 +160,11 @@ class MeasurementModel:
         if self.noise is not None and not isinstance(self.toa_density, ScalableToaLikelihood):
             raise InputError(f"a noise-scale model needs a density with at_noise_scale; "
                              f"{type(self.toa_density).__name__} has none")
-        if self.wall is not None and not isinstance(self.toa_density, WallDelayMaps):
+        if self.wall is not None and not isinstance(self.toa_density, (WallDelayMaps, BandMaps)):
             raise InputError(f"a wall-delay model needs WallDelayMaps as the density; got "
+                             f"{type(self.toa_density).__name__}")
+        if self.band is not None and not isinstance(self.toa_density, BandMaps):
+            raise InputError(f"a bandwidth model needs BandMaps as the density; got "
                              f"{type(self.toa_density).__name__}")
         object.__setattr__(self, "anchors_m", a)
 
@@ -166,29 +179,50 @@ class MeasurementModel:
             return self.toa_likelihood
         return MixtureLikelihood(self.toa, self.los_prior)
 
+    @property
+    def num_band_hypotheses(self) -> int:
+        """Bandwidth hypotheses of the TOA density (1 without ``BandMaps``)."""
+        return self.toa_density.num_hypotheses if isinstance(self.toa_density, BandMaps) else 1
+
+    @property
+    def num_wall_hypotheses(self) -> int:
+        """Wall-delay hypotheses of the TOA density (1 without ``WallDelayMaps``)."""
+        density = self.toa_density
+        walls = density.walls if isinstance(density, BandMaps) else density
+        return walls.num_hypotheses if isinstance(walls, WallDelayMaps) else 1
+
     def noise_scale(self, level: int) -> float:
         """The timing-noise scale at ``level`` of :class:`NoiseScaleModel` (1 without one)."""
         return 1.0 if self.noise is None else self.noise.scale(level)
 
-    def density_at(self, level: int, wall_index: int | None = None) -> ToaLikelihood:
-        """The TOA density at noise level ``level`` (:class:`NoiseScaleModel`; level 0 or no model: as is)
-        and, with a wall-delay model, of hypothesis ``wall_index``."""
-        density = self.toa_density
-        if self.wall is not None and wall_index is not None:
-            assert isinstance(density, WallDelayMaps)  # checked at construction
-            density = density.hypothesis(wall_index)
+    def density_at(self, level: int, state: AdaptiveState | None = None, band: int | None = None) -> ToaLikelihood:
+        """The TOA density at noise level ``level`` (:class:`NoiseScaleModel`; level 0 or no model: as is),
+        of the wall-delay hypothesis in force in ``state`` and of bandwidth ``band`` (None: where a
+        track starts)."""
+        density = self._in_force(self.toa_density, state, band)
         if self.noise is None or level == 0:
             return density
         assert isinstance(density, ScalableToaLikelihood)  # checked at construction
         return density.at_noise_scale(self.noise_scale(level))
+
+    def _in_force(self, maps: ToaLikelihood, state: AdaptiveState | None, band: int | None) -> ToaLikelihood:
+        """``maps``' hypothesis in force: bandwidth ``band`` with a bandwidth model, the wall-delay choice
+        of ``state`` with a wall-delay model, else each one's start."""
+        if isinstance(maps, BandMaps):
+            maps = maps.hypothesis(band if self.band is not None and band is not None else maps.start)
+        if isinstance(maps, WallDelayMaps):
+            maps = maps.hypothesis(state.wall_index if self.wall is not None and state is not None else maps.start)
+        return maps
 
     def initial_state(self) -> AdaptiveState:
         """The adaptive weights before any data."""
         M = self.num_anchors
         eps = 0.0 if self.outlier is None else self.outlier.initial_weight
         q = 0.0 if self.missed is None else self.missed.initial_dropout
-        start = self.toa_density.start if isinstance(self.toa_density, WallDelayMaps) else 0
-        return AdaptiveState(np.full(M, eps), np.full(M, q), wall_index=int(start))
+        density = self.toa_density
+        walls = density.walls if isinstance(density, BandMaps) else density
+        wall = walls.start if isinstance(walls, WallDelayMaps) else 0
+        return AdaptiveState(np.full(M, eps), np.full(M, q), wall_index=int(wall))
 
     def ranges_m(self, xy: np.ndarray) -> np.ndarray:
         """``(n, M)`` 3D ranges from ``(n, 2)`` positions."""
@@ -268,6 +302,7 @@ def epoch_log_likelihood(
     likelihood: ToaLikelihood | None = None,
     state: AdaptiveState | None = None,
     inlier_log_weight: np.ndarray | None = None,
+    bands: np.ndarray | None = None,
 ) -> EpochTerms:
     """``log p(z | x)`` of one epoch for every hypothesis.
 
@@ -289,6 +324,9 @@ def epoch_log_likelihood(
         bind a correct detection but not an outlier — the speed of light: with an
         outlier model a TOA earlier than light allows is a false alarm, not proof that
         the hypothesis is impossible.
+    bands : (n,) int, optional
+        Each hypothesis's bandwidth (with the model's ``band``): its TOA density is that
+        bandwidth's. None: the stated one.
 
     Returns
     -------
@@ -304,8 +342,11 @@ def epoch_log_likelihood(
     resp = None
     if len(measured):
         r = toa[measured] - d[:, measured] / SPEED_OF_LIGHT_M_S  # residual of eq. 16, seconds
-        density = model.density_at(state.noise_level, state.wall_index) if likelihood is None else likelihood
-        ll = np.asarray(density.log_pdf(xy, r, measured), dtype=np.float64)
+        if likelihood is not None:
+            ll = np.asarray(likelihood.log_pdf(xy, r, measured), dtype=np.float64)
+        else:
+            ll = _per_band(bands, n, len(measured), lambda b, i: model.density_at(state.noise_level, state, b).log_pdf(
+                xy[i], r[i], measured))
         if inlier_log_weight is not None:
             ll = ll + inlier_log_weight
         if model.outlier is not None:  # (1 − ε) p(r | x) + ε U(r)
@@ -334,6 +375,18 @@ def epoch_log_likelihood(
                 p = np.asarray(model.los_prior.los_and_bias(xy)[1], dtype=np.float64)[:, kr]
             out += mixture_logpdf(loss, model.rss.sigma_db, p, model.rss.nlos_loss_mean_db, "exponential").sum(axis=1)
     return EpochTerms(out, measured, resp, missed, drop_resp)
+
+
+def _per_band(bands: np.ndarray | None, n: int, width: int, evaluate) -> np.ndarray:  # noqa: ANN001
+    """``(n, width)`` float64: ``evaluate(band, rows)`` for the rows of each bandwidth in ``bands``
+    (None: ``evaluate(None, every row)``)."""
+    if bands is None:
+        return np.asarray(evaluate(None, slice(None)), dtype=np.float64)
+    out = np.empty((n, width))
+    for b in np.flatnonzero(np.bincount(bands)):
+        rows = np.flatnonzero(bands == b)
+        out[rows] = evaluate(int(b), rows)
+    return out
 
 
 FIX_SLACK_SIGMAS = 5.0

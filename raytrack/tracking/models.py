@@ -37,6 +37,7 @@ from raytrack.tracking.los import FloorPlanLos
 from raytrack.tracking.measurement import MeasurementModel
 from raytrack.tracking.noise import RssModel, ToaModel
 from raytrack.tracking.tracedmap import TracedBiasMap
+from raytrack.tracking.receiverband import BandMaps, BandwidthModel
 from raytrack.tracking.walldelay import WallDelayMaps, WallDelayModel
 
 LikelihoodKind = Literal["traced", "floorplan", "mixture"]
@@ -49,7 +50,7 @@ def make_measurement_model(
     toa: ToaModel,
     *,
     likelihood: LikelihoodKind = "mixture",
-    traced_map: TracedBiasMap | WallDelayMaps | None = None,
+    traced_map: TracedBiasMap | WallDelayMaps | BandMaps | None = None,
     wall_map: WallMap | None = None,
     rss: RssModel | None = None,
     robust: bool = True,
@@ -67,10 +68,11 @@ def make_measurement_model(
     height_m : float
     toa : ToaModel
     likelihood : {"traced", "floorplan", "mixture"}
-    traced_map : TracedBiasMap or WallDelayMaps
+    traced_map : TracedBiasMap, WallDelayMaps or BandMaps
         Required for ``"traced"``; built for the same anchors. Several wall-delay hypotheses
-        (``WallDelayMaps``) with ``robust``: the track chooses among them online
-        (:mod:`raytrack.tracking.walldelay`).
+        (``WallDelayMaps``) or bandwidths (``BandMaps``, each with its wall-delay hypotheses)
+        with ``robust``: the track chooses among them online (:mod:`raytrack.tracking.walldelay`,
+        :mod:`raytrack.tracking.receiverband`).
     wall_map : WallMap
         Required for ``"floorplan"``.
     rss : RssModel or None
@@ -97,11 +99,12 @@ def make_measurement_model(
         if traced_map.num_anchors != len(anchors):
             raise InputError(f"the traced map has {traced_map.num_anchors} anchors, the model {len(anchors)}")
         # several wall-delay hypotheses: with the robust terms the track chooses among them online
-        wall = WallDelayModel() if robust and isinstance(traced_map, WallDelayMaps) else None
+        wall = WallDelayModel() if robust and isinstance(traced_map, (WallDelayMaps, BandMaps)) else None
+        band = BandwidthModel() if robust and isinstance(traced_map, BandMaps) else None
         return MeasurementModel(anchors, height_m, toa, rss, toa_likelihood=traced_map, los_prior=traced_map,
                                 detection=traced_map if missed else None,
                                 missed=(missed_model or MissedDetectionModel()) if missed else None, outlier=out,
-                                noise=scale, wall=wall)
+                                noise=scale, wall=wall, band=band)
     if likelihood == "floorplan":
         if wall_map is None:
             raise InputError("likelihood 'floorplan' needs a wall map (a floor plan)")

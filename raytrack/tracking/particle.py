@@ -47,6 +47,7 @@ from raytrack.tracking.adaptation import adapt_noise_level, adapt_state, adapt_w
 from raytrack.tracking.doppler import DopplerModel, doppler_log_likelihood, epoch_shifts_hz, sample_velocities
 from raytrack.tracking.likelihood import MultipathTerm, ToaLikelihood
 from raytrack.tracking.measurement import AdaptiveState, EpochTerms, MeasurementModel, epoch_log_likelihood, position_fix
+from raytrack.tracking.receiverband import BandMaps, band_share
 from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, clip_norm, propagate_particles
 from raytrack.tracking.proposal import sample_free_space
 from raytrack.tracking.resampling import effective_sample_size, get_resampler, normalise_log_weights
@@ -155,12 +156,13 @@ def measurement_log_weights(
     arrivals_s: np.ndarray | None = None,
     likelihood: ToaLikelihood | None = None,
     state: AdaptiveState | None = None,
+    bands: np.ndarray | None = None,
 ) -> np.ndarray:
     """Log-likelihood plus measurement-constraint log-weights of each hypothesis (eq. 40): ``(n,)``, possibly −inf.
 
     See :func:`measurement_terms`, which also returns the per-link parts.
     """
-    return measurement_terms(model, constraints, states, toa_s, rss_dbm, arrivals_s, likelihood, state)[0]
+    return measurement_terms(model, constraints, states, toa_s, rss_dbm, arrivals_s, likelihood, state, bands)[0]
 
 
 def measurement_terms(
@@ -172,6 +174,7 @@ def measurement_terms(
     arrivals_s: np.ndarray | None = None,
     likelihood: ToaLikelihood | None = None,
     state: AdaptiveState | None = None,
+    bands: np.ndarray | None = None,
 ) -> tuple[np.ndarray, EpochTerms]:
     """Eq. 40 for every hypothesis, and the epoch's per-link likelihood parts.
 
@@ -190,6 +193,8 @@ def measurement_terms(
         This epoch's TOA density instead of the model's.
     state : AdaptiveState, optional
         The robust likelihood's current weights.
+    bands : (n,) int, optional
+        Each hypothesis's receiver bandwidth (:mod:`raytrack.tracking.receiverband`).
 
     Returns
     -------
@@ -210,7 +215,7 @@ def measurement_terms(
         v_sol = C.sol_violation_m(d[:, measured], toa[measured], slack)  # eqs. 17–18
     # with an outlier model the speed of light binds the inlier part of each link only
     robust_sol = cs.speed_of_light.log_weight(v_sol) if v_sol is not None and model.outlier is not None else None
-    terms = epoch_log_likelihood(model, xy, toa, rss_dbm, d, likelihood, state, robust_sol)
+    terms = epoch_log_likelihood(model, xy, toa, rss_dbm, d, likelihood, state, robust_sol, bands)
     lw = terms.total.copy()
     if v_sol is not None and robust_sol is None:
         lw += cs.speed_of_light.total(v_sol, axes=(1,))
@@ -234,26 +239,28 @@ def noise_level_log_likelihood(
     state: AdaptiveState,
     current: np.ndarray,
     field: str = "noise_level",
+    bands: np.ndarray | None = None,
 ) -> np.ndarray:
     """``(3,)`` predictive log-likelihood ``log mean_i p(z | x_i, level)`` at the noise level − 1, itself and + 1.
 
     ``states`` are equally weighted draws from the prior and ``current`` their
     :func:`measurement_log_weights` at ``state``'s own level (the filter has them already);
     the same draws score the neighbours. −inf beyond the model's bounds. ``field="wall_index"``
-    scores the wall-delay hypotheses instead (:mod:`raytrack.tracking.walldelay`).
+    scores the wall-delay hypotheses instead (:mod:`raytrack.tracking.walldelay`). ``bands``: the
+    draws' bandwidths (:func:`measurement_terms`).
     """
     if field == "noise_level":
         assert model.noise is not None
         lo, hi = model.noise.min_level, model.noise.max_level
     else:
         assert model.wall is not None and field == "wall_index"
-        lo, hi = 0, model.toa_density.num_hypotheses - 1  # type: ignore[attr-defined]
+        lo, hi = 0, model.num_wall_hypotheses - 1
     at = int(getattr(state, field))
     out = np.full(3, -np.inf)
     for j, level in enumerate(range(at - 1, at + 2)):
         if lo <= level <= hi:
             lw = current if j == 1 else measurement_terms(model, constraints, states, toa_s, rss_dbm, arrivals_s,
-                                                          None, replace(state, **{field: level}))[0]
+                                                          None, replace(state, **{field: level}), bands)[0]
             top = float(np.max(lw))
             if np.isfinite(top):
                 out[j] = top + float(np.log(np.mean(np.exp(lw - top))))
@@ -357,6 +364,28 @@ class ParticleFilter:
         self.estimate: np.ndarray | None = None
         self._jitter: np.ndarray | None = None
         self._adaptive: AdaptiveState = model.initial_state()
+        self._bands: np.ndarray | None = None  # each particle's receiver bandwidth, with a bandwidth model
+
+    @property
+    def band_share(self) -> np.ndarray | None:
+        """Posterior share of each receiver bandwidth of the traced map (None without a bandwidth model)."""
+        if self._bands is None:
+            return None
+        return band_share(self._bands, self.weights, self.model.num_band_hypotheses)
+
+    @property
+    def bands(self) -> np.ndarray | None:
+        """``(N,)`` each particle's receiver bandwidth (an index of the map's; None without a bandwidth model)."""
+        return None if self._bands is None else self._bands.copy()
+
+    def draw_bands(self, n: int) -> np.ndarray | None:
+        """Fresh particles' bandwidths from the model's prior (None without a bandwidth model)."""
+        band = self.model.band
+        if band is None:
+            return None
+        density = self.model.toa_density
+        assert isinstance(density, BandMaps)  # checked by the measurement model
+        return band.draw(self.rng, n, density.num_hypotheses, density.start)
 
     @property
     def adaptive_state(self) -> AdaptiveState:
@@ -405,7 +434,8 @@ class ParticleFilter:
                                      None if lim is None else lim.v_max_m_s)
         return np.hstack([xy, v]), log_w - log_q
 
-    def initialise(self, particles: np.ndarray, time_s: float, log_weights: np.ndarray | None = None) -> None:
+    def initialise(self, particles: np.ndarray, time_s: float, log_weights: np.ndarray | None = None,
+                   bands: np.ndarray | None = None) -> None:
         """Start from a given particle set (a known prior) instead of the first epoch's measurements.
 
         Parameters
@@ -415,12 +445,21 @@ class ParticleFilter:
             Time of the prior; the next :meth:`step` must be later.
         log_weights : (N,) float64, optional
             Default uniform.
+        bands : (N,) int, optional
+            The particles' receiver bandwidths (with a bandwidth model); default drawn from its prior.
         """
         states = np.array(particles, dtype=np.float64).reshape(-1, STATE_DIM)
         lw = np.zeros(len(states)) if log_weights is None else np.asarray(log_weights, dtype=np.float64).reshape(-1)
         if len(lw) != len(states) or not np.isfinite(lw).any() or not np.all(np.isfinite(states)):
             raise InputError("initialise: particles must be finite (N, 4) with N log-weights, not all -inf")
         self.particles, self.log_weights = states, lw - normalise_log_weights(lw)[1]
+        self._bands = self.draw_bands(len(states))
+        if bands is not None and self._bands is not None:
+            b = np.asarray(bands, dtype=np.int64).reshape(-1)
+            if len(b) != len(states) or b.min(initial=0) < 0 or b.max(initial=0) >= self.model.num_band_hypotheses:
+                raise InputError(f"initialise: bands must be N = {len(states)} indices below "
+                                 f"{self.model.num_band_hypotheses}")
+            self._bands = b.copy()
         self.time_s = float(time_s)
         self._jitter = None
         self.estimate = self.weights @ states
@@ -464,8 +503,9 @@ class ParticleFilter:
         warnings.warn(msg, RuntimeWarning, stacklevel=3)
         logger.warning(msg)
         states, lw0 = self._spawn(centre, self.config.recovery_radius_m, doppler)
+        self._bands = self.draw_bands(len(states))
         lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
-                                           likelihood, self._adaptive)
+                                           likelihood, self._adaptive, self._bands)
         lw = lw0 + lw_meas + self._multipath_log_weights(states, components)
         lw = lw + self._doppler_log_weights(states, doppler)
         if not np.isfinite(lw).any():  # the epoch itself is inconsistent: keep the spread prior
@@ -528,6 +568,7 @@ class ParticleFilter:
             fix = position_fix(toa, self.model)
             sigma = 1.0 if fix is None else max(1.0, 3.0 * float(np.sqrt(np.trace(fix.covariance_m2))))
             states, lw = self._spawn(None if fix is None else fix.xy_m, sigma, doppler)
+            self._bands = self.draw_bands(len(states))
         else:
             assert self.particles is not None and self.log_weights is not None and self.time_s is not None
             states, lw_move = move_particles(
@@ -535,23 +576,27 @@ class ParticleFilter:
             )
             self._jitter = None
             lw = self.log_weights + lw_move
+            if self._bands is not None:
+                assert self.model.band is not None
+                self._bands = self.model.band.jump(self.rng, self._bands, self.model.num_band_hypotheses)
         lw[np.isnan(lw)] = -np.inf
         w_prior, log_prior_norm = normalise_log_weights(lw) if np.isfinite(lw).any() else (None, -np.inf)
         level_ll = wall_ll = None
         terms = None
         if num_used or self.model.missed is not None or components is not None:
             lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
-                                               likelihood, self._adaptive)
+                                               likelihood, self._adaptive, self._bands)
             adaptive = [m for m in (self.model.noise, self.model.wall) if m is not None]
             if adaptive and likelihood is None and num_toa and w_prior is not None:
                 # the levels are scored on the TOA part: the multipath term has no noise level
                 pick = self._resample(w_prior, self.rng, min(max(m.subsample for m in adaptive), len(lw)))
+                bands = None if self._bands is None else self._bands[pick]
                 if self.model.noise is not None:
                     level_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa,
-                                                          rss, arrivals, self._adaptive, lw_meas[pick])
+                                                          rss, arrivals, self._adaptive, lw_meas[pick], bands=bands)
                 if self.model.wall is not None:
                     wall_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa, rss,
-                                                         arrivals, self._adaptive, lw_meas[pick], "wall_index")
+                                                         arrivals, self._adaptive, lw_meas[pick], "wall_index", bands)
             lw = lw + lw_meas + self._multipath_log_weights(states, components)
             lw[np.isnan(lw)] = -np.inf
         if doppler is not None:
@@ -579,6 +624,8 @@ class ParticleFilter:
         if ess < self.config.ess_threshold * len(w):
             idx = self._resample(w, self.rng, len(w))
             self.particles = self.particles[idx]
+            if self._bands is not None:
+                self._bands = self._bands[idx]
             self.log_weights = np.full(len(idx), -np.log(len(idx)))
             self._jitter = self._roughening_sigma()  # applied with the next propagation
         self.time_s = float(time_s)

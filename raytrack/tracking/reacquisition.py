@@ -113,8 +113,9 @@ class ReacquiringFilter:
             toa = components.without_first_paths(toa)
         xy, _ = sample_free_space(self.rng, int(self.config.candidates), pf.wall_map, pf.search_box())
         states = np.hstack([xy, self._velocities(len(xy))])
+        bands = pf.draw_bands(len(xy))  # each candidate with a receiver bandwidth of its own, as the particles
         ll = measurement_log_weights(pf.model, pf.config.constraints, states, toa, rss_dbm, arrivals_s, likelihood,
-                                     pf.adaptive_state)
+                                     pf.adaptive_state, bands)
         if components is not None and pf.multipath is not None:
             ll = ll + pf.multipath.epoch_log_likelihood(xy, components.components, components.anchors)
         ll = np.where(np.isnan(ll), -np.inf, ll)
@@ -127,7 +128,8 @@ class ReacquiringFilter:
         assert pf.particles is not None and pf.log_weights is not None
         n = len(pf.particles)
         r = max(1, int(round(self.config.fraction * n)))
-        new = states[self.rng.choice(len(states), size=r, p=w)]
+        pick = self.rng.choice(len(states), size=r, p=w)
+        new = states[pick]
         drop = self.rng.choice(n, size=r, replace=False)
         keep = np.ones(n, bool)
         keep[drop] = False
@@ -138,7 +140,9 @@ class ReacquiringFilter:
         if not np.isfinite(kept_norm):
             return result
         particles = np.vstack([pf.particles[keep], new])
-        pf.initialise(particles, float(time_s), lw)
+        old = pf.bands
+        pf.initialise(particles, float(time_s), lw,
+                      None if old is None or bands is None else np.concatenate([old[keep], bands[pick]]))
         return result
 
     def _velocities(self, n: int) -> np.ndarray:

@@ -1,0 +1,115 @@
+"""The receiver's bandwidth as a discrete state of each particle, weighed against traced maps of several bandwidths."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from raytrack.constants import SPEED_OF_LIGHT_M_S
+from raytrack.errors import InputError
+from raytrack.geometry.floorplan import floor_plan
+from raytrack.io import load_building
+from raytrack.simulation.biasmap import traced_band_maps
+from raytrack.simulation.measurements import RadioConfig
+from raytrack.tracking.measurement import ranges_m
+from raytrack.tracking.models import make_measurement_model
+from raytrack.tracking.motion import MotionLimits
+from raytrack.tracking.noise import ToaModel
+from raytrack.tracking.receiverband import BandMaps, BandwidthModel, band_share
+from raytrack.tracking.runner import make_tracker
+
+FACTORS = (0.5, 1.0)  # half the stated bandwidth, the stated one
+
+
+@pytest.fixture(scope="module")
+def office():
+    building = load_building("office")
+    plan = floor_plan(building)
+    maps = traced_band_maps(building, plan, np.random.default_rng(4), radio=RadioConfig(), cell_m=1.0,
+                            samples_per_cell=6, kernel_sigma_s=0.5e-9, hypotheses=((0.0, 1.5),), start=0,
+                            bandwidth_factors=FACTORS, bandwidth_start=1)
+    return building, plan, maps
+
+
+def _world_toa(building, maps: BandMaps, band: int, xy: np.ndarray, rng: np.random.Generator) -> np.ndarray:
+    """TOA drawn from bandwidth ``band``'s own traced detections at each position's cell (NaN: none)."""
+    tm = maps.hypothesis(band).hypothesis(0)
+    flat, inside = tm.cell_index(xy)
+    d = ranges_m(xy, building.anchor_positions_m(), building.tracking_height_m) / SPEED_OF_LIGHT_M_S
+    toa = np.full(d.shape, np.nan)
+    for k in range(len(xy)):
+        for m in range(tm.num_anchors):
+            samples = tm.bias_samples_s[m, flat[k]]
+            samples = samples[np.isfinite(samples)]
+            if inside[k] and len(samples):
+                toa[k, m] = d[k, m] + rng.choice(samples) + rng.normal(0.0, 0.1e-9)
+    return toa
+
+
+def _track(building, plan, maps, toa, xy, seed=0):
+    model = make_measurement_model(building.anchor_positions_m(), building.tracking_height_m, ToaModel(sigma_s=0.5e-9),
+                                   likelihood="traced", traced_map=maps, robust=True)
+    assert model.band is not None and model.num_band_hypotheses == 2
+    pf = make_tracker("pf", model, wall_map=plan, limits=MotionLimits(2.0, 3.0), num_particles=1500,
+                      rng=np.random.default_rng(seed))
+    shares = []
+    for k in range(len(xy)):
+        pf.step(0.1 * k, toa[k])
+        shares.append(pf.band_share)
+    assert pf.bands is not None and len(pf.bands) == 1500
+    return np.mean(shares[len(xy) // 2:], axis=0)  # the second half: after the data has spoken
+
+
+def test_the_receivers_bandwidth_is_learnt_from_the_data(office):
+    """Links detected at half the bandwidth move the posterior to that map; the stated receiver keeps it."""
+    building, plan, maps = office
+    assert maps.bandwidths_hz == (250e6, 500e6) and maps.start == 1
+    T = 120
+    xy = np.column_stack([np.linspace(8.5, 11.5, T), 2.5 + 0.8 * np.sin(np.linspace(0, 3, T))])
+    assert plan.contains(xy).all()
+    half = _track(building, plan, maps, _world_toa(building, maps, 0, xy, np.random.default_rng(1)), xy)
+    stated = _track(building, plan, maps, _world_toa(building, maps, 1, xy, np.random.default_rng(1)), xy)
+    # the prior gives the stated bandwidth 0.6, the half 0.4
+    assert half[0] > 0.8, f"share of 250 MHz with a 250 MHz receiver: {half}"
+    assert stated[1] > 0.7, f"share of 500 MHz with a 500 MHz receiver: {stated}"
+
+
+def test_each_bandwidth_detects_on_its_own(office):
+    """The half bandwidth's detections are not the stated one's: wider pulses report later first paths."""
+    _, _, maps = office
+    half, stated = (maps.hypothesis(b).hypothesis(0).bias_samples_s for b in (0, 1))
+    both = np.isfinite(half) & np.isfinite(stated)
+    assert both.sum() > 1000
+    assert np.median(half[both]) > np.median(stated[both])
+
+
+def test_bandwidth_model_prior_and_jumps():
+    model = BandwidthModel(prior_stated=0.6, switch_probability=0.1)
+    np.testing.assert_allclose(model.prior(3, 1), [0.2, 0.6, 0.2])
+    assert model.prior(1, 0).tolist() == [1.0]
+    rng = np.random.default_rng(0)
+    drawn = model.draw(rng, 20000, 3, 1)
+    np.testing.assert_allclose(np.bincount(drawn) / len(drawn), [0.2, 0.6, 0.2], atol=0.02)
+    bands = np.ones(20000, dtype=np.int64)
+    jumped = model.jump(rng, bands, 3)
+    moved = jumped != bands
+    assert abs(moved.mean() - 0.1) < 0.01  # a jump always lands on another bandwidth
+    assert set(np.unique(jumped[moved])) == {0, 2}
+    assert BandwidthModel(switch_probability=0.0).jump(rng, bands, 3) is bands
+    np.testing.assert_allclose(band_share(np.array([0, 2, 2]), np.array([0.5, 0.25, 0.25]), 3), [0.5, 0.0, 0.5])
+    for bad in ({"prior_stated": 0.0}, {"prior_stated": 1.5}, {"switch_probability": 1.0},
+                {"switch_probability": -0.1}):
+        with pytest.raises(InputError):
+            BandwidthModel(**bad)
+
+
+def test_band_maps_checks(office):
+    _, _, maps = office
+    with pytest.raises(InputError, match="bandwidths"):
+        BandMaps(bands=maps.bands, bandwidths_hz=(5e8,), start=0)
+    with pytest.raises(InputError, match="increasing"):
+        BandMaps(bands=maps.bands, bandwidths_hz=(5e8, 2.5e8), start=0)
+    with pytest.raises(InputError, match="start"):
+        BandMaps(bands=maps.bands, bandwidths_hz=maps.bandwidths_hz, start=2)
+    with pytest.raises(InputError, match="bandwidth_factors"):
+        traced_band_maps(None, None, np.random.default_rng(0), bandwidth_factors=(1.0, 0.5))
