@@ -145,3 +145,43 @@ def test_kalman_steps_report_nis_and_log_likelihood(rng):
             ll.append(r.log_likelihood)
     assert np.all(np.isfinite(nis)) and np.all(np.isfinite(ll))
     assert 1.5 < np.mean(nis) < 2.8, f"mean NIS {np.mean(nis):.2f} for 2 degrees of freedom"
+
+
+def _ranges_toa(xy: np.ndarray) -> np.ndarray:
+    return np.linalg.norm(np.r_[xy, 1.0] - ANCHORS, axis=1) / C
+
+
+@pytest.mark.parametrize("kind", [ExtendedKalmanFilter, UnscentedKalmanFilter])
+def test_a_locked_wrong_track_restarts_from_the_fix(kind):
+    """A track settled 6 m off with a tiny covariance gates every correct range; it restarts from the fix."""
+    model = MeasurementModel(ANCHORS, 1.0, ToaModel(sigma_s=0.5e-9))
+    truth = np.array([4.0, 4.0])
+    wrong = np.diag([1e-4, 1e-4, 1e-4, 1e-4])
+
+    def run(reinitialise_after: int) -> float:
+        f = kind(model, KalmanConfig(reinitialise_after=reinitialise_after), initial_state=np.r_[truth + 6.0, 0, 0],
+                 initial_covariance=wrong)
+        for k in range(20):
+            res = f.step(0.1 * k, _ranges_toa(truth))
+        return float(np.hypot(*(res.state[:2] - truth)))
+
+    assert run(0) > 1.0  # the gate drops the ranges that would correct it: still metres off after 2 s
+    assert run(10) < 0.05
+
+
+def test_the_velocity_estimate_respects_the_speed_limit():
+    """Estimate projection onto |v| <= v_max after each update: ranges of a target that jumps 5 m per epoch."""
+    model = MeasurementModel(ANCHORS, 1.0, ToaModel(sigma_s=0.5e-9))
+    f = ExtendedKalmanFilter(model, KalmanConfig(gate_sigma=np.inf, accel_psd_m2_s3=50.0))
+    for k in range(10):
+        res = f.step(0.1 * k, _ranges_toa(np.array([1.0 + 0.5 * k, 4.0])))  # 5 m/s
+    assert np.hypot(*res.state[2:]) <= f.config.limits.v_max_m_s + 1e-12
+    free = ExtendedKalmanFilter(model, KalmanConfig(gate_sigma=np.inf, accel_psd_m2_s3=50.0, limits=None))
+    for k in range(10):
+        res = free.step(0.1 * k, _ranges_toa(np.array([1.0 + 0.5 * k, 4.0])))
+    assert np.hypot(*res.state[2:]) > 3.0  # without limits the filter follows the 5 m/s
+
+
+def test_reinitialise_after_is_checked():
+    with pytest.raises(InputError, match="reinitialise_after"):
+        KalmanConfig(reinitialise_after=-1)

@@ -25,7 +25,7 @@ from scipy.special import ndtr
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
 from raytrack.tracking.measurement import MeasurementModel, position_fix
-from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, cv_process_noise, cv_transition
+from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, clip_norm, cv_process_noise, cv_transition
 from raytrack.tracking.results import StepResult
 
 
@@ -169,13 +169,23 @@ class KalmanConfig:
     accel_psd_m2_s3 : float
         CV process noise (eq. 13).
     limits : MotionLimits or None
-        Sets the initial velocity spread (``v_max/2``); None: 1 m/s.
+        Sets the initial velocity spread (``v_max/2``); None: 1 m/s. The velocity estimate
+        is projected onto ``|v| <= v_max`` after every update (estimate projection, Simon
+        2010, "Kalman filtering with state constraints: a survey", IET CTA 4(8)); the
+        covariance is kept, so the projection never makes the filter more confident.
     gate_sigma : float
         A scalar measurement whose innovation exceeds this many of its standard
         deviations is dropped as an outlier (``inf`` disables gating). For "kf" the
         fix is gated on its 2-D NIS at the same tail probability.
     initial_position_sigma_m : float
         Prior spread when the first epoch allows no position fix.
+    reinitialise_after : int
+        Epochs in a row in which the gate drops at least as many measurements as it keeps
+        (and at least one) before the track restarts from the epoch's position fix, as a
+        lost track is dropped and re-initiated; 0: never. A filter that has settled on a
+        wrong position with a small covariance gates the measurements that would correct
+        it; on the L corridor with a 250 MHz receiver the EKF sat 15–24 m off for 10 s. 10
+        epochs (1 s at 10 Hz): long enough that one NLOS-biased burst does not restart it.
     unscented : UnscentedParams
     """
 
@@ -183,11 +193,14 @@ class KalmanConfig:
     limits: MotionLimits | None = PEDESTRIAN
     gate_sigma: float = 5.0
     initial_position_sigma_m: float = 10.0
+    reinitialise_after: int = 10
     unscented: UnscentedParams = UnscentedParams()
 
     def __post_init__(self) -> None:
         if not self.gate_sigma > 0:
             raise InputError(f"gate_sigma must be > 0, got {self.gate_sigma}")
+        if int(self.reinitialise_after) < 0:
+            raise InputError(f"reinitialise_after must be >= 0, got {self.reinitialise_after}")
 
 
 class _GaussianTracker:
@@ -207,6 +220,7 @@ class _GaussianTracker:
             P0 = self._default_covariance(self.config.initial_position_sigma_m)
             self.P = P0 if initial_covariance is None else np.asarray(initial_covariance, float).reshape(4, 4)
         self.time_s: float | None = None
+        self._gated_run = 0  # epochs in a row the gate dropped at least as much as it kept
 
     def _default_covariance(self, pos_sigma_m: float) -> np.ndarray:
         v_sigma = 1.0 if self.config.limits is None else 0.5 * self.config.limits.v_max_m_s
@@ -251,6 +265,12 @@ class _GaussianTracker:
             if self.time_s is not None:
                 self._predict(time_s - self.time_s)
             used, gated, upd = self._update(toa, rss)
+            self._gated_run = self._gated_run + 1 if gated and gated >= used else 0
+            n = int(self.config.reinitialise_after)
+            if n and self._gated_run >= n and position_fix(toa, self.model) is not None:
+                self._initialise(toa)  # the track is lost: restart from this epoch's fix
+                used, gated, upd, initialised, self._gated_run = int(np.isfinite(toa).sum()), 0, None, True, 0
+        self._project_speed()
         self.time_s = float(time_s)
         assert self.x is not None
         nis = log_lik = float("nan")
@@ -262,6 +282,13 @@ class _GaussianTracker:
             self.time_s, self.x.copy(), self.P.copy(), num_used=used, initialised=initialised, num_gated=gated,
             log_likelihood=log_lik, nis=nis,
         )
+
+    def _project_speed(self) -> None:
+        """Estimate projection of the velocity onto ``|v| <= v_max`` (see :class:`KalmanConfig`)."""
+        lim = self.config.limits
+        assert self.x is not None
+        if lim is not None:
+            self.x[2:] = clip_norm(self.x[None, 2:], lim.v_max_m_s)[0]
 
     # -- the stacked measurement of the EKF/UKF: ranges (m) then RSS (dB) ---------------------
 
