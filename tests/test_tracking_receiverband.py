@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from traced_worlds import world_toa
 
-from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
 from raytrack.geometry.floorplan import floor_plan
 from raytrack.io import load_building
 from raytrack.simulation.biasmap import traced_band_maps
 from raytrack.simulation.measurements import RadioConfig
-from raytrack.tracking.measurement import ranges_m
 from raytrack.tracking.models import make_measurement_model
 from raytrack.tracking.motion import MotionLimits
 from raytrack.tracking.noise import ToaModel
@@ -29,21 +28,6 @@ def office():
                             samples_per_cell=6, kernel_sigma_s=0.5e-9, hypotheses=((0.0, 1.5),), start=0,
                             bandwidth_factors=FACTORS, bandwidth_start=1)
     return building, plan, maps
-
-
-def _world_toa(building, maps: BandMaps, band: int, xy: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """TOA drawn from bandwidth ``band``'s own traced detections at each position's cell (NaN: none)."""
-    tm = maps.hypothesis(band).hypothesis(0)
-    flat, inside = tm.cell_index(xy)
-    d = ranges_m(xy, building.anchor_positions_m(), building.tracking_height_m) / SPEED_OF_LIGHT_M_S
-    toa = np.full(d.shape, np.nan)
-    for k in range(len(xy)):
-        for m in range(tm.num_anchors):
-            samples = tm.bias_samples_s[m, flat[k]]
-            samples = samples[np.isfinite(samples)]
-            if inside[k] and len(samples):
-                toa[k, m] = d[k, m] + rng.choice(samples) + rng.normal(0.0, 0.1e-9)
-    return toa
 
 
 def _track(building, plan, maps, toa, xy, seed=0):
@@ -67,8 +51,8 @@ def test_the_receivers_bandwidth_is_learnt_from_the_data(office):
     T = 120
     xy = np.column_stack([np.linspace(8.5, 11.5, T), 2.5 + 0.8 * np.sin(np.linspace(0, 3, T))])
     assert plan.contains(xy).all()
-    half = _track(building, plan, maps, _world_toa(building, maps, 0, xy, np.random.default_rng(1)), xy)
-    stated = _track(building, plan, maps, _world_toa(building, maps, 1, xy, np.random.default_rng(1)), xy)
+    half = _track(building, plan, maps, world_toa(building, maps.hypothesis(0).hypothesis(0), xy, np.random.default_rng(1)), xy)
+    stated = _track(building, plan, maps, world_toa(building, maps.hypothesis(1).hypothesis(0), xy, np.random.default_rng(1)), xy)
     # the prior gives the stated bandwidth 0.6, the half 0.4
     assert half[0] > 0.8, f"share of 250 MHz with a 250 MHz receiver: {half}"
     assert stated[1] > 0.7, f"share of 500 MHz with a 500 MHz receiver: {stated}"

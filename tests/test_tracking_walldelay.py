@@ -4,14 +4,13 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from traced_worlds import world_toa
 
-from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
 from raytrack.geometry.floorplan import floor_plan
 from raytrack.io import load_building
 from raytrack.simulation.biasmap import traced_bias_maps
 from raytrack.simulation.measurements import RadioConfig
-from raytrack.tracking.measurement import ranges_m
 from raytrack.tracking.models import make_measurement_model
 from raytrack.tracking.motion import MotionLimits
 from raytrack.tracking.noise import ToaModel
@@ -28,21 +27,6 @@ def office():
     maps = traced_bias_maps(building, plan, np.random.default_rng(4), radio=RadioConfig(), cell_m=1.0,
                             samples_per_cell=6, kernel_sigma_s=0.5e-9, hypotheses=HYPOTHESES, start=1)
     return building, plan, maps
-
-
-def _world_toa(building, maps: WallDelayMaps, world: int, xy: np.ndarray, rng: np.random.Generator) -> np.ndarray:
-    """TOA drawn from hypothesis ``world``'s own traced detections at each position's cell (NaN: none)."""
-    tm = maps.hypothesis(world)
-    flat, inside = tm.cell_index(xy)
-    d = ranges_m(xy, building.anchor_positions_m(), building.tracking_height_m) / SPEED_OF_LIGHT_M_S
-    toa = np.full(d.shape, np.nan)
-    for k in range(len(xy)):
-        for m in range(tm.num_anchors):
-            samples = tm.bias_samples_s[m, flat[k]]
-            samples = samples[np.isfinite(samples)]
-            if inside[k] and len(samples):
-                toa[k, m] = d[k, m] + rng.choice(samples) + rng.normal(0.0, 0.1e-9)
-    return toa
 
 
 def _track(building, plan, maps, toa, xy, seed=0):
@@ -63,8 +47,8 @@ def test_the_walls_delay_is_learnt_from_the_data(office):
     # a slow walk through the room x in [7, 13], y < 5: every anchor outside it, behind a partition
     xy = np.column_stack([np.linspace(8.5, 11.5, T), 2.5 + 0.8 * np.sin(np.linspace(0, 3, T))])
     assert plan.contains(xy).all()
-    thin = _world_toa(building, maps, 0, xy, np.random.default_rng(1))
-    nominal = _world_toa(building, maps, 1, xy, np.random.default_rng(1))
+    thin = world_toa(building, maps.hypothesis(0), xy, np.random.default_rng(1))
+    nominal = world_toa(building, maps.hypothesis(1), xy, np.random.default_rng(1))
     assert _track(building, plan, maps, thin, xy) == 0
     assert _track(building, plan, maps, nominal, xy) == 1
 
