@@ -1,7 +1,7 @@
 """raytrack's own datasets fed back through ``raytrack track``, as a user would.
 
     python benchmarks/bench_track_datasets.py [--maps office mall] [--episodes-per-map 3] [--seconds 20]
-                                              [--particles 4000] [--json]
+                                              [--particles 4000] [--pf-seeds 1] [--json]
 
 Writes a dataset (``raytrack.datasets.run_dataset``, its default receiver), exports each
 episode with ``raytrack.datasets.export_episode_csv`` and tracks it three ways:
@@ -15,7 +15,10 @@ episode with ``raytrack.datasets.export_episode_csv`` and tracks it three ways:
 
 Every tracker is scored on its reported track as is (no post-processing for any) against
 the episode's ``TRUTH.csv``. Columns: RMSE per episode, the ratios the issue names, and
-``track --map``'s wall time per episode (first: including the trace).
+``track --map``'s wall time per episode (first: including the trace). With ``--pf-seeds N``
+each particle filter runs with N seeds (``track --seed``, the simulate pf's generator) and
+the RMSE columns are their means: one 20 s run of a particle filter varies by tens of per
+cent from seed to seed, which a ratio of two single runs doubles.
 """
 
 from __future__ import annotations
@@ -68,6 +71,7 @@ def main() -> None:
     ap.add_argument("--episodes-per-map", type=int, default=3)
     ap.add_argument("--seconds", type=float, default=20.0)
     ap.add_argument("--particles", type=int, default=4000)
+    ap.add_argument("--pf-seeds", type=int, default=1, help="particle-filter seeds per tracker and episode (means)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
 
@@ -85,30 +89,35 @@ def main() -> None:
         truth = _table(files["truth"])
         base = ["--anchors", str(files["anchors"]), "--measurements", str(files["measurements"]),
                 "--particles", str(args.particles)]
-        est_map, est_free = work / f"ep{ep}" / "est_map.csv", work / f"ep{ep}" / "est_free.csv"
-        wall = _track(["--map", spec, *base, "--radio-from", str(root), "--cache-dir", str(cache),
-                       "--out", str(est_map)])
-        _track([*base, "--out", str(est_free)])
+        r_map, r_free, r_sim, walls = [], [], [], []
         building = load_building(spec)
         plan = floor_plan(building)
         if spec not in sim_maps:
             sim_maps[spec] = scenario_bias_map(building, plan, cfg, np.random.default_rng(2024))
         table = read_anchors(files["anchors"], default_z_m=building.tracking_height_m)
         meas = read_measurements(files["measurements"], table.ids)
-        pf = scenario_tracker("pf", cfg, table.positions_m, building.tracking_height_m, plan, sim_maps[spec],
-                              np.random.default_rng(ep))
-        sim = run_filter(pf, meas.times_s, meas.toa_s)
-        em, ef = _table(est_map), _table(est_free)
-        r_map = _rmse(np.column_stack([em["x_m"], em["y_m"]]), truth)
-        r_free = _rmse(np.column_stack([ef["x_m"], ef["y_m"]]), truth)
-        r_sim = _rmse(sim.positions_m, truth)
-        rows.append({"episode": ep, "map": spec, "rmse_track_map_m": r_map, "rmse_track_free_m": r_free,
-                     "rmse_simulate_pf_m": r_sim, "map_over_free": r_map / r_free, "map_over_simulate": r_map / r_sim,
-                     "track_map_s": wall})
+        for k in range(args.pf_seeds):
+            est_map, est_free = work / f"ep{ep}" / f"est_map{k}.csv", work / f"ep{ep}" / f"est_free{k}.csv"
+            seed = [] if k == 0 else ["--seed", str(k)]  # seed 0: the command's default
+            walls.append(_track(["--map", spec, *base, *seed, "--radio-from", str(root), "--cache-dir", str(cache),
+                                 "--out", str(est_map)]))
+            _track([*base, *seed, "--out", str(est_free)])
+            pf = scenario_tracker("pf", cfg, table.positions_m, building.tracking_height_m, plan, sim_maps[spec],
+                                  np.random.default_rng(ep if k == 0 else [ep, k]))
+            sim = run_filter(pf, meas.times_s, meas.toa_s)
+            em, ef = _table(est_map), _table(est_free)
+            r_map.append(_rmse(np.column_stack([em["x_m"], em["y_m"]]), truth))
+            r_free.append(_rmse(np.column_stack([ef["x_m"], ef["y_m"]]), truth))
+            r_sim.append(_rmse(sim.positions_m, truth))
+        m_map, m_free, m_sim = (float(np.mean(v)) for v in (r_map, r_free, r_sim))
+        rows.append({"episode": ep, "map": spec, "rmse_track_map_m": m_map, "rmse_track_free_m": m_free,
+                     "rmse_simulate_pf_m": m_sim, "map_over_free": m_map / m_free, "map_over_simulate": m_map / m_sim,
+                     "track_map_s": walls[0], "per_seed": {"track_map": r_map, "track_free": r_free, "simulate": r_sim}})
     if args.json:
         print(json.dumps(rows, indent=2))
         return
-    print(f"{n} episodes of {args.seconds:g} s, {args.particles} particles, dataset radio {radio}")
+    print(f"{n} episodes of {args.seconds:g} s, {args.particles} particles, {args.pf_seeds} PF seed(s), "
+          f"dataset radio {radio}")
     print("ep  map      track --map  track (no map)  simulate pf  map/free  map/sim  track --map s")
     for r in rows:
         print(f"{r['episode']:>2}  {r['map']:<8} {r['rmse_track_map_m']:>11.3f}  {r['rmse_track_free_m']:>14.3f}"
