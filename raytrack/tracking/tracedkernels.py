@@ -213,11 +213,9 @@ def blend_rows(raw: np.ndarray, weights: np.ndarray) -> np.ndarray:
     """Eq. (2) for a batch of cells: ``raw (R, 9, G)`` log-densities of each cell (slot 0) and
     its neighbours, ``weights (R, 9)`` (0 for an absent or walled-off neighbour) → ``(R, G)`` float32.
 
-    The same sums as :func:`blend_neighbours`, relative to each cell's own peak, in float32 as the
-    table is (3–4× faster than float64, within 2e-6 nepers of it).
+    The same sums as :func:`blend_neighbours`, relative to each cell's own peak.
     """
-    L = np.asarray(raw, dtype=np.float32)
-    w = np.asarray(weights, dtype=np.float32)
+    L = raw.astype(np.float64)
     top = L[:, 0].max(axis=1)
-    acc = np.einsum("rj,rjg->rg", w, np.exp(np.where(w[..., None] > 0, L, np.float32(-np.inf)) - top[:, None, None]))
-    return (np.log(acc) + (top - np.log(w.sum(axis=1)))[:, None]).astype(np.float32)
+    acc = np.einsum("rj,rjg->rg", weights, np.exp(np.where(weights[..., None] > 0, L, -np.inf) - top[:, None, None]))
+    return (np.log(acc) + (top - np.log(weights.sum(axis=1)))[:, None]).astype(np.float32)
