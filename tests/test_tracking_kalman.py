@@ -169,19 +169,6 @@ def test_a_locked_wrong_track_restarts_from_the_fix(kind):
     assert run(10) < 0.05
 
 
-def test_the_velocity_estimate_respects_the_speed_limit():
-    """Estimate projection onto |v| <= v_max after each update: ranges of a target that jumps 5 m per epoch."""
-    model = MeasurementModel(ANCHORS, 1.0, ToaModel(sigma_s=0.5e-9))
-    f = ExtendedKalmanFilter(model, KalmanConfig(gate_sigma=np.inf, accel_psd_m2_s3=50.0))
-    for k in range(10):
-        res = f.step(0.1 * k, _ranges_toa(np.array([1.0 + 0.5 * k, 4.0])))  # 5 m/s
-    assert np.hypot(*res.state[2:]) <= f.config.limits.v_max_m_s + 1e-12
-    free = ExtendedKalmanFilter(model, KalmanConfig(gate_sigma=np.inf, accel_psd_m2_s3=50.0, limits=None))
-    for k in range(10):
-        res = free.step(0.1 * k, _ranges_toa(np.array([1.0 + 0.5 * k, 4.0])))
-    assert np.hypot(*res.state[2:]) > 3.0  # without limits the filter follows the 5 m/s
-
-
 def test_reinitialise_after_is_checked():
     with pytest.raises(InputError, match="reinitialise_after"):
         KalmanConfig(reinitialise_after=-1)

@@ -25,7 +25,7 @@ from scipy.special import ndtr
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
 from raytrack.tracking.measurement import MeasurementModel, position_fix
-from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, clip_norm, cv_process_noise, cv_transition
+from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, cv_process_noise, cv_transition
 from raytrack.tracking.results import StepResult
 
 
@@ -170,9 +170,8 @@ class KalmanConfig:
         CV process noise (eq. 13).
     limits : MotionLimits or None
         Sets the initial velocity spread (``v_max/2``); None: 1 m/s. The velocity estimate
-        is projected onto ``|v| <= v_max`` after every update (estimate projection, Simon
-        2010, "Kalman filtering with state constraints: a survey", IET CTA 4(8)); the
-        covariance is kept, so the projection never makes the filter more confident.
+        is not projected onto ``|v| <= v_max`` (estimate projection, Simon 2010): with the
+        covariance kept, that cost the office tour's EKF 0.295 → 1.12 m.
     gate_sigma : float
         A scalar measurement whose innovation exceeds this many of its standard
         deviations is dropped as an outlier (``inf`` disables gating). For "kf" the
@@ -182,9 +181,12 @@ class KalmanConfig:
     reinitialise_after : int
         Epochs in a row in which the gate drops at least as many measurements as it keeps
         (and at least one) before the track restarts from the epoch's position fix, as a
-        lost track is dropped and re-initiated; 0: never. A filter that has settled on a
-        wrong position with a small covariance gates the measurements that would correct
-        it; on the L corridor with a 250 MHz receiver the EKF sat 15–24 m off for 10 s. 10
+        lost track is dropped and re-initiated, if that fix lies outside the track's gate
+        (a fix the track agrees with says the dropped ranges were outliers); 0: never. A
+        filter that has settled on a wrong position with a small covariance gates the
+        measurements that would correct it: on the L corridor with a 250 MHz receiver the
+        EKF sat 15–24 m off for 10 s. With the restart the mismatch benchmark's L corridor,
+        seed 0, went from 38.8 to 1.33 m (map exact) and from 10.7 to 2.11 m (250 MHz). 10
         epochs (1 s at 10 Hz): long enough that one NLOS-biased burst does not restart it.
     unscented : UnscentedParams
     """
@@ -267,10 +269,9 @@ class _GaussianTracker:
             used, gated, upd = self._update(toa, rss)
             self._gated_run = self._gated_run + 1 if gated and gated >= used else 0
             n = int(self.config.reinitialise_after)
-            if n and self._gated_run >= n and position_fix(toa, self.model) is not None:
+            if n and self._gated_run >= n and self._fix_disagrees(toa):
                 self._initialise(toa)  # the track is lost: restart from this epoch's fix
                 used, gated, upd, initialised, self._gated_run = int(np.isfinite(toa).sum()), 0, None, True, 0
-        self._project_speed()
         self.time_s = float(time_s)
         assert self.x is not None
         nis = log_lik = float("nan")
@@ -283,12 +284,18 @@ class _GaussianTracker:
             log_likelihood=log_lik, nis=nis,
         )
 
-    def _project_speed(self) -> None:
-        """Estimate projection of the velocity onto ``|v| <= v_max`` (see :class:`KalmanConfig`)."""
-        lim = self.config.limits
+    def _fix_disagrees(self, toa: np.ndarray) -> bool:
+        """This epoch's position fix exists and lies outside the track's gate: its 2-D NIS against the
+        estimate exceeds the χ²₂ quantile of ``gate_sigma``'s two-sided tail (as the "kf" gate)."""
+        fix = position_fix(toa, self.model)
+        if fix is None:
+            return False
         assert self.x is not None
-        if lim is not None:
-            self.x[2:] = clip_norm(self.x[None, 2:], lim.v_max_m_s)[0]
+        y = fix.xy_m - self.x[:2]
+        S = self.P[:2, :2] + fix.covariance_m2
+        g = self.config.gate_sigma
+        threshold = -2.0 * np.log(2.0 * ndtr(-g)) if np.isfinite(g) else np.inf
+        return bool(float(y @ np.linalg.solve(S, y)) > threshold)
 
     # -- the stacked measurement of the EKF/UKF: ranges (m) then RSS (dB) ---------------------
 
