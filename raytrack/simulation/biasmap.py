@@ -77,10 +77,11 @@ def traced_band_maps(building: Building, floor_plan, rng: np.random.Generator, *
     if not factors or not all(np.isfinite(f) and f > 0 for f in factors) or list(factors) != sorted(set(factors)):
         raise InputError(f"bandwidth_factors must be distinct, finite, > 0 and increasing, got {bandwidth_factors}")
     ranges = tuple((float(lo), float(hi)) for lo, hi in hypotheses)
-    per_band = _traced(building, floor_plan, rng, ranges, factors, **options)
-    base = (options.get("radio") or RadioConfig()).bandwidth_hz
+    radio = options.pop("radio", None) or RadioConfig()
+    per_band = _traced(building, floor_plan, rng, ranges, factors, radio=radio, **options)
     bands = tuple(WallDelayMaps(maps=tuple(maps), factors=ranges, start=int(start)) for maps in per_band)
-    return BandMaps(bands=bands, bandwidths_hz=tuple(base * f for f in factors), start=int(bandwidth_start))
+    return BandMaps(bands=bands, bandwidths_hz=tuple(radio.bandwidth_hz * f for f in factors),
+                    start=int(bandwidth_start))
 
 
 def traced_bias_map(building: Building, floor_plan, rng: np.random.Generator, *,
@@ -173,6 +174,9 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
     tried = np.zeros((M, C * J), dtype=bool)
     cfg = radio.trace_config()
     receivers = [replace(radio, bandwidth_hz=radio.bandwidth_hz * f) for f in band_factors]
+    # each receiver's noise level (thermal noise scales with its bandwidth), or the AGC's SNR
+    levels = [{"noise_power": rx.noise_power_relative()} if snr_db is None else {"snr_db": float(snr_db)}
+              for rx in receivers]
     pts = np.column_stack([xy, np.full(len(xy), h)])
     shared: Tracer | None = None  # one scene, an image tree cached per anchor
     for m, (key, anchor_m) in enumerate(zip(keys, positions)):
@@ -190,8 +194,7 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
                 f = rng.uniform(f_lo, f_hi, len(idx))[paths.rx_index]
                 extra = (f - 1.0) * paths.excess_delay_s  # τ = L/c + f·Δτ_wall
                 paths = replace(paths, delay_s=paths.delay_s + extra, excess_delay_s=paths.excess_delay_s + extra)
-            for band, rx in enumerate(receivers):
-                level = {"noise_power": rx.noise_power_relative()} if snr_db is None else {"snr_db": float(snr_db)}
+            for band, (rx, level) in enumerate(zip(receivers, levels)):
                 toa = measure_toa(paths, len(idx), bandwidth_hz=rx.bandwidth_hz, rng=rng, method=rx.detection,  # type: ignore[arg-type]
                                   threshold_db=rx.threshold_db, **level)
                 bias[band, k, m, idx] = toa.toa_s - distance_s

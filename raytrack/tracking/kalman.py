@@ -24,7 +24,7 @@ from scipy.special import ndtr
 
 from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
-from raytrack.tracking.measurement import MeasurementModel, position_fix
+from raytrack.tracking.measurement import MeasurementModel, PositionFix, position_fix
 from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, cv_process_noise, cv_transition
 from raytrack.tracking.results import StepResult
 
@@ -205,6 +205,13 @@ class KalmanConfig:
             raise InputError(f"reinitialise_after must be >= 0, got {self.reinitialise_after}")
 
 
+def fix_gate_threshold(gate_sigma: float) -> float:
+    """The 2-D NIS gate of a position fix at ``gate_sigma``'s two-sided tail probability: χ²₂'s
+    quantile −2 ln(2 Φ(−g)), closed form for 2 dof (``inf`` for an infinite gate)."""
+    g = float(gate_sigma)
+    return -2.0 * np.log(2.0 * ndtr(-g)) if np.isfinite(g) else np.inf
+
+
 class _GaussianTracker:
     """Shared streaming logic: initialise, predict with the CV model, update, report."""
 
@@ -230,7 +237,10 @@ class _GaussianTracker:
 
     def _initialise(self, toa: np.ndarray) -> bool:
         """Start at the epoch's LS fix (then this epoch is used up) or at the anchors' centroid."""
-        fix = position_fix(toa, self.model)
+        return self._start(position_fix(toa, self.model))
+
+    def _start(self, fix: PositionFix | None) -> bool:
+        """Start at ``fix`` (True) or, without one, at the anchors' centroid (False)."""
         P = self._default_covariance(self.config.initial_position_sigma_m)
         if fix is None:
             self.x = np.r_[self.model.anchors_m[:, :2].mean(axis=0), 0.0, 0.0]
@@ -269,8 +279,9 @@ class _GaussianTracker:
             used, gated, upd = self._update(toa, rss)
             self._gated_run = self._gated_run + 1 if gated and gated >= used else 0
             n = int(self.config.reinitialise_after)
-            if n and self._gated_run >= n and self._fix_disagrees(toa):
-                self._initialise(toa)  # the track is lost: restart from this epoch's fix
+            lost = self._disagreeing_fix(toa) if n and self._gated_run >= n else None
+            if lost is not None:
+                self._start(lost)  # the track is lost: restart from this epoch's fix
                 used, gated, upd, initialised, self._gated_run = int(np.isfinite(toa).sum()), 0, None, True, 0
         self.time_s = float(time_s)
         assert self.x is not None
@@ -284,18 +295,16 @@ class _GaussianTracker:
             log_likelihood=log_lik, nis=nis,
         )
 
-    def _fix_disagrees(self, toa: np.ndarray) -> bool:
-        """This epoch's position fix exists and lies outside the track's gate: its 2-D NIS against the
-        estimate exceeds the χ²₂ quantile of ``gate_sigma``'s two-sided tail (as the "kf" gate)."""
+    def _disagreeing_fix(self, toa: np.ndarray) -> PositionFix | None:
+        """This epoch's position fix if it lies outside the track's gate (its 2-D NIS against the
+        estimate above :func:`fix_gate_threshold`, as the "kf" gate), else None."""
         fix = position_fix(toa, self.model)
         if fix is None:
-            return False
+            return None
         assert self.x is not None
         y = fix.xy_m - self.x[:2]
         S = self.P[:2, :2] + fix.covariance_m2
-        g = self.config.gate_sigma
-        threshold = -2.0 * np.log(2.0 * ndtr(-g)) if np.isfinite(g) else np.inf
-        return bool(float(y @ np.linalg.solve(S, y)) > threshold)
+        return fix if float(y @ np.linalg.solve(S, y)) > fix_gate_threshold(self.config.gate_sigma) else None
 
     # -- the stacked measurement of the EKF/UKF: ranges (m) then RSS (dB) ---------------------
 
@@ -333,10 +342,7 @@ class KalmanFilter(_GaussianTracker):
             return 0, 0, None
         y = fix.xy_m - self.H @ self.x
         S = self.H @ self.P @ self.H.T + fix.covariance_m2
-        # χ²₂ at the two-sided tail of gate_sigma: −2 ln(2 Φ(−g)), closed form for 2 dof
-        g = self.config.gate_sigma
-        threshold = -2.0 * np.log(2.0 * ndtr(-g)) if np.isfinite(g) else np.inf
-        if float(y @ np.linalg.solve(S, y)) > threshold:
+        if float(y @ np.linalg.solve(S, y)) > fix_gate_threshold(self.config.gate_sigma):
             return 0, fix.num_anchors, None
         upd = kf_update(self.x, self.P, fix.xy_m, R=fix.covariance_m2, H=self.H)
         self.x, self.P = upd.x, upd.P

@@ -187,9 +187,15 @@ class MeasurementModel:
     @property
     def num_wall_hypotheses(self) -> int:
         """Wall-delay hypotheses of the TOA density (1 without ``WallDelayMaps``)."""
+        walls = self._wall_maps
+        return 1 if walls is None else walls.num_hypotheses
+
+    @property
+    def _wall_maps(self) -> WallDelayMaps | None:
+        """The density's wall-delay hypotheses (the stated bandwidth's with ``BandMaps``), or None."""
         density = self.toa_density
         walls = density.walls if isinstance(density, BandMaps) else density
-        return walls.num_hypotheses if isinstance(walls, WallDelayMaps) else 1
+        return walls if isinstance(walls, WallDelayMaps) else None
 
     def noise_scale(self, level: int) -> float:
         """The timing-noise scale at ``level`` of :class:`NoiseScaleModel` (1 without one)."""
@@ -219,10 +225,8 @@ class MeasurementModel:
         M = self.num_anchors
         eps = 0.0 if self.outlier is None else self.outlier.initial_weight
         q = 0.0 if self.missed is None else self.missed.initial_dropout
-        density = self.toa_density
-        walls = density.walls if isinstance(density, BandMaps) else density
-        wall = walls.start if isinstance(walls, WallDelayMaps) else 0
-        return AdaptiveState(np.full(M, eps), np.full(M, q), wall_index=int(wall))
+        walls = self._wall_maps
+        return AdaptiveState(np.full(M, eps), np.full(M, q), wall_index=0 if walls is None else int(walls.start))
 
     def ranges_m(self, xy: np.ndarray) -> np.ndarray:
         """``(n, M)`` 3D ranges from ``(n, 2)`` positions."""
