@@ -9,7 +9,8 @@ import shapely
 from raytrack.errors import InputError
 from raytrack.geometry.floorplan import FloorPlan
 from raytrack.simulation.biasmap import neighbour_links
-from raytrack.tracking.tracedmap import blend_neighbours, tabulate_traced_map
+from raytrack.tracking.tracedkernels import blend_neighbours, lookup
+from raytrack.tracking.tracedmap import tabulate_traced_map
 
 NS = 1e-9
 SIGMA_S = 0.3 * NS
@@ -60,7 +61,7 @@ def test_no_blending_across_a_wall():
 
 @pytest.mark.parametrize("weight", [0.0, 0.5])
 def test_the_map_at_another_noise_scale_equals_its_re_tabulation(weight):
-    """The scaled density tabulates cells as hypotheses reach them: the same values as with_kernel."""
+    """The map tabulates cells as hypotheses reach them, at any noise scale: the values of the whole table."""
     rng = np.random.default_rng(4)
     nx, ny, M, J = 6, 5, 2, 5
     samples = rng.exponential(2e-9, (M, nx * ny, J))
@@ -71,12 +72,20 @@ def test_the_map_at_another_noise_scale_equals_its_re_tabulation(weight):
                              SIGMA_S, 0.03, connected=links, spatial_weight=weight)
     xy = rng.uniform(-0.5, 3.5, (400, 2))  # some off the raster
     r = rng.uniform(-5e-9, 30e-9, (400, 2))  # some off the grid
-    for scale in (0.6, 1.7):
-        lazy, eager = tm.at_noise_scale(scale), tm.with_kernel(SIGMA_S * scale)
+    for scale in (1.0, 0.6, 1.7):
+        lazy = tm.at_noise_scale(scale)
+        eager = tm.with_kernel(SIGMA_S * scale)
+
+        def whole_table(xy, r, anchors):  # eq. (1)–(2) of every cell at once, interpolated
+            flat, inside = eager.cell_index(xy)
+            rows = np.arange(M * nx * ny)
+            return lookup(eager.log_density, rows, flat, inside, anchors, r, eager.grid_start_s, eager.grid_step_s,
+                          nx * ny, eager.known.reshape(-1), eager.fallback, eager.outlier_weight)
+
         first = lazy.log_pdf(xy[:50], r[:50], np.array([1, 0]))  # a few cells first, the rest later
-        np.testing.assert_allclose(first, eager.log_pdf(xy[:50], r[:50], np.array([1, 0])), rtol=1e-6, atol=1e-6)
-        assert 0 < lazy.cells_tabulated < M * nx * ny
-        np.testing.assert_allclose(lazy.log_pdf(xy, r, np.array([0, 1])), eager.log_pdf(xy, r, np.array([0, 1])),
+        np.testing.assert_allclose(first, whole_table(xy[:50], r[:50], np.array([1, 0])), rtol=1e-6, atol=1e-6)
+        assert 0 < lazy.table.cells_tabulated < M * nx * ny
+        np.testing.assert_allclose(lazy.log_pdf(xy, r, np.array([0, 1])), whole_table(xy, r, np.array([0, 1])),
                                    rtol=1e-6, atol=1e-6)
 
 

@@ -35,6 +35,7 @@ from dataclasses import dataclass, replace
 from typing import TYPE_CHECKING, Protocol, runtime_checkable
 
 import numpy as np
+from numba import njit
 
 from raytrack.errors import InputError
 from raytrack.tracking.noise import ToaModel, mixture_logpdf
@@ -210,13 +211,36 @@ class OutlierModel:
         weight : (K,) float64
             ``ε`` per column.
         """
-        eps = np.asarray(weight, dtype=np.float64)
-        log_out = np.log(eps)[None, :] + self.log_pdf(residual_s)
-        ll = np.logaddexp(np.log1p(-eps)[None, :] + log_pdf, log_out)
-        with np.errstate(invalid="ignore"):
-            resp = log_out - ll
-        resp[~np.isfinite(resp)] = -np.inf  # both parts impossible: no outlier evidence
+        eps = np.asarray(weight, dtype=np.float64).reshape(-1)
+        lp = np.ascontiguousarray(log_pdf, dtype=np.float64)
+        ll, resp = np.empty(lp.shape), np.empty(lp.shape)
+        _mix(lp, np.ascontiguousarray(residual_s, dtype=np.float64), np.log(eps), np.log1p(-eps), self.low_s,
+             self.high_s, self.log_density_early, self.log_density, ll, resp)
         return ll, resp
+
+
+@njit(cache=True, nogil=True)
+def _mix(lp, r, log_eps, log_keep, low, high, log_early, log_late, ll, resp):  # pragma: no cover - compiled
+    """:meth:`OutlierModel.mix` element by element: one pass, no ``(n, K)`` temporaries (at
+    10 k particles × 6 anchors the numpy form's ``logaddexp`` and masks cost 1.3 ms a step)."""
+    n, K = lp.shape
+    for i in range(n):
+        for k in range(K):
+            x = r[i, k]
+            a = log_keep[k] + lp[i, k]
+            if x >= low and x <= high:  # False for NaN
+                b = log_eps[k] + (log_late if x >= 0.0 else log_early)
+                top = max(a, b)
+                if top == -np.inf:
+                    ll[i, k] = -np.inf
+                    resp[i, k] = -np.inf  # both parts impossible: no outlier evidence
+                else:
+                    out = top + np.log1p(np.exp(min(a, b) - top))
+                    ll[i, k] = out
+                    resp[i, k] = b - out
+            else:
+                ll[i, k] = a
+                resp[i, k] = -np.inf
 
 
 @dataclass(frozen=True, slots=True)

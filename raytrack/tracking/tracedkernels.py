@@ -1,8 +1,9 @@
 """The arithmetic behind the traced map: eq. (1) tabulated per cell, eq. (2) blended, looked up per hypothesis.
 
 Kept apart from :mod:`raytrack.tracking.tracedmap` (the map and its protocols) and
-:mod:`raytrack.tracking.scaledmap` (the map at another noise scale, tabulated cell by cell):
-both tabulate and look up with these functions, so the two give the same densities.
+:mod:`raytrack.tracking.celltable` (the table filled cell by cell as hypotheses reach them):
+the map's whole table (:attr:`~raytrack.tracking.tracedmap.TracedBiasMap.log_density`) and
+the cell table compute with these functions, so the two give the same densities.
 """
 
 from __future__ import annotations
@@ -112,35 +113,41 @@ def kde_log_density(samples: np.ndarray, grid: np.ndarray, sigma: float, eps: fl
     """Eq. (1) on ``grid`` for ``(C, J)`` samples (NaN = none): ``(C, G)`` float32.
 
     The kernel is Student's t with :data:`KERNEL_DOF` degrees of freedom and variance
-    ``sigma²``. Summed relative to the nearest sample's kernel (a log-sum-exp per grid
-    point): far from every sample (a rare false alarm stretches the grid) the kernels
-    underflow in linear form. Rows without samples hold ``log ε + log p_free``.
+    ``sigma²`` (:func:`kde_linear`). Rows without samples hold ``log ε + log p_free``, in log
+    form: ``p_free``'s Gaussian side underflows tens of σ early.
     """
     free = mixture_logpdf(grid, sigma, fallback.p_los, fallback.nlos_bias_mean_s, fallback.nlos_shape)
     out = np.empty((len(samples), len(grid)), dtype=np.float32)
     out[:] = (np.log(eps) + free)[None, :]
-    n = np.sum(np.isfinite(samples), axis=1)
-    rows = np.flatnonzero(n > 0)
-    if not len(rows):
-        return out
+    rows = np.flatnonzero(np.isfinite(samples).any(axis=1))
+    if len(rows):
+        out[rows] = np.log(kde_linear(samples[rows], grid, sigma, eps, fallback))
+    return out
+
+
+def kde_linear(samples: np.ndarray, grid: np.ndarray, sigma: float, eps: float, fallback: ToaModel) -> np.ndarray:
+    """Eq. (1) on ``grid`` for ``(R, J)`` samples, each row with at least one (NaN = none): ``(R, G)`` float64, linear.
+
+    In linear form without a log-sum-exp: the t₅ kernel's tails fall as ``d⁻⁶``, so a
+    grid point even 10⁵ kernel scales from every sample keeps a kernel sum of 10⁻³⁰ or
+    more (a Gaussian kernel would underflow there), and eq. (1) costs no ``exp`` or ``log``
+    per sample or grid point.
+    """
     nu = KERNEL_DOF
     scale = sigma * np.sqrt((nu - 2.0) / nu)  # the t's variance ν s²/(ν − 2) equals σ²
     log_norm = float(gammaln(0.5 * (nu + 1)) - gammaln(0.5 * nu) - 0.5 * np.log(nu * np.pi) - np.log(scale))
-    _kde_rows(np.ascontiguousarray(samples[rows], dtype=np.float64), np.ascontiguousarray(grid, dtype=np.float64),
-              1.0 / (nu * scale**2), 0.5 * (nu + 1), log_norm, float(np.log1p(-eps)),
-              (np.log(eps) + free).astype(np.float64), rows, out)
+    g = np.ascontiguousarray(grid, dtype=np.float64)
+    floor = eps * np.exp(mixture_logpdf(g, sigma, fallback.p_los, fallback.nlos_bias_mean_s, fallback.nlos_shape))
+    out = np.empty((len(samples), len(g)))
+    _kde_rows(np.ascontiguousarray(samples, dtype=np.float64), g, 1.0 / (nu * scale**2), 0.5 * (nu + 1),
+              (1.0 - eps) * np.exp(log_norm), floor, out)
     return out
 
 
 @njit(cache=True, nogil=True)
-def _kde_rows(b, grid, inv_nu_scale2, half_nu1, log_norm, log_keep, log_floor, rows, out):  # pragma: no cover
-    """Eq. (1) per row of samples ``b (R, J)`` (NaN: none) into ``out[rows[i]]``: Student-t kernels
-    ``log k(d) = log_norm − (ν + 1)/2 · log1p(d² / (ν s²))``.
-
-    Each grid point's kernels are summed relative to the nearest sample's (a
-    log-sum-exp): far from every sample (a rare false alarm stretches the grid) the
-    kernels underflow in linear form.
-    """
+def _kde_rows(b, grid, inv_nu_scale2, half_nu1, keep_norm, floor, out):  # pragma: no cover - compiled
+    """Eq. (1) per row of samples ``b (R, J)`` (NaN: none; at least one per row) into ``out``:
+    ``(1 − ε) · norm / n · Σ_k (1 + d_k² / (ν s²))^(−(ν+1)/2) + ε p_free``."""
     R, J = b.shape
     G = len(grid)
     mine = np.empty(J)
@@ -150,22 +157,14 @@ def _kde_rows(b, grid, inv_nu_scale2, half_nu1, log_norm, log_keep, log_floor, r
             if np.isfinite(b[i, k]):
                 mine[n] = b[i, k]
                 n += 1
-        log_n = np.log(n)
+        keep = keep_norm / n
         for g in range(G):
             x = grid[g]
-            near = np.inf
-            for k in range(n):
-                near = min(near, (x - mine[k]) ** 2)
-            q_near = 1.0 + near * inv_nu_scale2
             acc = 0.0
-            for k in range(n):  # k(d_k) / k(d_near) = (q_near / q_k)^((ν+1)/2): no log or exp per sample
-                ratio = q_near / (1.0 + (x - mine[k]) ** 2 * inv_nu_scale2)
-                acc += ratio * ratio * ratio if half_nu1 == 3.0 else ratio ** half_nu1
-            kde = log_keep + np.log(acc) - half_nu1 * np.log(q_near) + log_norm - log_n
-            floor = log_floor[g]
-            top = max(kde, floor)
-            gap = min(kde, floor) - top
-            out[rows[i], g] = top + np.log1p(np.exp(gap)) if gap > -40.0 else top
+            for k in range(n):
+                inv = 1.0 / (1.0 + (x - mine[k]) ** 2 * inv_nu_scale2)
+                acc += inv * inv * inv if half_nu1 == 3.0 else inv ** half_nu1
+            out[i, g] = keep * acc + floor[g]
 
 
 NEIGHBOUR_STEPS = ((1, 0), (0, 1), (1, 1), (1, -1))
@@ -209,13 +208,63 @@ def blend_neighbours(log_density: np.ndarray, known: np.ndarray, connected: np.n
     return out.reshape(log_density.shape).astype(np.float32)
 
 
-def blend_rows(raw: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Eq. (2) for a batch of cells: ``raw (R, 9, G)`` log-densities of each cell (slot 0) and
-    its neighbours, ``weights (R, 9)`` (0 for an absent or walled-off neighbour) → ``(R, G)`` float32.
+@njit(cache=True, nogil=True)
+def neighbour_slots(keys, C, nx, ny, links, known, weight):  # pragma: no cover - compiled
+    """The cells eq. (2) blends into each of ``keys`` (``anchor · C + cell``): ``slots (R, 9)``
+    (slot 0 the cell itself) and ``weights (R, 9)`` (0 for an absent, unknown or walled-off
+    neighbour, whose slot repeats the cell).
 
-    The same sums as :func:`blend_neighbours`, relative to each cell's own peak.
+    ``links`` is :class:`~raytrack.tracking.tracedmap.TracedBiasMap`'s ``connected``: the link
+    of a pair is stored at its cell with the smaller step (the +offset one).
     """
-    L = raw.astype(np.float64)
-    top = L[:, 0].max(axis=1)
-    acc = np.einsum("rj,rjg->rg", weights, np.exp(np.where(weights[..., None] > 0, L, -np.inf) - top[:, None, None]))
-    return (np.log(acc) + (top - np.log(weights.sum(axis=1)))[:, None]).astype(np.float32)
+    R = len(keys)
+    slots = np.empty((R, 9), dtype=np.int64)
+    weights = np.zeros((R, 9))
+    for r in range(R):
+        key = keys[r]
+        m, c = key // C, key % C
+        i, j = c // ny, c % ny
+        slots[r, :] = key
+        weights[r, 0] = 1.0
+        s = 1
+        for k in range(4):
+            dx, dy = (1, 0) if k == 0 else (0, 1) if k == 1 else (1, 1) if k == 2 else (1, -1)
+            w = weight if k < 2 else 0.5 * weight
+            for sign in (1, -1):
+                a, b = i + sign * dx, j + sign * dy
+                if 0 <= a < nx and 0 <= b < ny:
+                    li, lj = (i, j) if sign == 1 else (a, b)
+                    other = m * C + a * ny + b
+                    if links[k, li, lj] and known[other]:
+                        slots[r, s] = other
+                        weights[r, s] = w
+                s += 1
+    return slots, weights
+
+
+@njit(cache=True, nogil=True)
+def blend_linear(slots, weights, row_of, linear, top, out):  # pragma: no cover - compiled
+    """Eq. (2) for a batch of cells from eq. (1)'s rows in linear form: ``linear[row]`` holds
+    ``exp(L − top[row])`` (each row relative to its own peak), ``row_of[key]`` the row of a cell.
+
+    The same sums as :func:`blend_neighbours`, relative to each cell's own peak; in linear
+    form a neighbour costs one multiply-add per grid point instead of an ``exp``.
+    """
+    R, G = out.shape
+    acc = np.empty(G)
+    for r in range(R):
+        own = row_of[slots[r, 0]]
+        top0 = top[own]
+        total = 0.0
+        acc[:] = 0.0
+        for s in range(9):
+            w = weights[r, s]
+            if w > 0.0:
+                row = row_of[slots[r, s]]
+                gain = w * np.exp(top[row] - top0)
+                total += w
+                for g in range(G):
+                    acc[g] += gain * linear[row, g]
+        shift = top0 - np.log(total)
+        for g in range(G):
+            out[r, g] = np.log(acc[g]) + shift

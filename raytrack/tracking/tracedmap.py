@@ -10,7 +10,9 @@ those samples into the map the particle filter weighs hypotheses with:
 a kernel density of the detected biases (σ_k: the timing noise the simulation does not
 model; the kernel is Student's t with 5 degrees of freedom and variance σ_k², see
 :data:`~raytrack.tracking.tracedkernels.KERNEL_DOF`) with ``p_free``, the map-free
-LOS/NLOS mixture, as a floor for what the map misses. Tabulated on a residual grid, eq. (1) costs one gather per particle and anchor.
+LOS/NLOS mixture, as a floor for what the map misses. Tabulated on a residual grid (cell by
+cell as hypotheses reach them, :mod:`~raytrack.tracking.celltable`), eq. (1) costs one
+gather per particle and anchor.
 
 The bias changes inside a cell faster than a 0.5 m raster resolves (a reflection a pulse
 length behind the direct path moves the detected peak; a shadow edge crosses the cell), and
@@ -30,22 +32,23 @@ well on most cases and worse with another receiver (office coverage 0.86 against
 prior (majority LOS state and median bias per cell) and the detection prior (share of a
 cell's samples the detector found). It is a
 :class:`~raytrack.tracking.likelihood.ScalableToaLikelihood`: at another noise scale the
-kernel σ_k is scaled and eq. (1) re-tabulated from the same samples (kept for the few
+kernel σ_k is scaled and eq. (1) tabulated anew from the same samples (kept for the few
 levels a track visits).
 """
 
 from __future__ import annotations
 
 import warnings
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from functools import cached_property
 
 import numpy as np
 
 from raytrack.errors import InputError
+from raytrack.tracking.celltable import CellTable
 from raytrack.tracking.likelihood import ToaLikelihood
 from raytrack.tracking.noise import ToaModel, mixture_logpdf
-from raytrack.tracking.tracedkernels import blend_neighbours, kde_log_density, lookup, residual_grid
+from raytrack.tracking.tracedkernels import blend_neighbours, kde_log_density, residual_grid
 
 SCALED_TABLES = 4
 """Re-tabulated noise scales a map keeps (each as large as the map's own table)."""
@@ -62,9 +65,7 @@ class TracedBiasMap:
     bias_s : (M, nx, ny) float64 — median detected bias per cell (NaN: unknown cell)
     los : (M, nx, ny) bool — most samples of the cell were in line of sight
     grid_start_s, grid_step_s : float
-        Residual grid of ``log_density``: ``start + step · arange(G)``.
-    log_density : (M, nx·ny, G) float32
-        Eq. (1) in log form on the grid; rows of unknown cells hold ``log p_free``.
+        Residual grid of eq. (1)'s table: ``start + step · arange(G)``.
     known : (M, nx, ny) bool
         The cell has enough detected samples for eq. (1); elsewhere ``fallback`` alone.
     fallback : ToaModel
@@ -93,7 +94,7 @@ class TracedBiasMap:
     los: np.ndarray
     grid_start_s: float
     grid_step_s: float
-    log_density: np.ndarray
+    grid_points: int
     known: np.ndarray
     fallback: ToaModel
     outlier_weight: float
@@ -113,32 +114,53 @@ class TracedBiasMap:
         return int(self.bias_s.shape[0])
 
     def with_kernel(self, kernel_sigma_s: float, outlier_weight: float | None = None) -> "TracedBiasMap":
-        """The same traced samples with another kernel σ (and ε): no tracing."""
+        """The same traced samples with another kernel σ (and ε): no tracing, and nothing tabulated yet."""
         eps = self.outlier_weight if outlier_weight is None else float(outlier_weight)
         check_kernel(kernel_sigma_s, eps)
-        return tabulate_traced_map(self.origin_xy_m, self.cell_m, self.bias_samples_s, self.los, self.attempts,
-                                   kernel_sigma_s, eps, min_samples=self.min_samples, connected=self.connected,
-                                   spatial_weight=self.spatial_weight)
+        lo, step, G = residual_grid(self.bias_samples_s, kernel_sigma_s)
+        return replace(self, fallback=ToaModel(sigma_s=float(kernel_sigma_s)), outlier_weight=eps,
+                       grid_start_s=lo, grid_step_s=step, grid_points=G)
 
     def at_noise_scale(self, scale: float) -> ToaLikelihood:
-        """Eq. (1)–(2) with the kernel σ_k × ``scale`` (the same samples, no tracing), cached per scale.
-
-        A :class:`~raytrack.tracking.scaledmap.ScaledTracedDensity`: the same densities as
-        :meth:`with_kernel`, tabulated only for the cells the hypotheses reach (a track
-        visits a few dozen of a floor's cells between two moves of the noise level).
-        """
-        from raytrack.tracking.scaledmap import ScaledTracedDensity
-
+        """Eq. (1)–(2) with the kernel σ_k × ``scale`` (:meth:`with_kernel`), cached per scale."""
         if scale == 1.0:
             return self
         key = round(float(scale), 9)
         hit = self._scaled.pop(key, None)
         if hit is None:
-            hit = ScaledTracedDensity(self, self.fallback.sigma_s * key)
+            hit = self.with_kernel(self.fallback.sigma_s * key)
         self._scaled[key] = hit  # most recent last: the oldest goes first
         while len(self._scaled) > SCALED_TABLES:
             self._scaled.pop(next(iter(self._scaled)))
         return hit
+
+    @property
+    def grid_s(self) -> np.ndarray:
+        """``(G,)`` the residual grid eq. (1) is tabulated on."""
+        return self.grid_start_s + self.grid_step_s * np.arange(self.grid_points)
+
+    @cached_property
+    def table(self) -> CellTable:
+        """Eq. (1)–(2) on the grid, tabulated as hypotheses reach the cells."""
+        M, nx, ny = self.known.shape
+        return CellTable(self.bias_samples_s, self.known.reshape(M, -1), (nx, ny), self.connected,
+                         self.spatial_weight, self.outlier_weight, self.fallback, self.grid_s)
+
+    @cached_property
+    def log_density(self) -> np.ndarray:
+        """``(M, nx·ny, G)`` float32: eq. (1)–(2) in log form for every cell at once (rows of
+        unknown cells hold ``log p_free``) — the whole table, for inspection; the filter
+        reads :attr:`table`."""
+        M, nx, ny = self.known.shape
+        grid = self.grid_s
+        f = self.fallback
+        free = mixture_logpdf(grid, f.sigma_s, f.p_los, f.nlos_bias_mean_s, f.nlos_shape).astype(np.float32)
+        out = np.stack([kde_log_density(b, grid, f.sigma_s, self.outlier_weight, f) for b in self.bias_samples_s])
+        out[~self.known.reshape(M, -1)] = free  # no density of its own: p_free alone
+        if self.spatial_weight > 0:
+            out = np.stack([blend_neighbours(ld, kn, self.connected, self.spatial_weight)
+                            for ld, kn in zip(out, self.known)])
+        return out
 
     def cell_index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flat cell index ``(n,)`` of ``(n, 2)`` points and whether each is on the raster."""
@@ -191,14 +213,7 @@ class TracedBiasMap:
         """
         anchors = np.asarray(anchors, dtype=np.int64).reshape(-1)
         flat, inside = self.cell_index(xy)
-        M, C, _ = self.log_density.shape
-        return lookup(self.log_density, self._rows, flat, inside, anchors, residual_s, self.grid_start_s,
-                      self.grid_step_s, C, self.known.reshape(-1), self.fallback, self.outlier_weight)
-
-    @cached_property
-    def _rows(self) -> np.ndarray:
-        """Row of each ``anchor · C + cell`` in the table: itself."""
-        return np.arange(self.log_density.shape[0] * self.log_density.shape[1], dtype=np.int64)
+        return self.table.log_pdf(flat, inside, anchors, residual_s)
 
 
 def check_kernel(kernel_sigma_s: float, eps: float) -> None:
@@ -221,7 +236,7 @@ def tabulate_traced_map(
     connected: np.ndarray | None = None,
     spatial_weight: float = 0.0,
 ) -> TracedBiasMap:
-    """Eq. (1), blended by eq. (2), tabulated from traced samples on a residual grid spanning them ± 8 kernels.
+    """Eq. (1), blended by eq. (2), from traced samples on a residual grid spanning them ± 8 kernels.
 
     Parameters
     ----------
@@ -255,23 +270,15 @@ def tabulate_traced_map(
         warnings.simplefilter("ignore", RuntimeWarning)  # all-NaN cells: NaN median, flagged unknown
         median = np.where(known, np.nanmedian(bias, axis=2), np.nan)
     lo, step, G = residual_grid(bias, kernel_sigma_s)
-    grid = lo + step * np.arange(G)
-    fallback = ToaModel(sigma_s=kernel_sigma_s)
-    log_density = np.stack([kde_log_density(b, grid, kernel_sigma_s, eps, fallback) for b in bias])
-    free = mixture_logpdf(grid, kernel_sigma_s, fallback.p_los, fallback.nlos_bias_mean_s, fallback.nlos_shape)
-    log_density[~known.reshape(len(bias), -1)] = free.astype(np.float32)  # no density of its own: p_free alone
     links = None
     if connected is not None:
         links = np.asarray(connected, dtype=bool)
         if links.shape != (4, nx, ny):
             raise InputError(f"connected must be (4, {nx}, {ny}), got {links.shape}")
-    if spatial_weight > 0:
-        log_density = np.stack([blend_neighbours(ld, kn, links, float(spatial_weight))
-                                for ld, kn in zip(log_density, known.reshape(M, nx, ny))])
     return TracedBiasMap(
         origin_xy_m=np.asarray(origin_xy_m, dtype=np.float64), cell_m=float(cell_m), bias_s=median.reshape(M, nx, ny),
-        los=np.asarray(los, dtype=bool), grid_start_s=float(lo), grid_step_s=float(step), log_density=log_density,
-        known=known.reshape(M, nx, ny), fallback=fallback, outlier_weight=eps,
+        los=np.asarray(los, dtype=bool), grid_start_s=float(lo), grid_step_s=float(step), grid_points=int(G),
+        known=known.reshape(M, nx, ny), fallback=ToaModel(sigma_s=kernel_sigma_s), outlier_weight=eps,
         samples=count.reshape(M, nx, ny).astype(np.int64), bias_samples_s=bias,
         attempts=np.asarray(attempts, dtype=np.int64).reshape(M, nx, ny), min_samples=int(min_samples),
         connected=links, spatial_weight=float(spatial_weight),
