@@ -17,7 +17,8 @@ that changes (a door opens, a crowd gathers) while one epoch cannot swing it.
 The timing noise's scale is a continuous parameter with no latent label per link; it is
 chosen on a grid of levels by windowed maximum likelihood (:func:`adapt_noise_level`,
 :class:`~raytrack.tracking.likelihood.NoiseScaleModel`); so is the walls' delay hypothesis
-(:func:`adapt_wall_index`, :mod:`raytrack.tracking.walldelay`).
+(:func:`adapt_wall_index`, :mod:`raytrack.tracking.walldelay`). The likelihood's power follows
+the innovations' whiteness (:func:`adapt_evidence_power`, :mod:`raytrack.tracking.tempering`).
 """
 
 from __future__ import annotations
@@ -26,7 +27,9 @@ from dataclasses import replace
 
 import numpy as np
 
+from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.tracking.measurement import AdaptiveState, EpochTerms, MeasurementModel
+from raytrack.tracking.tempering import normalised_innovations, remember
 
 
 def posterior_share(log_resp: np.ndarray, weights: np.ndarray) -> np.ndarray:
@@ -118,3 +121,31 @@ def _windowed_step(level: int, scores: np.ndarray, dwell: int, log_likelihood: n
         # a neighbour explains the window better: move, and score the new neighbours afresh
         return level + best - 1, np.zeros(3), 0
     return level, new, dwell
+
+
+def adapt_evidence_power(model: MeasurementModel, state: AdaptiveState, prior_xy: np.ndarray,
+                         toa_s: np.ndarray) -> AdaptiveState:
+    """Eq. (2) of :mod:`~raytrack.tracking.tempering` for this epoch, remembered for the next power.
+
+    Parameters
+    ----------
+    model : MeasurementModel
+        Its ``evidence`` model (None: ``state`` is returned as is) and LOS prior: the expected
+        bias ``(1 − P_los) · mean NLOS bias`` (without one, the mixture's constants).
+    state : AdaptiveState
+    prior_xy : (n, 2) float64
+        Equally weighted draws from this epoch's prior.
+    toa_s : (M,) float64
+        NaN = missing.
+    """
+    if model.evidence is None or state.innovations is None:
+        return state
+    flight = model.ranges_m(prior_xy) / SPEED_OF_LIGHT_M_S
+    if model.los_prior is not None:
+        mean, p_los = model.los_prior.los_and_bias(prior_xy)
+        bias = (1.0 - np.asarray(p_los, dtype=np.float64)) * np.asarray(mean, dtype=np.float64)
+    else:
+        bias = np.full(flight.shape, (1.0 - model.toa.p_los) * model.toa.nlos_bias_mean_s)
+    sigma = model.toa.sigma_s * model.noise_scale(state.noise_level)
+    u = normalised_innovations(flight + bias, toa_s, sigma, model.evidence.clip)
+    return replace(state, innovations=remember(model.evidence, state.innovations, u))

@@ -43,6 +43,7 @@ from raytrack.tracking.likelihood import (
 )
 from raytrack.tracking.noise import RssModel, ToaModel, mixture_logpdf
 from raytrack.tracking.receiverband import BandMaps, BandwidthModel
+from raytrack.tracking.tempering import EvidencePowerModel, InnovationMemory
 from raytrack.tracking.walldelay import WallDelayMaps, WallDelayModel
 
 _TEN_OVER_LN10 = 10.0 / np.log(10.0)
@@ -89,6 +90,8 @@ class AdaptiveState:
         Moving averages of the predictive log-likelihood at ``wall_index − 1``, itself and ``+ 1``.
     wall_dwell : int
         Epochs since the hypothesis last moved.
+    innovations : InnovationMemory or None
+        What the likelihood's power needs of past epochs (:mod:`raytrack.tracking.tempering`).
     """
 
     outlier_weight: np.ndarray
@@ -99,6 +102,7 @@ class AdaptiveState:
     wall_index: int = 0
     wall_scores: np.ndarray = field(default_factory=lambda: np.zeros(3))
     wall_dwell: int = 0
+    innovations: InnovationMemory | None = None
 
 
 @dataclass(frozen=True, slots=True)
@@ -134,6 +138,9 @@ class MeasurementModel:
         The receiver's bandwidth as a discrete part of each particle's state; the TOA
         density must then be a :class:`~raytrack.tracking.receiverband.BandMaps`, and
         :func:`epoch_log_likelihood` takes each hypothesis's bandwidth (``bands``).
+    evidence : EvidencePowerModel or None
+        A power on each epoch's likelihood from the innovations' whiteness
+        (:mod:`raytrack.tracking.tempering`); None: every epoch counts in full.
     """
 
     anchors_m: np.ndarray
@@ -148,6 +155,7 @@ class MeasurementModel:
     noise: NoiseScaleModel | None = None
     wall: WallDelayModel | None = None
     band: BandwidthModel | None = None
+    evidence: EvidencePowerModel | None = None
 
     def __post_init__(self) -> None:
         a = np.asarray(self.anchors_m, dtype=np.float64)
@@ -226,7 +234,9 @@ class MeasurementModel:
         eps = 0.0 if self.outlier is None else self.outlier.initial_weight
         q = 0.0 if self.missed is None else self.missed.initial_dropout
         walls = self._wall_maps
-        return AdaptiveState(np.full(M, eps), np.full(M, q), wall_index=0 if walls is None else int(walls.start))
+        memory = None if self.evidence is None else InnovationMemory.start(M)
+        return AdaptiveState(np.full(M, eps), np.full(M, q), wall_index=0 if walls is None else int(walls.start),
+                             innovations=memory)
 
     def ranges_m(self, xy: np.ndarray) -> np.ndarray:
         """``(n, M)`` 3D ranges from ``(n, 2)`` positions."""

@@ -38,6 +38,7 @@ from raytrack.tracking.measurement import MeasurementModel
 from raytrack.tracking.noise import RssModel, ToaModel
 from raytrack.tracking.tracedmap import TracedBiasMap
 from raytrack.tracking.receiverband import BandMaps, BandwidthModel
+from raytrack.tracking.tempering import EvidencePowerModel
 from raytrack.tracking.walldelay import WallDelayMaps, WallDelayModel
 
 LikelihoodKind = Literal["traced", "floorplan", "mixture"]
@@ -104,7 +105,7 @@ def make_measurement_model(
         return MeasurementModel(anchors, height_m, toa, rss, toa_likelihood=traced_map, los_prior=traced_map,
                                 detection=traced_map if missed else None,
                                 missed=(missed_model or MissedDetectionModel()) if missed else None, outlier=out,
-                                noise=scale, wall=wall, band=band)
+                                noise=scale, wall=wall, band=band, evidence=EvidencePowerModel() if robust else None)
     if likelihood == "floorplan":
         if wall_map is None:
             raise InputError("likelihood 'floorplan' needs a wall map (a floor plan)")

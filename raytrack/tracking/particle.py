@@ -43,7 +43,7 @@ import numpy as np
 
 from raytrack.errors import InputError
 from raytrack.tracking import constraints as C
-from raytrack.tracking.adaptation import adapt_noise_level, adapt_state, adapt_wall_index
+from raytrack.tracking.adaptation import adapt_evidence_power, adapt_noise_level, adapt_state, adapt_wall_index
 from raytrack.tracking.doppler import DopplerModel, doppler_log_likelihood, epoch_shifts_hz, sample_velocities
 from raytrack.tracking.likelihood import MultipathTerm, ToaLikelihood
 from raytrack.tracking.measurement import AdaptiveState, EpochTerms, MeasurementModel, epoch_log_likelihood, position_fix
@@ -53,6 +53,7 @@ from raytrack.tracking.proposal import sample_free_space
 from raytrack.tracking.resampling import effective_sample_size, get_resampler, normalise_log_weights
 from raytrack.tracking.results import StepResult
 from raytrack.tracking.summaries import dominant_mode, weighted_moments
+from raytrack.tracking.tempering import evidence_power, remember_gain
 
 if TYPE_CHECKING:
     from raytrack.tracking.multipath import MultipathEpoch
@@ -265,6 +266,13 @@ def noise_level_log_likelihood(
             if np.isfinite(top):
                 out[j] = top + float(np.log(np.mean(np.exp(lw - top))))
     return out
+
+
+def _spread_m2(states: np.ndarray, weights: np.ndarray) -> float:
+    """``tr`` of the weighted position covariance (m²), ``E[x²] − E[x]²`` per axis (four dot products)."""
+    x, y = np.ascontiguousarray(states[:, 0]), np.ascontiguousarray(states[:, 1])
+    mx, my = weights @ x, weights @ y
+    return float(max(weights @ (x * x) - mx * mx, 0.0) + max(weights @ (y * y) - my * my, 0.0))
 
 
 def move_particles(
@@ -582,7 +590,7 @@ class ParticleFilter:
         lw[np.isnan(lw)] = -np.inf
         w_prior, log_prior_norm = normalise_log_weights(lw) if np.isfinite(lw).any() else (None, -np.inf)
         level_ll = wall_ll = None
-        terms = None
+        terms = innovated = discounted = pick = None
         if num_used or self.model.missed is not None or components is not None:
             lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
                                                likelihood, self._adaptive, self._bands)
@@ -597,7 +605,16 @@ class ParticleFilter:
                 if self.model.wall is not None:
                     wall_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa, rss,
                                                          arrivals, self._adaptive, lw_meas[pick], "wall_index", bands)
-            lw = lw + lw_meas + self._multipath_log_weights(states, components)
+            power = 1.0
+            if self.model.evidence is not None and self._adaptive.innovations is not None and num_toa \
+                    and w_prior is not None:
+                power = evidence_power(self.model.evidence, self._adaptive.innovations)  # from epochs before this
+                if pick is None:  # equally weighted prior draws: the levels' own when they were scored
+                    pick = self._resample(w_prior, self.rng, min(self.model.evidence.subsample, len(lw)))
+                innovated = adapt_evidence_power(self.model, self._adaptive, states[pick, :2], toa)
+                if power < 1.0:
+                    discounted = (1.0 - power) * lw_meas  # what the power held back: the likelihood below has it
+            lw = lw + power * lw_meas + self._multipath_log_weights(states, components)
             lw[np.isnan(lw)] = -np.inf
         if doppler is not None:
             lw = lw + self._doppler_log_weights(states, doppler)
@@ -609,11 +626,20 @@ class ParticleFilter:
             terms = self._recover(time_s, toa, rss, arrivals, likelihood, components, doppler)
         assert self.particles is not None and self.log_weights is not None
         w, log_norm = normalise_log_weights(self.log_weights)
-        # log p(z_k | z_1:k−1) ≈ log Σ_i w̄_i p(z_k | x_i): posterior over prior normaliser
-        log_lik = float(log_norm - log_prior_norm) if not recovered and terms is not None else float("nan")
+        # log p(z_k | z_1:k−1) ≈ log Σ_i w̄_i p(z_k | x_i): posterior over prior normaliser, at full power
+        if discounted is not None and not recovered:
+            log_norm_full = normalise_log_weights(np.where(np.isfinite(lw), lw + discounted, -np.inf))[1]
+        else:
+            log_norm_full = log_norm
+        log_lik = float(log_norm_full - log_prior_norm) if not recovered and terms is not None else float("nan")
         self.log_weights = self.log_weights - log_norm
         if terms is not None:
             self._adaptive = adapt_state(self.model, self._adaptive, terms, w)
+        if innovated is not None and not recovered and innovated.innovations is not None:
+            assert self.model.evidence is not None and w_prior is not None
+            memory = remember_gain(self.model.evidence, innovated.innovations, _spread_m2(states, w_prior),
+                                   _spread_m2(self.particles, w))
+            self._adaptive = replace(self._adaptive, innovations=memory)
         if level_ll is not None and not recovered:
             self._adaptive = adapt_noise_level(self.model, self._adaptive, level_ll)
         if wall_ll is not None and not recovered:

@@ -176,10 +176,15 @@ class TracedBiasMap:
     def los_and_bias(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(mean_bias_s (n, M), p_los (n, M))``: the cell's LOS state and median NLOS bias (0.5 off the raster)."""
         flat, inside = self.cell_index(xy)
+        mean, p_los = self._los_by_cell
+        off = ~inside[:, None]
+        return np.where(off, 3 * self.min_bias_s, mean[flat]), np.where(off, 0.5, p_los[flat])
+
+    @cached_property
+    def _los_by_cell(self) -> tuple[np.ndarray, np.ndarray]:
+        """``(cells, M)`` mean NLOS bias and LOS probability per cell (one gather per query)."""
         M = self.num_anchors
-        bias = self.bias_s.reshape(M, -1)[:, flat].T
-        los = self.los.reshape(M, -1)[:, flat].T
-        known = inside[:, None] & self.known.reshape(M, -1)[:, flat].T
+        bias, los, known = (np.ascontiguousarray(a.reshape(M, -1).T) for a in (self.bias_s, self.los, self.known))
         p_los = np.where(known, np.where(los, self.p_los_clear, self.p_los_blocked), 0.5)
         mean = np.where(known & ~los, np.maximum(np.nan_to_num(bias), self.min_bias_s), 3 * self.min_bias_s)
         return mean, p_los
