@@ -135,7 +135,8 @@ def register(subparsers: argparse._SubParsersAction) -> None:
                    help="pf: weigh MEAS.csv's doppler_hz column; the receiver's shift noise in Hz (the filter adds "
                         "3 Hz of direct-path model error and a robust outlier share; default: the column is unused)")
     s.add_argument("--no-robust", action="store_true",
-                   help="pf: no adaptive outlier component and no missed-detection evidence")
+                   help="pf: none of the robust terms (adaptive outlier component, missed-detection evidence, "
+                        "noise scale, wall-delay and bandwidth hypotheses, the likelihood's power)")
     lk = p.add_argument_group("map likelihood (pf with --map)")
     lk.add_argument("--likelihood", choices=LIKELIHOOD_NAMES, default="traced",
                     help="traced first-arrival density, floor-plan line of sight, or map-free mixture (default: traced)")
