@@ -27,9 +27,9 @@ innovations
 a window of about ``1/α`` epochs. λ̂ = 1 − K̂ is how much of its past the filter keeps:
 K̂ is the moving average of the epoch's gain ``1 − tr P⁺ / tr P⁻`` (posterior over prior
 position spread). A filter that forgets each epoch (K = 1) accumulates nothing and
-needs no discount; one with a long memory (K → 0) averages AR(1) errors, whose mean
-has the variance of ``(1 − ρ)/(1 + ρ)`` as many independent ones; an exponential
-memory of weight λ in between has the factor of eq. (1) (the variance of an
+needs no discount; one with a long memory (K → 0) averages AR(1) errors, and their mean
+is as variable as the mean of ``(1 − ρ)/(1 + ρ)`` times as many independent ones; for an
+exponential memory of weight λ in between the factor is eq. (1)'s (the variance of an
 exponentially weighted mean of an AR(1) series). A filter whose model fits has white
 innovations (Mehra 1970, "On the identification of variances and adaptive Kalman
 filtering", IEEE TAC 15(2)), so ρ̂ ≈ 0 and η ≈ 1: a map that is right keeps its full
