@@ -52,7 +52,7 @@ from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, clip_n
 from raytrack.tracking.proposal import sample_free_space
 from raytrack.tracking.resampling import effective_sample_size, get_resampler, normalise_log_weights
 from raytrack.tracking.results import StepResult
-from raytrack.tracking.summaries import dominant_mode, weighted_moments
+from raytrack.tracking.summaries import dominant_mode, position_spread_m2, weighted_moments
 from raytrack.tracking.tempering import evidence_power, remember_gain
 
 if TYPE_CHECKING:
@@ -266,13 +266,6 @@ def noise_level_log_likelihood(
             if np.isfinite(top):
                 out[j] = top + float(np.log(np.mean(np.exp(lw - top))))
     return out
-
-
-def _spread_m2(states: np.ndarray, weights: np.ndarray) -> float:
-    """``tr`` of the weighted position covariance (m²), ``E[x²] − E[x]²`` per axis (four dot products)."""
-    x, y = np.ascontiguousarray(states[:, 0]), np.ascontiguousarray(states[:, 1])
-    mx, my = weights @ x, weights @ y
-    return float(max(weights @ (x * x) - mx * mx, 0.0) + max(weights @ (y * y) - my * my, 0.0))
 
 
 def move_particles(
@@ -637,8 +630,8 @@ class ParticleFilter:
             self._adaptive = adapt_state(self.model, self._adaptive, terms, w)
         if innovated is not None and not recovered and innovated.innovations is not None:
             assert self.model.evidence is not None and w_prior is not None
-            memory = remember_gain(self.model.evidence, innovated.innovations, _spread_m2(states, w_prior),
-                                   _spread_m2(self.particles, w))
+            memory = remember_gain(self.model.evidence, innovated.innovations, position_spread_m2(states, w_prior),
+                                   position_spread_m2(self.particles, w))
             self._adaptive = replace(self._adaptive, innovations=memory)
         if level_ll is not None and not recovered:
             self._adaptive = adapt_noise_level(self.model, self._adaptive, level_ll)

@@ -14,6 +14,14 @@ def weighted_moments(states: np.ndarray, weights: np.ndarray, about: np.ndarray 
     return mean, 0.5 * (cov + cov.T)
 
 
+def position_spread_m2(states: np.ndarray, weights: np.ndarray) -> float:
+    """``tr`` of the weighted position covariance (m²) of ``(n, ≥2)`` states: ``E[x²] − E[x]²`` per
+    axis, four dot products (:func:`weighted_moments` forms the whole ``(d, d)`` matrix)."""
+    x, y = np.ascontiguousarray(states[:, 0]), np.ascontiguousarray(states[:, 1])
+    mx, my = weights @ x, weights @ y
+    return float(max(weights @ (x * x) - mx * mx, 0.0) + max(weights @ (y * y) - my * my, 0.0))
+
+
 def dominant_mode(xy: np.ndarray, weights: np.ndarray, bandwidth_m: float, iterations: int = 5) -> tuple[np.ndarray, float]:
     """Centre ``(2,)`` and weight share of the heaviest cluster of particles.
 

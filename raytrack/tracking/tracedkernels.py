@@ -208,15 +208,25 @@ def blend_neighbours(log_density: np.ndarray, known: np.ndarray, connected: np.n
     return out.reshape(log_density.shape).astype(np.float32)
 
 
-@njit(cache=True, nogil=True)
-def neighbour_slots(keys, C, nx, ny, links, known, weight):  # pragma: no cover - compiled
+def neighbour_slots(keys: np.ndarray, C: int, nx: int, ny: int, links: np.ndarray, known: np.ndarray,
+                    weight: float) -> tuple[np.ndarray, np.ndarray]:
     """The cells eq. (2) blends into each of ``keys`` (``anchor · C + cell``): ``slots (R, 9)``
     (slot 0 the cell itself) and ``weights (R, 9)`` (0 for an absent, unknown or walled-off
-    neighbour, whose slot repeats the cell).
+    neighbour, whose slot repeats the cell), over :data:`NEIGHBOUR_STEPS` with
+    :func:`blend_neighbours`' weights.
 
     ``links`` is :class:`~raytrack.tracking.tracedmap.TracedBiasMap`'s ``connected``: the link
     of a pair is stored at its cell with the smaller step (the +offset one).
     """
+    return _neighbour_slots(keys, C, nx, ny, links, known, weight, _STEPS)
+
+
+_STEPS = np.array(NEIGHBOUR_STEPS, dtype=np.int64)
+
+
+@njit(cache=True, nogil=True)
+def _neighbour_slots(keys, C, nx, ny, links, known, weight, steps):  # pragma: no cover - compiled
+    """:func:`neighbour_slots` for the offsets ``steps (4, 2)``."""
     R = len(keys)
     slots = np.empty((R, 9), dtype=np.int64)
     weights = np.zeros((R, 9))
@@ -227,9 +237,9 @@ def neighbour_slots(keys, C, nx, ny, links, known, weight):  # pragma: no cover 
         slots[r, :] = key
         weights[r, 0] = 1.0
         s = 1
-        for k in range(4):
-            dx, dy = (1, 0) if k == 0 else (0, 1) if k == 1 else (1, 1) if k == 2 else (1, -1)
-            w = weight if k < 2 else 0.5 * weight
+        for k in range(len(steps)):
+            dx, dy = steps[k, 0], steps[k, 1]
+            w = weight * (1.0 if dx == 0 or dy == 0 else 0.5)  # as blend_neighbours: a corner counts half
             for sign in (1, -1):
                 a, b = i + sign * dx, j + sign * dy
                 if 0 <= a < nx and 0 <= b < ny:
