@@ -56,12 +56,13 @@ class CellTable:
     spatial_weight : float — β of eq. (2)
     outlier_weight : float — ε of eq. (1)
     fallback : ToaModel — ``p_free``; its σ is the kernel σ
-    grid : (G,) float64 — the residual grid, evenly spaced
+    grid_start_s, grid_step_s : float — the residual grid ``start + step · arange(G)``
+    grid_points : int — ``G``
     """
 
     def __init__(self, bias_samples_s: np.ndarray, known: np.ndarray, raster: tuple[int, int],
                  connected: np.ndarray | None, spatial_weight: float, outlier_weight: float, fallback: ToaModel,
-                 grid: np.ndarray) -> None:
+                 grid_start_s: float, grid_step_s: float, grid_points: int) -> None:
         M, C, _ = bias_samples_s.shape
         self._samples = bias_samples_s.reshape(M * C, -1)
         self._shape = (M, C)
@@ -70,6 +71,8 @@ class CellTable:
         self._weight = float(spatial_weight)
         self._eps = float(outlier_weight)
         self.fallback = fallback
+        self._start, self._step = float(grid_start_s), float(grid_step_s)
+        grid = self._start + self._step * np.arange(int(grid_points))
         self._grid = grid
         self._known = np.ascontiguousarray(known.reshape(-1))
         f = fallback
@@ -89,8 +92,7 @@ class CellTable:
         if len(missing):
             self._tabulate(np.unique(missing))
         return lookup(self._rows.table[:self._rows.used], self._rows.row_of, flat, inside, anchors, residual_s,
-                      float(self._grid[0]), float(self._grid[1] - self._grid[0]), C, self._known, self.fallback,
-                      self._eps)
+                      self._start, self._step, C, self._known, self.fallback, self._eps)
 
     @property
     def cells_tabulated(self) -> int:

@@ -144,7 +144,8 @@ class TracedBiasMap:
         """Eq. (1)–(2) on the grid, tabulated as hypotheses reach the cells."""
         M, nx, ny = self.known.shape
         return CellTable(self.bias_samples_s, self.known.reshape(M, -1), (nx, ny), self.connected,
-                         self.spatial_weight, self.outlier_weight, self.fallback, self.grid_s)
+                         self.spatial_weight, self.outlier_weight, self.fallback, self.grid_start_s,
+                         self.grid_step_s, self.grid_points)
 
     @cached_property
     def log_density(self) -> np.ndarray:
