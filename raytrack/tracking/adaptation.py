@@ -32,9 +32,9 @@ from raytrack.tracking.measurement import AdaptiveState, EpochTerms, Measurement
 from raytrack.tracking.tempering import normalised_innovations, remember
 
 
-def posterior_share(log_resp: np.ndarray, weights: np.ndarray) -> np.ndarray:
-    """Eq. (1): ``(K,)`` posterior means of per-hypothesis label probabilities ``exp(log_resp) (n, K)``."""
-    return np.asarray(weights, dtype=np.float64) @ np.exp(log_resp)
+def posterior_share(resp: np.ndarray, weights: np.ndarray) -> np.ndarray:
+    """Eq. (1): ``(K,)`` posterior means of per-hypothesis label probabilities ``resp (n, K)``."""
+    return np.asarray(weights, dtype=np.float64) @ resp
 
 
 def adapt_state(model: MeasurementModel, state: AdaptiveState, terms: EpochTerms, weights: np.ndarray) -> AdaptiveState:
@@ -51,20 +51,20 @@ def adapt_state(model: MeasurementModel, state: AdaptiveState, terms: EpochTerms
         Normalised posterior weights of the hypotheses ``terms`` was computed for.
     """
     eps, q = state.outlier_weight, state.dropout
-    if model.outlier is not None and terms.outlier_log_resp is not None and len(terms.toa_anchors):
+    if model.outlier is not None and terms.outlier_resp is not None and len(terms.toa_anchors):
         o = model.outlier
         k = terms.toa_anchors
         eps = eps.copy()
-        eps[k] = np.clip((1 - o.forgetting) * eps[k] + o.forgetting * posterior_share(terms.outlier_log_resp, weights),
+        eps[k] = np.clip((1 - o.forgetting) * eps[k] + o.forgetting * posterior_share(terms.outlier_resp, weights),
                          o.min_weight, o.max_weight)
     if model.missed is not None:
         m = model.missed
         q = q.copy()
         if len(terms.toa_anchors):  # a reported TOA: certainly not dropped
             q[terms.toa_anchors] = np.maximum((1 - m.forgetting) * q[terms.toa_anchors], m.min_dropout)
-        if terms.dropout_log_resp is not None and len(terms.missed_anchors):
+        if terms.dropout_resp is not None and len(terms.missed_anchors):
             j = terms.missed_anchors
-            q[j] = np.clip((1 - m.forgetting) * q[j] + m.forgetting * posterior_share(terms.dropout_log_resp, weights),
+            q[j] = np.clip((1 - m.forgetting) * q[j] + m.forgetting * posterior_share(terms.dropout_resp, weights),
                            m.min_dropout, m.max_dropout)
     return replace(state, outlier_weight=eps, dropout=q)
 

@@ -87,12 +87,18 @@ class CellTable:
     def log_pdf(self, flat: np.ndarray, inside: np.ndarray, anchors: np.ndarray, residual_s: np.ndarray) -> np.ndarray:
         """``(n, K)`` log-density of residuals of hypotheses in cells ``flat`` (``inside`` the raster)."""
         C = self._shape[1]
-        keys = (anchors[None, :] * C + flat[:, None])[inside]
-        missing = keys[self._rows.row_of[keys] < 0]
-        if len(missing):
-            self._tabulate(np.unique(missing))
+        out = self._lookup(flat, inside, anchors, residual_s)
+        if out is None:  # hypotheses in cells not tabulated yet
+            keys = (anchors[None, :] * C + flat[:, None])[inside]
+            self._tabulate(np.unique(keys[self._rows.row_of[keys] < 0]))
+            out = self._lookup(flat, inside, anchors, residual_s)
+            assert out is not None
+        return out
+
+    def _lookup(self, flat: np.ndarray, inside: np.ndarray, anchors: np.ndarray,
+                residual_s: np.ndarray) -> np.ndarray | None:
         return lookup(self._rows.table[:self._rows.used], self._rows.row_of, flat, inside, anchors, residual_s,
-                      self._start, self._step, C, self._known, self.fallback, self._eps)
+                      self._start, self._step, self._shape[1], self._known, self.fallback, self._eps)
 
     @property
     def cells_tabulated(self) -> int:

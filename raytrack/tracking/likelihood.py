@@ -201,7 +201,7 @@ class OutlierModel:
         return out
 
     def mix(self, log_pdf: np.ndarray, residual_s: np.ndarray, weight: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
-        """``log[(1 − ε) p(r) + ε U(r)]`` and ``log P(outlier | r)``, both ``(n, K)``.
+        """``log[(1 − ε) p(r) + ε U(r)]`` and ``P(outlier | r)``, both ``(n, K)``.
 
         Parameters
         ----------
@@ -222,7 +222,9 @@ class OutlierModel:
 @njit(cache=True, nogil=True)
 def _mix(lp, r, log_eps, log_keep, low, high, log_early, log_late, ll, resp):  # pragma: no cover - compiled
     """:meth:`OutlierModel.mix` element by element: one pass, no ``(n, K)`` temporaries (at
-    10 k particles × 6 anchors the numpy form's ``logaddexp`` and masks cost 1.3 ms a step)."""
+    10 k particles × 6 anchors the numpy form's ``logaddexp`` and masks cost 1.3 ms a step).
+    The responsibility is ``e / (1 + e)`` or ``1 / (1 + e)`` of the smaller part's ``e``: no
+    second ``exp``, and the adaptation averages it without one."""
     n, K = lp.shape
     for i in range(n):
         for k in range(K):
@@ -233,14 +235,14 @@ def _mix(lp, r, log_eps, log_keep, low, high, log_early, log_late, ll, resp):  #
                 top = max(a, b)
                 if top == -np.inf:
                     ll[i, k] = -np.inf
-                    resp[i, k] = -np.inf  # both parts impossible: no outlier evidence
+                    resp[i, k] = 0.0  # both parts impossible: no outlier evidence
                 else:
-                    out = top + np.log1p(np.exp(min(a, b) - top))
-                    ll[i, k] = out
-                    resp[i, k] = b - out
+                    e = np.exp(min(a, b) - top)
+                    ll[i, k] = top + np.log1p(e)
+                    resp[i, k] = (1.0 if b >= a else e) / (1.0 + e)
             else:
                 ll[i, k] = a
-                resp[i, k] = -np.inf
+                resp[i, k] = 0.0
 
 
 @dataclass(frozen=True, slots=True)
@@ -276,10 +278,47 @@ class MissedDetectionModel:
                              f"{self.max_detection}")
         _check_adaptive("dropout rates", self.min_dropout, self.initial_dropout, self.max_dropout, self.forgetting)
 
-    def report_probability(self, p_detect: np.ndarray, dropout: np.ndarray) -> np.ndarray:
-        """``(n, K)``: ``(1 − q) · clip(P_d)`` for ``(n, K)`` detection probabilities and ``(K,)`` dropouts."""
-        p = np.clip(np.asarray(p_detect, dtype=np.float64), self.min_detection, self.max_detection)
-        return (1.0 - np.asarray(dropout, dtype=np.float64))[None, :] * p
+    def report_terms(self, p_detect: np.ndarray, dropout: np.ndarray, reported: np.ndarray,
+                     missing: np.ndarray) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """The links' report evidence with ``P(reported | x) = (1 − q) · clip(P_d)``.
+
+        Parameters
+        ----------
+        p_detect : (n, M) float64 — the map's detection probabilities
+        dropout : (M,) float64 — ``q`` per anchor
+        reported, missing : (K,), (J,) int — anchors with and without a TOA
+
+        Returns
+        -------
+        log_reported : (n,) float64 — ``Σ_k log P(reported_k | x)``
+        log_missing : (n,) float64 — ``Σ_j log P(missing_j | x)``
+        dropout_resp : (n, J) float64 — ``P(dropout_j | x, missing) = q_j / P(missing_j | x)``
+        """
+        p = np.ascontiguousarray(p_detect, dtype=np.float64)
+        q = np.asarray(dropout, dtype=np.float64).reshape(-1)
+        n = len(p)
+        out = np.empty(n), np.empty(n), np.empty((n, len(missing)))
+        _report_terms(p, q, self.min_detection, self.max_detection, np.asarray(reported, dtype=np.int64),
+                      np.asarray(missing, dtype=np.int64), *out)
+        return out
+
+
+@njit(cache=True, nogil=True)
+def _report_terms(p, q, lo, hi, reported, missing, log_reported, log_missing, resp):  # pragma: no cover
+    """:meth:`MissedDetectionModel.report_terms` in one pass (numpy's clip, product, logs and
+    row sums cost 0.6 ms a step at 10 k hypotheses × 6 anchors)."""
+    for i in range(len(p)):
+        s = 0.0
+        for k in reported:
+            s += np.log((1.0 - q[k]) * min(max(p[i, k], lo), hi))
+        log_reported[i] = s
+        s = 0.0
+        for j in range(len(missing)):
+            m = missing[j]
+            report = (1.0 - q[m]) * min(max(p[i, m], lo), hi)
+            s += np.log1p(-report)
+            resp[i, j] = q[m] / (1.0 - report)
+        log_missing[i] = s
 
 
 @dataclass(frozen=True, slots=True)

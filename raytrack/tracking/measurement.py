@@ -25,6 +25,7 @@ epoch's CIR features) replaces ``toa_likelihood`` for that epoch only.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
+from typing import cast
 
 import numpy as np
 from numba import njit
@@ -65,6 +66,16 @@ def _ranges(xy, a, h, out):  # pragma: no cover - compiled
         for m in range(a.shape[0]):
             dx, dy, dz = x - a[m, 0], y - a[m, 1], h - a[m, 2]
             out[i, m] = np.sqrt(dx * dx + dy * dy + dz * dz)
+
+
+@njit(cache=True, nogil=True)
+def _add_row_sums(out, a):  # pragma: no cover - compiled
+    """``out += a.sum(axis=1)`` summed left to right (numpy's short-axis reduction costs 0.24 ms at 10 k × 6)."""
+    for i in range(a.shape[0]):
+        s = 0.0
+        for k in range(a.shape[1]):
+            s += a[i, k]
+        out[i] += s
 
 
 @dataclass(frozen=True, slots=True)
@@ -216,8 +227,8 @@ class MeasurementModel:
         density = self._in_force(self.toa_density, state, band)
         if self.noise is None or level == 0:
             return density
-        assert isinstance(density, ScalableToaLikelihood)  # checked at construction
-        return density.at_noise_scale(self.noise_scale(level))
+        # checked at construction: a runtime protocol test here cost 40 µs a call, eight calls a step
+        return cast(ScalableToaLikelihood, density).at_noise_scale(self.noise_scale(level))
 
     def _in_force(self, maps: ToaLikelihood, state: AdaptiveState | None, band: int | None) -> ToaLikelihood:
         """``maps``' hypothesis in force: bandwidth ``band`` with a bandwidth model, the wall-delay choice
@@ -292,19 +303,19 @@ class EpochTerms:
         ``log p(z | x_i)``.
     toa_anchors : (K,) int64
         Anchors with a TOA this epoch.
-    outlier_log_resp : (n, K) float64 or None
-        ``log P(outlier | x_i, τ̂_k)`` (None without an outlier model).
+    outlier_resp : (n, K) float64 or None
+        ``P(outlier | x_i, τ̂_k)`` (None without an outlier model).
     missed_anchors : (J,) int64
         Anchors without a TOA (only with missed-detection evidence; else empty).
-    dropout_log_resp : (n, J) float64 or None
-        ``log P(dropout | x_i, missing)``.
+    dropout_resp : (n, J) float64 or None
+        ``P(dropout | x_i, missing)``.
     """
 
     total: np.ndarray
     toa_anchors: np.ndarray
-    outlier_log_resp: np.ndarray | None
+    outlier_resp: np.ndarray | None
     missed_anchors: np.ndarray
-    dropout_log_resp: np.ndarray | None
+    dropout_resp: np.ndarray | None
 
 
 def epoch_log_likelihood(
@@ -365,19 +376,17 @@ def epoch_log_likelihood(
             ll = ll + inlier_log_weight
         if model.outlier is not None:  # (1 − ε) p(r | x) + ε U(r)
             ll, resp = model.outlier.mix(ll, r, state.outlier_weight[measured])
-        out += ll.sum(axis=1)
+        _add_row_sums(out, np.ascontiguousarray(ll))
     missed = np.zeros(0, dtype=np.int64)
     drop_resp = None
     if model.missed is not None and model.detection is not None:
         p_d = np.asarray(model.detection.detection_probability(xy), dtype=np.float64)
-        report = model.missed.report_probability(p_d, state.dropout)  # (n, M): (1 − q) P_d
-        if len(measured):
-            out += np.log(report[:, measured]).sum(axis=1)
         missed = np.flatnonzero(~np.isfinite(toa))
+        log_reported, log_missing, resp_missed = model.missed.report_terms(p_d, state.dropout, measured, missed)
+        out += log_reported
         if len(missed):
-            log_miss = np.log1p(-report[:, missed])
-            out += log_miss.sum(axis=1)
-            drop_resp = np.log(state.dropout[missed])[None, :] - log_miss  # q / (1 − (1 − q) P_d)
+            out += log_missing
+            drop_resp = resp_missed
     if model.rss is not None and rss_dbm is not None:
         rss = np.asarray(rss_dbm, dtype=np.float64).reshape(-1)
         kr = np.flatnonzero(np.isfinite(rss))

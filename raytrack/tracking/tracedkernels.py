@@ -48,18 +48,22 @@ def residual_grid(bias_samples_s: np.ndarray, kernel_sigma_s: float) -> tuple[fl
 
 def lookup(table: np.ndarray, row_of: np.ndarray, flat: np.ndarray, inside: np.ndarray, anchors: np.ndarray,
            residual_s: np.ndarray, start_s: float, step_s: float, num_cells: int, known: np.ndarray,
-           fallback: ToaModel, outlier_weight: float) -> np.ndarray:
+           fallback: ToaModel, outlier_weight: float) -> np.ndarray | None:
     """``(n, K)`` log-density of residuals: eq. (1) interpolated in each hypothesis' row, the
     fallback mixture off the raster or the grid (weighted by ε where the cell has a density).
 
-    ``table`` holds rows of ``G`` values, ``row_of[anchor · C + cell]`` says which; ``known``
-    is ``(M · C,)``.
+    ``table`` holds rows of ``G`` values, ``row_of[anchor · C + cell]`` says which (−1: not
+    tabulated yet); ``known`` is ``(M · C,)``. None when a residual on the grid needs a row
+    that is not tabulated: the caller tabulates and looks up again (the test costs nothing in
+    the pass, where a numpy pre-check of every ``(hypothesis, anchor)`` key cost 0.35 ms at 10 k
+    hypotheses × 6 anchors).
     """
     r = np.ascontiguousarray(residual_s, dtype=np.float64)
     out = np.empty(r.shape)
     off = np.empty(r.shape, dtype=np.bool_)
-    _interpolate(table.reshape(-1), row_of, flat, inside, anchors, r, start_s, step_s, num_cells, table.shape[-1],
-                 out, off)
+    if _interpolate(table.reshape(-1), row_of, flat, inside, anchors, r, start_s, step_s, num_cells,
+                    table.shape[-1], out, off):
+        return None
     odd = np.flatnonzero(off)
     if len(odd):
         f = fallback
@@ -73,27 +77,75 @@ def lookup(table: np.ndarray, row_of: np.ndarray, flat: np.ndarray, inside: np.n
 @njit(cache=True, nogil=True)
 def _interpolate(table, row_of, flat, inside, anchors, r, start, step, C, G, out, off):  # pragma: no cover - compiled
     """Linear interpolation of each ``(particle, anchor)`` residual in its cell's tabulated row
-    (``row_of[anchor · C + cell]`` in ``table``, rows of ``G``).
+    (``row_of[anchor · C + cell]`` in ``table``, rows of ``G``); returns how many residuals on
+    the grid found no row tabulated.
 
     One pass with both grid neighbours read together: the numpy form gathered each of them
     from the whole (anchors × cells × grid) table separately, and the gathers dominated.
-    ``off`` marks residuals off the raster or the grid (``out`` is left unset there).
+    ``off`` marks residuals off the raster or the grid; ``out`` is left unset there and
+    where the row is missing.
     """
     n, K = r.shape
+    missing = 0
     for i in range(n):
         f = flat[i]
         on = inside[i]
         for k in range(K):
             p = (r[i, k] - start) / step
             if on and p >= 0.0 and p <= G - 1:
+                off[i, k] = False
+                row = row_of[anchors[k] * C + f]
+                if row < 0:
+                    missing += 1
+                    continue
                 i0 = min(int(p), G - 2)  # truncation is floor for the non-negative
-                b = row_of[anchors[k] * C + f] * G + i0
+                b = row * G + i0
                 lo = np.float64(table[b])
                 out[i, k] = lo + (p - i0) * (np.float64(table[b + 1]) - lo)
-                off[i, k] = False
             else:
                 off[i, k] = True
+    return missing
 
+
+def cell_index(xy: np.ndarray, origin_xy_m: np.ndarray, cell_m: float, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
+    """Flat cell index ``(n,)`` of ``(n, 2)`` points on an ``nx × ny`` raster (clamped to its
+    edge) and whether each is on it."""
+    p = np.ascontiguousarray(xy, dtype=np.float64)
+    flat, inside = np.empty(len(p), dtype=np.int64), np.empty(len(p), dtype=np.bool_)
+    _cell_index(p, float(origin_xy_m[0]), float(origin_xy_m[1]), float(cell_m), int(nx), int(ny), flat, inside)
+    return flat, inside
+
+
+@njit(cache=True, nogil=True)
+def _cell_index(xy, ox, oy, cell, nx, ny, flat, inside):  # pragma: no cover - compiled
+    """:func:`cell_index` point by point (the numpy form's floor, casts, masks and clamps cost
+    0.09 ms at 10 k points, and a step asks three times)."""
+    for i in range(len(xy)):
+        fx = np.floor((xy[i, 0] - ox) / cell)
+        fy = np.floor((xy[i, 1] - oy) / cell)
+        ix = int(fx) if fx >= 0.0 and fx < nx else (nx - 1 if fx >= nx else 0)  # NaN: 0, as numpy's cast
+        iy = int(fy) if fy >= 0.0 and fy < ny else (ny - 1 if fy >= ny else 0)
+        inside[i] = fx >= 0.0 and fx < nx and fy >= 0.0 and fy < ny
+        flat[i] = ix * ny + iy
+
+
+def gather_cells(by_cell: np.ndarray, flat: np.ndarray, inside: np.ndarray, fill: float) -> np.ndarray:
+    """``(n, M)``: row ``flat[i]`` of the ``(cells, M)`` table for points ``inside`` the raster, ``fill`` elsewhere."""
+    out = np.empty((len(flat), by_cell.shape[1]))
+    _gather_cells(np.ascontiguousarray(by_cell, dtype=np.float64), flat, inside, float(fill), out)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _gather_cells(by_cell, flat, inside, fill, out):  # pragma: no cover - compiled
+    M = by_cell.shape[1]
+    for i in range(len(flat)):
+        if inside[i]:
+            for m in range(M):
+                out[i, m] = by_cell[flat[i], m]
+        else:
+            for m in range(M):
+                out[i, m] = fill
 
 
 KERNEL_DOF = 5.0

@@ -48,7 +48,7 @@ from raytrack.errors import InputError
 from raytrack.tracking.celltable import CellTable
 from raytrack.tracking.likelihood import ToaLikelihood
 from raytrack.tracking.noise import ToaModel, mixture_logpdf
-from raytrack.tracking.tracedkernels import blend_neighbours, kde_log_density, residual_grid
+from raytrack.tracking.tracedkernels import blend_neighbours, cell_index, gather_cells, kde_log_density, residual_grid
 
 SCALED_TABLES = 4
 """Re-tabulated noise scales a map keeps (each as large as the map's own table)."""
@@ -165,21 +165,15 @@ class TracedBiasMap:
 
     def cell_index(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """Flat cell index ``(n,)`` of ``(n, 2)`` points and whether each is on the raster."""
-        xy = np.atleast_2d(np.asarray(xy, dtype=np.float64))
         nx, ny = self.bias_s.shape[1:]
-        ix = np.floor((xy[:, 0] - self.origin_xy_m[0]) / self.cell_m).astype(np.int64)
-        iy = np.floor((xy[:, 1] - self.origin_xy_m[1]) / self.cell_m).astype(np.int64)
-        inside = (ix >= 0) & (ix < nx) & (iy >= 0) & (iy < ny)
-        # minimum/maximum, not np.clip: clip's dtype checks cost more than the arithmetic here
-        return np.minimum(np.maximum(ix, 0), nx - 1) * ny + np.minimum(np.maximum(iy, 0), ny - 1), inside
+        return cell_index(np.atleast_2d(xy), self.origin_xy_m, self.cell_m, nx, ny)
 
     # -- LosPrior and DetectionPrior --------------------------------------------------
     def los_and_bias(self, xy: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
         """``(mean_bias_s (n, M), p_los (n, M))``: the cell's LOS state and median NLOS bias (0.5 off the raster)."""
         flat, inside = self.cell_index(xy)
         mean, p_los = self._los_by_cell
-        off = ~inside[:, None]
-        return np.where(off, 3 * self.min_bias_s, mean[flat]), np.where(off, 0.5, p_los[flat])
+        return gather_cells(mean, flat, inside, 3 * self.min_bias_s), gather_cells(p_los, flat, inside, 0.5)
 
     @cached_property
     def _los_by_cell(self) -> tuple[np.ndarray, np.ndarray]:
@@ -193,7 +187,7 @@ class TracedBiasMap:
     def detection_probability(self, xy: np.ndarray) -> np.ndarray:
         """``(n, M)``: share of the cell's traced samples the receiver detected (0.5 where nothing was traced)."""
         flat, inside = self.cell_index(xy)
-        return np.where(inside[:, None], self._detection_by_cell[flat], 0.5)
+        return gather_cells(self._detection_by_cell, flat, inside, 0.5)
 
     @cached_property
     def _detection_by_cell(self) -> np.ndarray:
