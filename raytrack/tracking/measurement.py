@@ -318,6 +318,81 @@ class EpochTerms:
     dropout_resp: np.ndarray | None
 
 
+@dataclass(frozen=True, slots=True)
+class EpochLinks:
+    """One epoch's links for ``n`` hypotheses: what every TOA density in force shares.
+
+    The filter scores the neighbouring noise levels and wall-delay hypotheses on the same
+    draws; they differ only in the density (:func:`links_log_likelihood`).
+
+    Attributes
+    ----------
+    xy : (n, 2) float64
+    ranges_m : (n, M) float64
+    toa_s : (M,) float64
+        NaN = missing.
+    measured : (K,) int64
+        Anchors with a TOA.
+    residual_s : (n, K) float64
+        ``τ̂ − d(x)/c`` of eq. 16.
+    evidence : (n,) float64
+        The missed-detection and RSS log-likelihood (0 without them), at the state's dropout rates.
+    missed : (J,) int64
+        Anchors without a TOA (only with missed-detection evidence; else empty).
+    dropout_resp : (n, J) float64 or None
+        ``P(dropout | x_i, missing)``.
+    """
+
+    xy: np.ndarray
+    ranges_m: np.ndarray
+    toa_s: np.ndarray
+    measured: np.ndarray
+    residual_s: np.ndarray
+    evidence: np.ndarray
+    missed: np.ndarray
+    dropout_resp: np.ndarray | None
+
+
+def epoch_links(
+    model: MeasurementModel,
+    xy: np.ndarray,
+    toa_s: np.ndarray,
+    rss_dbm: np.ndarray | None = None,
+    ranges: np.ndarray | None = None,
+    state: AdaptiveState | None = None,
+) -> EpochLinks:
+    """The ranges, TOA residuals and density-free evidence of one epoch (see :func:`epoch_log_likelihood`)."""
+    xy = np.atleast_2d(xy)
+    n = len(xy)
+    d = model.ranges_m(xy) if ranges is None else ranges
+    state = model.initial_state() if state is None else state
+    toa = np.asarray(toa_s, dtype=np.float64).reshape(-1)
+    measured = np.flatnonzero(np.isfinite(toa))
+    r = toa[measured] - d[:, measured] / SPEED_OF_LIGHT_M_S  # residual of eq. 16, seconds
+    out = np.zeros(n)
+    missed = np.zeros(0, dtype=np.int64)
+    drop_resp = None
+    if model.missed is not None and model.detection is not None:
+        p_d = np.asarray(model.detection.detection_probability(xy), dtype=np.float64)
+        missed = np.flatnonzero(~np.isfinite(toa))
+        log_reported, log_missing, resp_missed = model.missed.report_terms(p_d, state.dropout, measured, missed)
+        out += log_reported
+        if len(missed):
+            out += log_missing
+            drop_resp = resp_missed
+    if model.rss is not None and rss_dbm is not None:
+        rss = np.asarray(rss_dbm, dtype=np.float64).reshape(-1)
+        kr = np.flatnonzero(np.isfinite(rss))
+        if len(kr):
+            loss = model.rss.mean_dbm(d[:, kr]) - rss[kr]  # extra loss: a positive residual
+            if model.los_prior is None:
+                p: np.ndarray | float = model.rss.p_los
+            else:
+                p = np.asarray(model.los_prior.los_and_bias(xy)[1], dtype=np.float64)[:, kr]
+            out += mixture_logpdf(loss, model.rss.sigma_db, p, model.rss.nlos_loss_mean_db, "exponential").sum(axis=1)
+    return EpochLinks(xy, d, toa, measured, r, out, missed, drop_resp)
+
+
 def epoch_log_likelihood(
     model: MeasurementModel,
     xy: np.ndarray,
@@ -357,47 +432,35 @@ def epoch_log_likelihood(
     -------
     EpochTerms
     """
-    xy = np.atleast_2d(xy)
-    n = len(xy)
-    d = model.ranges_m(xy) if ranges is None else ranges
     state = model.initial_state() if state is None else state
-    toa = np.asarray(toa_s, dtype=np.float64).reshape(-1)
-    out = np.zeros(n)
-    measured = np.flatnonzero(np.isfinite(toa))
+    links = epoch_links(model, xy, toa_s, rss_dbm, ranges, state)
+    return links_log_likelihood(model, links, likelihood, state, inlier_log_weight, bands)
+
+
+def links_log_likelihood(
+    model: MeasurementModel,
+    links: EpochLinks,
+    likelihood: ToaLikelihood | None,
+    state: AdaptiveState,
+    inlier_log_weight: np.ndarray | None = None,
+    bands: np.ndarray | None = None,
+) -> EpochTerms:
+    """:func:`epoch_log_likelihood` of the links of :func:`epoch_links` (made at ``state``'s dropout rates)."""
+    xy, r, measured = links.xy, links.residual_s, links.measured
+    out = links.evidence.copy()
     resp = None
     if len(measured):
-        r = toa[measured] - d[:, measured] / SPEED_OF_LIGHT_M_S  # residual of eq. 16, seconds
         if likelihood is not None:
             ll = np.asarray(likelihood.log_pdf(xy, r, measured), dtype=np.float64)
         else:
-            ll = _per_band(bands, n, len(measured), lambda b, i: model.density_at(state.noise_level, state, b).log_pdf(
-                xy[i], r[i], measured))
+            ll = _per_band(bands, len(xy), len(measured), lambda b, i: model.density_at(
+                state.noise_level, state, b).log_pdf(xy[i], r[i], measured))
         if inlier_log_weight is not None:
             ll = ll + inlier_log_weight
         if model.outlier is not None:  # (1 − ε) p(r | x) + ε U(r)
             ll, resp = model.outlier.mix(ll, r, state.outlier_weight[measured])
         _add_row_sums(out, np.ascontiguousarray(ll))
-    missed = np.zeros(0, dtype=np.int64)
-    drop_resp = None
-    if model.missed is not None and model.detection is not None:
-        p_d = np.asarray(model.detection.detection_probability(xy), dtype=np.float64)
-        missed = np.flatnonzero(~np.isfinite(toa))
-        log_reported, log_missing, resp_missed = model.missed.report_terms(p_d, state.dropout, measured, missed)
-        out += log_reported
-        if len(missed):
-            out += log_missing
-            drop_resp = resp_missed
-    if model.rss is not None and rss_dbm is not None:
-        rss = np.asarray(rss_dbm, dtype=np.float64).reshape(-1)
-        kr = np.flatnonzero(np.isfinite(rss))
-        if len(kr):
-            loss = model.rss.mean_dbm(d[:, kr]) - rss[kr]  # extra loss: a positive residual
-            if model.los_prior is None:
-                p: np.ndarray | float = model.rss.p_los
-            else:
-                p = np.asarray(model.los_prior.los_and_bias(xy)[1], dtype=np.float64)[:, kr]
-            out += mixture_logpdf(loss, model.rss.sigma_db, p, model.rss.nlos_loss_mean_db, "exponential").sum(axis=1)
-    return EpochTerms(out, measured, resp, missed, drop_resp)
+    return EpochTerms(out, measured, resp, links.missed, links.dropout_resp)
 
 
 def _per_band(bands: np.ndarray | None, n: int, width: int, evaluate) -> np.ndarray:  # noqa: ANN001

@@ -46,7 +46,15 @@ from raytrack.tracking import constraints as C
 from raytrack.tracking.adaptation import adapt_evidence_power, adapt_noise_level, adapt_state, adapt_wall_index
 from raytrack.tracking.doppler import DopplerModel, doppler_log_likelihood, epoch_shifts_hz, sample_velocities
 from raytrack.tracking.likelihood import MultipathTerm, ToaLikelihood
-from raytrack.tracking.measurement import AdaptiveState, EpochTerms, MeasurementModel, epoch_log_likelihood, position_fix
+from raytrack.tracking.measurement import (
+    AdaptiveState,
+    EpochLinks,
+    EpochTerms,
+    MeasurementModel,
+    epoch_links,
+    links_log_likelihood,
+    position_fix,
+)
 from raytrack.tracking.receiverband import BandMaps, band_share
 from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, clip_norm, propagate_particles
 from raytrack.tracking.proposal import sample_free_space
@@ -202,21 +210,34 @@ def measurement_terms(
     log_weights : (n,) float64, possibly −inf
     terms : EpochTerms
     """
-    cs = constraints
-    toa = np.asarray(toa_s, dtype=np.float64)
-    xy = states[:, :2]
-    d = model.ranges_m(xy)
     state = model.initial_state() if state is None else state
+    links = epoch_links(model, states[:, :2], toa_s, rss_dbm, None, state)
+    return links_measurement_terms(model, constraints, links, rss_dbm, arrivals_s, likelihood, state, bands)
+
+
+def links_measurement_terms(
+    model: MeasurementModel,
+    constraints: C.ConstraintSet,
+    links: EpochLinks,
+    rss_dbm: np.ndarray | None,
+    arrivals_s: np.ndarray | None,
+    likelihood: ToaLikelihood | None,
+    state: AdaptiveState,
+    bands: np.ndarray | None = None,
+) -> tuple[np.ndarray, EpochTerms]:
+    """:func:`measurement_terms` of the links of :func:`~raytrack.tracking.measurement.epoch_links`
+    (made at ``state``'s dropout rates; the density and the slacks follow ``state``'s noise level)."""
+    cs = constraints
+    d, toa, measured = links.ranges_m, links.toa_s, links.measured
     # the slack is in units of the timing noise in force: a noisier receiver's early lobes are further out
     scale = 1.0 if likelihood is not None else model.noise_scale(state.noise_level)
     slack = cs.sol_slack_sigma * model.toa.sigma_m * scale
-    measured = np.flatnonzero(np.isfinite(toa))
     v_sol = None
     if cs.speed_of_light.mode != "off" and len(measured):
         v_sol = C.sol_violation_m(d[:, measured], toa[measured], slack)  # eqs. 17–18
     # with an outlier model the speed of light binds the inlier part of each link only
     robust_sol = cs.speed_of_light.log_weight(v_sol) if v_sol is not None and model.outlier is not None else None
-    terms = epoch_log_likelihood(model, xy, toa, rss_dbm, d, likelihood, state, robust_sol, bands)
+    terms = links_log_likelihood(model, links, likelihood, state, robust_sol, bands)
     lw = terms.total.copy()
     if v_sol is not None and robust_sol is None:
         lw += cs.speed_of_light.total(v_sol, axes=(1,))
@@ -241,6 +262,7 @@ def noise_level_log_likelihood(
     current: np.ndarray,
     field: str = "noise_level",
     bands: np.ndarray | None = None,
+    links: EpochLinks | None = None,
 ) -> np.ndarray:
     """``(3,)`` predictive log-likelihood ``log mean_i p(z | x_i, level)`` at the noise level − 1, itself and + 1.
 
@@ -248,7 +270,8 @@ def noise_level_log_likelihood(
     :func:`measurement_log_weights` at ``state``'s own level (the filter has them already);
     the same draws score the neighbours. −inf beyond the model's bounds. ``field="wall_index"``
     scores the wall-delay hypotheses instead (:mod:`raytrack.tracking.walldelay`). ``bands``: the
-    draws' bandwidths (:func:`measurement_terms`).
+    draws' bandwidths (:func:`measurement_terms`). ``links``: the draws'
+    :func:`~raytrack.tracking.measurement.epoch_links` at ``state`` if the caller has them.
     """
     if field == "noise_level":
         assert model.noise is not None
@@ -258,10 +281,12 @@ def noise_level_log_likelihood(
         lo, hi = 0, model.num_wall_hypotheses - 1
     at = int(getattr(state, field))
     out = np.full(3, -np.inf)
+    if links is None:  # the same for every level
+        links = epoch_links(model, states[:, :2], toa_s, rss_dbm, None, state)
     for j, level in enumerate(range(at - 1, at + 2)):
         if lo <= level <= hi:
-            lw = current if j == 1 else measurement_terms(model, constraints, states, toa_s, rss_dbm, arrivals_s,
-                                                          None, replace(state, **{field: level}), bands)[0]
+            lw = current if j == 1 else links_measurement_terms(model, constraints, links, rss_dbm, arrivals_s, None,
+                                                                replace(state, **{field: level}), bands)[0]
             top = float(np.max(lw))
             if np.isfinite(top):
                 out[j] = top + float(np.log(np.mean(np.exp(lw - top))))
@@ -592,12 +617,16 @@ class ParticleFilter:
                 # the levels are scored on the TOA part: the multipath term has no noise level
                 pick = self._resample(w_prior, self.rng, min(max(m.subsample for m in adaptive), len(lw)))
                 bands = None if self._bands is None else self._bands[pick]
+                drawn = states[pick]
+                links = epoch_links(self.model, drawn[:, :2], toa, rss, None, self._adaptive)  # both scorings'
                 if self.model.noise is not None:
-                    level_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa,
-                                                          rss, arrivals, self._adaptive, lw_meas[pick], bands=bands)
+                    level_ll = noise_level_log_likelihood(self.model, self.config.constraints, drawn, toa, rss,
+                                                          arrivals, self._adaptive, lw_meas[pick], bands=bands,
+                                                          links=links)
                 if self.model.wall is not None:
-                    wall_ll = noise_level_log_likelihood(self.model, self.config.constraints, states[pick], toa, rss,
-                                                         arrivals, self._adaptive, lw_meas[pick], "wall_index", bands)
+                    wall_ll = noise_level_log_likelihood(self.model, self.config.constraints, drawn, toa, rss,
+                                                         arrivals, self._adaptive, lw_meas[pick], "wall_index", bands,
+                                                         links)
             power = 1.0
             if self.model.evidence is not None and self._adaptive.innovations is not None and num_toa \
                     and w_prior is not None:
