@@ -44,14 +44,17 @@ def test_knn_covariance_is_a_covariance(cases):
 def test_pure_ml_generalises_worse_across_maps_than_the_constrained_pf(cases):
     office = cases["office"]
     pf = score_track(office, *run_physics(office, CFG)["pf"])["rmse_m"]
-    home = run_learned(office, [office.train], CFG, methods=("pure-ml",))["pure-ml"]
+    at_home = run_learned(office, [office.train], CFG, methods=("pure-ml", "pf+ml"))
     away = run_learned(office, [cases["shoebox"].train], CFG, methods=("pure-ml", "pf+ml"))
-    ml_home = score_track(office, *home)
+    ml_home = score_track(office, *at_home["pure-ml"])
+    pf_ml_home = score_track(office, *at_home["pf+ml"])["rmse_m"]
     ml_away = score_track(office, *away["pure-ml"])["rmse_m"]
     pf_ml_away = score_track(office, *away["pf+ml"])["rmse_m"]
     assert ml_away > 3 * ml_home["rmse_m"], f"pure ML: {ml_home['rmse_m']:.2f} m at home, {ml_away:.2f} m away"
     assert ml_away > 10 * pf, f"pure ML trained on the shoebox: {ml_away:.2f} m; constrained PF: {pf:.3f} m"
     # the learned *likelihood* is per link and anchor-agnostic: it carries over to the office
-    assert pf_ml_away < 2 * pf, f"pf+ml trained on the shoebox {pf_ml_away:.3f} m vs pf {pf:.3f} m"
+    assert pf_ml_away < 1.5 * pf_ml_home, f"pf+ml trained on the shoebox {pf_ml_away:.3f} m, on the office " \
+                                          f"{pf_ml_home:.3f} m"
+    assert pf_ml_away < ml_away / 10, f"pf+ml trained on the shoebox {pf_ml_away:.3f} m, pure ML {ml_away:.2f} m"
     # and the per-epoch guesses teleport: steps faster than any pedestrian
     assert ml_home["over_v_max"] > 0.2, f"pure ML over v_max on {100 * ml_home['over_v_max']:.0f} % of steps"

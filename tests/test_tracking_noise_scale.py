@@ -45,10 +45,11 @@ def test_the_noise_level_follows_the_receivers_timing_noise(factor):
     assert abs(got - expected) <= 1.0, f"noise level {got:.2f} for a receiver {factor} × nominal (expected {expected})"
 
 
-def test_a_sharp_line_of_sight_receiver_narrows_past_a_quarter_of_sigma():
+def test_a_sharp_line_of_sight_receiver_narrows_past_a_quarter_of_sigma_within_150_epochs():
     """A receiver 7× quieter than assumed (as a line-of-sight first path at high SNR is): the level
-    goes below −8 (0.25 σ), where the floor used to stop it."""
-    levels, _ = _track(NOMINAL_S / 7, NoiseScaleModel(), 400, seed=4)
+    goes below −8 (0.25 σ), where the floor used to stop it, and gets there in 150 epochs, where
+    one level per 20 epochs allows 7 levels."""
+    levels, _ = _track(NOMINAL_S / 7, NoiseScaleModel(), 150, seed=4)
     assert levels.min() <= -9, f"lowest noise level {levels.min()} for a receiver 1/7 × nominal"
 
 
@@ -103,6 +104,26 @@ def test_the_level_moves_one_step_after_the_dwell_and_never_past_its_bounds():
     assert adapt_noise_level(model, state, np.array([-1.0, np.nan, -1.0])) is state  # no evidence: no change
 
 
+def test_moves_in_a_row_the_same_way_shorten_the_dwell_and_a_reversal_waits_the_whole_of_it():
+    noise = NoiseScaleModel(dwell=8, min_dwell=2, forgetting=0.5)
+    model = MeasurementModel(ANCHORS, 1.0, noise=noise)
+    state = model.initial_state()
+    down = np.array([-3.0, -4.0, -5.0])  # the level below explains every epoch best
+    moved_at = []
+    for k in range(1, 19):
+        before = state.noise_level
+        state = adapt_noise_level(model, state, down)
+        if state.noise_level != before:
+            moved_at.append(k)
+    assert moved_at == [8, 12, 14, 16, 18], f"moves at epochs {moved_at}"
+    assert state.noise_run == -5
+    up = down[::-1].copy()
+    for k in range(1, 9):  # the other way: the whole dwell again
+        state = adapt_noise_level(model, state, up)
+        assert state.noise_level == (-5 if k < 8 else -4), f"epoch {k} of the reversal: level {state.noise_level}"
+    assert state.noise_run == 1
+
+
 def test_a_neighbour_must_lead_by_the_margin_to_take_over():
     """Scores a hair apart (the noise of telling ghost hypotheses apart) leave the level where it is."""
     noise = NoiseScaleModel(dwell=1, forgetting=1.0, margin=0.05)
@@ -116,7 +137,7 @@ def test_a_neighbour_must_lead_by_the_margin_to_take_over():
 
 def test_bad_noise_settings_are_refused():
     for kwargs in ({"ratio": 1.0}, {"min_level": 1}, {"max_level": -1}, {"forgetting": 0.0}, {"dwell": 0},
-                   {"subsample": 0}, {"margin": -0.1}, {"margin": float("nan")}):
+                   {"subsample": 0}, {"margin": -0.1}, {"margin": float("nan")}, {"min_dwell": 0}):
         with pytest.raises(InputError):
             NoiseScaleModel(**kwargs)
 

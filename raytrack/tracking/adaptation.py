@@ -84,12 +84,17 @@ def adapt_noise_level(model: MeasurementModel, state: AdaptiveState, level_log_l
     noise = model.noise
     if noise is None:
         return state
+    run = state.noise_run
+    down, up = noise.dwell_after(min(run, 0)), noise.dwell_after(max(run, 0))
     moved = _windowed_step(state.noise_level, state.noise_scores, state.noise_dwell, level_log_likelihood,
-                           noise.forgetting, noise.dwell, noise.margin)
+                           noise.forgetting, (down, up), noise.margin)
     if moved is None:
         return state
     level, scores, dwell = moved
-    return replace(state, noise_level=level, noise_scores=scores, noise_dwell=dwell)
+    step = level - state.noise_level
+    if step:
+        run = run + step if run * step > 0 else step
+    return replace(state, noise_level=level, noise_scores=scores, noise_dwell=dwell, noise_run=run)
 
 
 def adapt_wall_index(model: MeasurementModel, state: AdaptiveState, index_log_likelihood: np.ndarray) -> AdaptiveState:
@@ -99,7 +104,7 @@ def adapt_wall_index(model: MeasurementModel, state: AdaptiveState, index_log_li
     if wall is None:
         return state
     moved = _windowed_step(state.wall_index, state.wall_scores, state.wall_dwell, index_log_likelihood,
-                           wall.forgetting, wall.dwell, wall.margin)
+                           wall.forgetting, (wall.dwell, wall.dwell), wall.margin)
     if moved is None:
         return state
     index, scores, dwell = moved
@@ -107,9 +112,10 @@ def adapt_wall_index(model: MeasurementModel, state: AdaptiveState, index_log_li
 
 
 def _windowed_step(level: int, scores: np.ndarray, dwell: int, log_likelihood: np.ndarray, forgetting: float,
-                   dwell_needed: int, margin: float = 0.0) -> tuple[int, np.ndarray, int] | None:
-    """Average the neighbours' scores; after ``dwell_needed`` epochs move to one that beats the current
-    by more than ``margin`` (nats per epoch of the average). None: no evidence this epoch."""
+                   dwell_needed: tuple[int, int], margin: float = 0.0) -> tuple[int, np.ndarray, int] | None:
+    """Average the neighbours' scores; move to one that beats the current by more than ``margin``
+    (nats per epoch of the average) once ``dwell_needed`` (down, up) epochs have passed. None: no
+    evidence this epoch."""
     ll = np.asarray(log_likelihood, dtype=np.float64).reshape(3)
     if not np.isfinite(ll[1]):
         return None
@@ -117,10 +123,11 @@ def _windowed_step(level: int, scores: np.ndarray, dwell: int, log_likelihood: n
     new = (1 - a) * scores + a * ll  # −inf stays −inf: a bound is never crossed
     dwell = dwell + 1
     best = int(np.argmax(new))
-    if dwell >= dwell_needed and best != 1 and new[best] > new[1] + margin:
+    if best != 1 and dwell >= dwell_needed[best // 2] and new[best] > new[1] + margin:
         # a neighbour explains the window better: move, and score the new neighbours afresh
         return level + best - 1, np.zeros(3), 0
     return level, new, dwell
+
 
 
 def adapt_evidence_power(model: MeasurementModel, state: AdaptiveState, prior_xy: np.ndarray,

@@ -95,6 +95,8 @@ class AdaptiveState:
         and ``noise_level + 1``.
     noise_dwell : int
         Epochs since the level last moved.
+    noise_run : int
+        The level's last moves in a row the same way (+: up, −: down, 0: none yet).
     wall_index : int
         The wall-delay hypothesis in force (:mod:`raytrack.tracking.walldelay`).
     wall_scores : (3,) float64
@@ -110,6 +112,7 @@ class AdaptiveState:
     noise_level: int = 0
     noise_scores: np.ndarray = field(default_factory=lambda: np.zeros(3))
     noise_dwell: int = 0
+    noise_run: int = 0
     wall_index: int = 0
     wall_scores: np.ndarray = field(default_factory=lambda: np.zeros(3))
     wall_dwell: int = 0
