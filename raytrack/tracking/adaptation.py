@@ -123,15 +123,14 @@ def _windowed_step(level: int, scores: np.ndarray, dwell: int, log_likelihood: n
     new = (1 - a) * scores + a * ll  # −inf stays −inf: a bound is never crossed
     dwell = dwell + 1
     best = int(np.argmax(new))
-    if best != 1 and dwell >= dwell_needed[best // 2] and new[best] > new[1] + margin:
+    if best != 1 and dwell >= dwell_needed[best // 2] and new[best] > new[1] + margin:  # best 0: down, 2: up
         # a neighbour explains the window better: move, and score the new neighbours afresh
         return level + best - 1, np.zeros(3), 0
     return level, new, dwell
 
 
-
 def adapt_evidence_power(model: MeasurementModel, state: AdaptiveState, prior_xy: np.ndarray,
-                         toa_s: np.ndarray) -> AdaptiveState:
+                         toa_s: np.ndarray, ranges: np.ndarray | None = None) -> AdaptiveState:
     """Eq. (2) of :mod:`~raytrack.tracking.tempering` for this epoch, remembered for the next power.
 
     Parameters
@@ -144,10 +143,12 @@ def adapt_evidence_power(model: MeasurementModel, state: AdaptiveState, prior_xy
         Equally weighted draws from this epoch's prior.
     toa_s : (M,) float64
         NaN = missing.
+    ranges : (n, M) float64, optional
+        Precomputed :meth:`~raytrack.tracking.measurement.MeasurementModel.ranges_m` of ``prior_xy``.
     """
     if model.evidence is None or state.innovations is None:
         return state
-    flight = model.ranges_m(prior_xy) / SPEED_OF_LIGHT_M_S
+    flight = (model.ranges_m(prior_xy) if ranges is None else ranges) / SPEED_OF_LIGHT_M_S
     if model.los_prior is not None:
         mean, p_los = model.los_prior.los_and_bias(prior_xy)
         bias = (1.0 - np.asarray(p_los, dtype=np.float64)) * np.asarray(mean, dtype=np.float64)

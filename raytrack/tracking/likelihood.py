@@ -334,9 +334,10 @@ class NoiseScaleModel:
     its prior particles (the same particles for all three, so the comparison is
     low-variance), keeps an exponentially weighted mean of each (step ``forgetting``),
     and moves to a neighbour that scores higher once ``dwell`` epochs have passed since the
-    last move (fewer after moves in a row the same way: ``min_dwell``) — recursive maximum likelihood of a static parameter over a window of about
-    ``1/forgetting`` epochs (Kantas et al. 2015, "On particle methods for parameter
-    estimation in state-space models", Statistical Science 30(3), §4), on a grid.
+    last move (fewer after moves in a row the same way: ``min_dwell``) — recursive maximum
+    likelihood of a static parameter over a window of about ``1/forgetting`` epochs (Kantas
+    et al. 2015, "On particle methods for parameter estimation in state-space models",
+    Statistical Science 30(3), §4), on a grid.
 
     Parameters
     ----------

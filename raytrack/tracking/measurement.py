@@ -20,8 +20,9 @@ protocol of :mod:`~raytrack.tracking.likelihood`:
 per-link responsibilities the online adaptation (:mod:`~raytrack.tracking.adaptation`)
 needs. It is :func:`epoch_links` (ranges, residuals, the missed-detection and RSS
 evidence) followed by :func:`links_log_likelihood` (the density in force): scoring other
-noise levels or wall-delay hypotheses on the same hypotheses repeats the second only. A per-epoch ``likelihood`` (the learned one, whose density changes with each
-epoch's CIR features) replaces ``toa_likelihood`` for that epoch only.
+noise levels or wall-delay hypotheses on the same hypotheses repeats the second only. A
+per-epoch ``likelihood`` (the learned one, whose density changes with each epoch's CIR
+features) replaces ``toa_likelihood`` for that epoch only.
 """
 
 from __future__ import annotations

@@ -608,7 +608,7 @@ class ParticleFilter:
         lw[np.isnan(lw)] = -np.inf
         w_prior, log_prior_norm = normalise_log_weights(lw) if np.isfinite(lw).any() else (None, -np.inf)
         level_ll = wall_ll = None
-        terms = innovated = discounted = pick = None
+        terms = innovated = discounted = pick = links = None
         if num_used or self.model.missed is not None or components is not None:
             lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
                                                likelihood, self._adaptive, self._bands)
@@ -633,7 +633,9 @@ class ParticleFilter:
                 power = evidence_power(self.model.evidence, self._adaptive.innovations)  # from epochs before this
                 if pick is None:  # equally weighted prior draws: the levels' own when they were scored
                     pick = self._resample(w_prior, self.rng, min(self.model.evidence.subsample, len(lw)))
-                innovated = adapt_evidence_power(self.model, self._adaptive, states[pick, :2], toa)
+                # the levels' draws when they were scored: their ranges are computed
+                innovated = adapt_evidence_power(self.model, self._adaptive, states[pick, :2], toa,
+                                                 None if links is None else links.ranges_m)
                 if power < 1.0:
                     discounted = (1.0 - power) * lw_meas  # what the power held back: the likelihood below has it
             lw = lw + power * lw_meas + self._multipath_log_weights(states, components)

@@ -107,7 +107,8 @@ def _interpolate(table, row_of, flat, inside, anchors, r, start, step, C, G, out
     return missing
 
 
-def cell_index(xy: np.ndarray, origin_xy_m: np.ndarray, cell_m: float, nx: int, ny: int) -> tuple[np.ndarray, np.ndarray]:
+def cell_index(xy: np.ndarray, origin_xy_m: np.ndarray, cell_m: float, nx: int,
+               ny: int) -> tuple[np.ndarray, np.ndarray]:
     """Flat cell index ``(n,)`` of ``(n, 2)`` points on an ``nx × ny`` raster (clamped to its
     edge) and whether each is on it."""
     p = np.ascontiguousarray(xy, dtype=np.float64)
