@@ -81,6 +81,23 @@ def test_lookup_interpolates_the_table_and_falls_back_outside(office):
                                mixture_logpdf(np.array(2e-9), f.sigma_s, f.p_los, f.nlos_bias_mean_s, f.nlos_shape))
 
 
+def test_lookup_refuses_columns_it_cannot_index(office):
+    """The compiled lookup reads rows by anchor index without bounds checks: a residual matrix that
+    does not match the anchor indices, or an index past the map's anchors, is an error, not a crash."""
+    bm = office[-1]
+    xy = np.zeros((4, 2))
+    M = bm.num_anchors
+    with pytest.raises(InputError, match="residual_s must be"):
+        bm.log_pdf(xy, np.zeros((4, M)), np.arange(3 * M))  # e.g. anchor positions passed as indices
+    with pytest.raises(InputError, match="residual_s must be"):
+        bm.log_pdf(xy, np.zeros(4), np.array([0]))
+    with pytest.raises(InputError, match="anchor indices"):
+        bm.log_pdf(xy, np.zeros((4, 1)), np.array([M]))
+    with pytest.raises(InputError, match="anchor indices"):
+        bm.log_pdf(xy, np.zeros((4, 1)), np.array([-1]))
+    assert bm.log_pdf(xy, np.zeros((4, 1)), np.array([M - 1])).shape == (4, 1)
+
+
 def test_los_cells_are_unbiased_and_nlos_cells_late(office):
     *_, bm = office
     known = bm.known

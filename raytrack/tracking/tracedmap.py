@@ -212,8 +212,16 @@ class TracedBiasMap:
         mixture in unknown cells, ``log ε + log p_free`` beyond the grid.
         """
         anchors = np.asarray(anchors, dtype=np.int64).reshape(-1)
+        r = np.asarray(residual_s, dtype=np.float64)
+        xy = np.atleast_2d(xy)
+        # the compiled lookup indexes rows by anchor without bounds checks: a wrong shape must not reach it
+        if r.ndim != 2 or r.shape != (len(xy), len(anchors)):
+            raise InputError(f"residual_s must be (n, K) = ({len(xy)}, {len(anchors)}) for {len(xy)} hypotheses and "
+                             f"{len(anchors)} anchor indices, got shape {r.shape}")
+        if len(anchors) and (anchors.min() < 0 or anchors.max() >= self.num_anchors):
+            raise InputError(f"anchor indices must be in [0, {self.num_anchors}), got {anchors.tolist()}")
         flat, inside = self.cell_index(xy)
-        return self.table.log_pdf(flat, inside, anchors, residual_s)
+        return self.table.log_pdf(flat, inside, anchors, r)
 
 
 def check_kernel(kernel_sigma_s: float, eps: float) -> None:
