@@ -15,7 +15,10 @@ first-arrival map of the map, not of the world. Cases:
 * ``door``      (office) a door the map has closed stands open in the world;
 * ``receiver``  the world's receiver has 250 MHz instead of 500 MHz, a 6 dB worse noise
                 figure and 0.3 ns of clock jitter;
-* ``all``       materials + clutter + receiver together.
+* ``all``       materials + clutter + receiver together;
+* ``receiver-known``  (only when ``--cases`` names it) the ``receiver`` log, with ``pf``'s
+                map traced for the world's receiver — what ``raytrack track`` does when
+                the user gives the radio flags of the receiver they have.
 
 Trackers, with the same information (anchors, the receiver the map assumes, the TOA σ)
 and the same settings as ``raytrack simulate``: ``pf`` (traced likelihood, adaptive
@@ -140,6 +143,10 @@ def run_map(spec: str, seconds: float, particles: int, seed: int, only: tuple[st
             continue
         _, map_plan, traced = maps[key]
         rows += track_case(spec, case, seed, building, truth, toa, map_plan, traced, world_plan, cfg, particles)
+    if only and "receiver-known" in only:  # the receiver case's log, pf's map traced for the world's receiver
+        told = scenario_bias_map(building, plan, replace(cfg, radio=other_rx), np.random.default_rng([seed, 8]))
+        rows += [r for r in track_case(spec, "receiver-known", seed, building, truth, cases["receiver"][0], plan, told,
+                                       plan, cfg, particles) if r["tracker"] in ("pf", "pf-free")]
     return rows
 
 
