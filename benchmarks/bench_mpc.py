@@ -81,8 +81,8 @@ def mpc_tracker(cfg: ScenarioConfig, building, plan, anchors_m: np.ndarray, bias
 
 
 def run_mpc(result, cfg: ScenarioConfig, lost_probability: float, first_path: str,
-            tempering: float = TEMPERING) -> tuple[object, float]:
-    """``pf-mpc`` over the scenario's epochs: its metrics and ms per step."""
+            tempering: float = TEMPERING) -> tuple[object, float, np.ndarray]:
+    """``pf-mpc`` over the scenario's epochs: its metrics, ms per step and ``(T,)`` position errors (m)."""
     meas, building = result.measurements, result.building
     epochs = split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids), first_paths=epoch_mode(first_path))
     seeds = np.random.SeedSequence(cfg.seed).spawn(4 + len(cfg.filters) + 1)
@@ -96,7 +96,8 @@ def run_mpc(result, cfg: ScenarioConfig, lost_probability: float, first_path: st
     track = TrackResult.from_steps(steps)
     metrics = track_metrics(track.states, result.truth.state, result.truth.time_s, v_max_m_s=cfg.limits.v_max_m_s,
                             wall_map=result.floor_plan, covariances=track.covariances)
-    return metrics, 1e3 * elapsed / max(meas.num_epochs, 1)
+    errors = np.linalg.norm(track.states[:, :2] - result.truth.state[:, :2], axis=1)
+    return metrics, 1e3 * elapsed / max(meas.num_epochs, 1), errors
 
 
 def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float, args: argparse.Namespace,
@@ -113,9 +114,14 @@ def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float
            "epochs": result.measurements.num_epochs, "components_per_cir": float(np.mean(comps.counts())),
            "nlos_links": float(np.mean(~result.measurements.los))}
     single = anchors is not None
-    mpc = run_mpc(result, cfg, args.lost_probability if single else 0.0, args.single_first_path if single else "explained",
-                  args.tempering)
-    for key, (metrics, ms) in {"pf": (result.runs["pf"].metrics, result.runs["pf"].ms_per_step), "pf_mpc": mpc}.items():
+    *mpc, errors = run_mpc(result, cfg, args.lost_probability if single else 0.0,
+                           args.single_first_path if single else "explained", args.tempering)
+    # where the anchors see the tag (one anchor: it does) and where they do not
+    sees = np.mean(result.measurements.los, axis=1) >= 0.5
+    for key, part in (("los", sees), ("nlos", ~sees)):
+        row[f"pf_mpc_rmse_{key}_m"] = float(np.sqrt(np.mean(errors[part] ** 2))) if part.any() else float("nan")
+    for key, (metrics, ms) in {"pf": (result.runs["pf"].metrics, result.runs["pf"].ms_per_step),
+                               "pf_mpc": tuple(mpc)}.items():
         row[f"{key}_rmse_m"] = metrics.rmse_m
         row[f"{key}_median_m"] = metrics.median_m
         row[f"{key}_p95_m"] = metrics.p95_m
@@ -202,7 +208,8 @@ def main() -> None:
               f"{100 * r['nlos_links']:4.0f}% {r['pf_rmse_m']:8.3f} {r['pf_mpc_rmse_m']:11.3f} {r['pf_median_m']:7.3f} "
               f"{r['pf_mpc_median_m']:7.3f} {r['pf_mpc_rmse_m'] / r['pf_rmse_m']:6.2f} "
               f"{r['pf_nees']:5.1f}/{r['pf_mpc_nees']:<6.1f} {r['pf_coverage']:5.2f}/{r['pf_mpc_coverage']:<6.2f} "
-              f"pf {r['pf_rmse_m_each']} pf-mpc {r['pf_mpc_rmse_m_each']}")
+              f"pf {r['pf_rmse_m_each']} pf-mpc {r['pf_mpc_rmse_m_each']} "
+              f"pf-mpc where the anchors see the tag / not {r['pf_mpc_rmse_los_m']:.3f}/{r['pf_mpc_rmse_nlos_m']:.3f}")
     if step:
         print(f"step time, office, {step['anchors']} anchors, {step['particles']} particles (median of warm steps): "
               f"pf {step['pf_ms_per_step']:.1f} ms, pf-mpc {step['pf_mpc_ms_per_step']:.1f} ms "
