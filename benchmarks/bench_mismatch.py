@@ -43,9 +43,16 @@ import shapely
 from raytrack.geometry.floorplan import floor_plan
 from raytrack.io import load_building
 from raytrack.simulation.measurements import simulate_measurements
-from raytrack.simulation.scenario import ScenarioConfig, make_truth, scenario_bias_map, scenario_tracker
+from raytrack.simulation.scenario import (
+    ScenarioConfig,
+    make_truth,
+    scenario_bias_map,
+    scenario_tracker,
+    vertical_mirrors_m,
+)
 from raytrack.simulation.world import BODY, METAL, WOOD, Box, perturb_materials, with_boxes
 from raytrack.tracking.metrics import track_metrics
+from raytrack.tracking.multipath import split_epochs
 from raytrack.tracking.results import TrackResult
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))  # peer_stonesoup beside this script
@@ -75,8 +82,25 @@ def _free_boxes(plan, truth_xy, anchors_xy, rng, count, size, clearance_m) -> li
     return out
 
 
-def _clutter_measurements(building, plan, truth, radio, rng, cabinets: int, people: int):
-    """Measurements in a world with cabinets fixed and people re-placed every SEGMENT_S."""
+def _joined(parts, num_epochs: int, num_anchors: int):
+    """``(toa (T, M), components or None)`` of per-segment measurements ``[(epochs, Measurements)]``."""
+    toa = np.full((num_epochs, num_anchors), np.nan)
+    for idx, m in parts:
+        toa[idx] = m.toa_s
+    if parts[0][1].components is None:
+        return toa, None
+    from raytrack.channel.mpc import MultipathComponents
+
+    cs = [(idx, m.components) for idx, m in parts]
+    cir = np.concatenate([idx[c.cir_index // num_anchors] * num_anchors + c.cir_index % num_anchors for idx, c in cs])
+    pick = lambda k: np.concatenate([getattr(c, k) for _, c in cs])  # noqa: E731
+    return toa, MultipathComponents(cir, pick("delay_s"), pick("amplitude"), pick("delay_sigma_s"), pick("snr_db"),
+                                    num_epochs * num_anchors)
+
+
+def _clutter_measurements(building, plan, truth, radio, rng, cabinets: int, people: int, multipath: bool = False):
+    """Measurements ``(toa, components or None)`` in a world with cabinets fixed and people re-placed every
+    SEGMENT_S."""
     xy = truth.position_m[:, :2]
     anchors_xy = building.anchor_positions_m()[:, :2]
     fixed = [Box(b[:2], b[2:], 1.9, METAL, f"cabinet_{i}")
@@ -89,11 +113,9 @@ def _clutter_measurements(building, plan, truth, radio, rng, cabinets: int, peop
         boxes = fixed + [Box(b[:2], b[2:], 1.8, BODY, f"person_{i}")
                          for i, b in enumerate(_free_boxes(plan, here, anchors_xy, rng, people, (0.45, 0.3), 0.5))]
         world = with_boxes(building, boxes, name=f"{building.name}-clutter-{s}")
-        parts.append((idx, simulate_measurements(world, truth.time_s[idx], truth.position_m[idx], rng, radio=radio)))
-    toa = np.full((len(truth.time_s), len(anchors_xy)), np.nan)
-    for idx, m in parts:
-        toa[idx] = m.toa_s
-    return toa
+        parts.append((idx, simulate_measurements(world, truth.time_s[idx], truth.position_m[idx], rng, radio=radio,
+                                                 multipath=multipath)))
+    return _joined(parts, len(truth.time_s), len(anchors_xy))
 
 
 def _door(building, plan, truth):
@@ -110,7 +132,7 @@ def _door(building, plan, truth):
 
 
 def run_map(spec: str, seconds: float, particles: int, seed: int, only: tuple[str, ...] | None = None,
-            diffraction: bool | str = "shadow") -> list[dict]:
+            diffraction: bool | str = "shadow", mpc: bool = False) -> list[dict]:
     building = load_building(spec)
     plan = floor_plan(building)
     cfg = ScenarioConfig(seconds=seconds, particles=particles, seed=seed,
@@ -120,11 +142,14 @@ def run_map(spec: str, seconds: float, particles: int, seed: int, only: tuple[st
     assumed = cfg.radio
     maps = {"map": (building, plan, scenario_bias_map(building, plan, cfg, np.random.default_rng([seed, 8])))}
     other_rx = replace(assumed, bandwidth_hz=250e6, noise_figure_db=assumed.noise_figure_db + 6, toa_jitter_s=0.3e-9)
-    cases: dict[str, tuple] = {}  # case -> (toa (T, M), map key, world plan)
-    meas = lambda world, radio: simulate_measurements(world, truth.time_s, truth.position_m, rng, radio=radio).toa_s  # noqa: E731
+    cases: dict[str, tuple] = {}  # case -> ((toa (T, M), components or None), map key, world plan)
+    M = len(building.anchors)
+    meas = lambda world, radio: _joined([(np.arange(len(truth.time_s)), simulate_measurements(  # noqa: E731
+        world, truth.time_s, truth.position_m, rng, radio=radio, multipath=mpc))], len(truth.time_s), M)
     cases["exact"] = (meas(building, assumed), "map", plan)
     cases["materials"] = (meas(perturb_materials(building, rng), assumed), "map", plan)
-    cases["clutter"] = (_clutter_measurements(building, plan, truth, assumed, rng, cabinets=4, people=3), "map", plan)
+    cases["clutter"] = (_clutter_measurements(building, plan, truth, assumed, rng, cabinets=4, people=3, multipath=mpc),
+                        "map", plan)
     if spec == "office":
         door = _door(building, plan, truth)
         if door is not None:
@@ -134,28 +159,40 @@ def run_map(spec: str, seconds: float, particles: int, seed: int, only: tuple[st
                                                                   np.random.default_rng([seed, 8])))
             cases["door"] = (meas(building, assumed), "door", plan)
     cases["receiver"] = (meas(building, other_rx), "map", plan)
-    cluttered_rx = _clutter_measurements(perturb_materials(building, rng), plan, truth, other_rx, rng, 4, 3)
+    cluttered_rx = _clutter_measurements(perturb_materials(building, rng), plan, truth, other_rx, rng, 4, 3, mpc)
     cases["all"] = (cluttered_rx, "map", plan)
 
     rows = []
-    for case, (toa, key, world_plan) in cases.items():
+    for case, ((toa, components), key, world_plan) in cases.items():
         if only and case not in only:
             continue
-        _, map_plan, traced = maps[key]
-        rows += track_case(spec, case, seed, building, truth, toa, map_plan, traced, world_plan, cfg, particles)
+        map_building, map_plan, traced = maps[key]
+        rows += track_case(spec, case, seed, building, truth, toa, map_plan, traced, world_plan, cfg, particles,
+                           components, map_building)
     if only and "receiver-known" in only:  # the receiver case's log, pf's map traced for the world's receiver
         told = scenario_bias_map(building, plan, replace(cfg, radio=other_rx), np.random.default_rng([seed, 8]))
-        rows += [r for r in track_case(spec, "receiver-known", seed, building, truth, cases["receiver"][0], plan, told,
-                                       plan, cfg, particles) if r["tracker"] in ("pf", "pf-free")]
+        rows += [r for r in track_case(spec, "receiver-known", seed, building, truth, cases["receiver"][0][0], plan,
+                                       told, plan, cfg, particles) if r["tracker"] in ("pf", "pf-free")]
     return rows
 
 
-def track_case(spec, case, seed, building, truth, toa, map_plan, traced, world_plan, cfg, particles) -> list[dict]:
-    """Every tracker of :data:`TRACKERS` on one ``(T, M)`` TOA log; one row of metrics each."""
+def track_case(spec, case, seed, building, truth, toa, map_plan, traced, world_plan, cfg, particles,
+               components=None, map_building=None) -> list[dict]:
+    """Every tracker of :data:`TRACKERS` on one ``(T, M)`` TOA log; one row of metrics each. With the
+    log's multipath ``components`` (and the ``map_building`` whose walls it knows) also ``pf-mpc``."""
     rows = []
     blocked = np.mean(~np.isfinite(toa))
-    for i, name in enumerate(TRACKERS):
-        if name == "stonesoup":
+    names = TRACKERS + (("pf-mpc",) if components is not None else ())
+    for i, name in enumerate(names):
+        if name == "pf-mpc":  # pf's filter with the reflections' term, on the same first paths
+            mb = building if map_building is None else map_building
+            tracker = scenario_tracker(name, cfg, building.anchor_positions_m(), building.tracking_height_m, map_plan,
+                                       traced, np.random.default_rng([seed, 100 + i]), vertical_mirrors_m(mb), mb)
+            epochs = split_epochs(components, len(truth.time_s), len(building.anchors), first_paths="kept")
+            res = TrackResult.from_steps([tracker.step(float(t), z, components=c)
+                                          for t, z, c in zip(truth.time_s, toa, epochs)])
+            states, covs = res.states, res.covariances
+        elif name == "stonesoup":
             box = np.reshape(map_plan.free_space.bounds, (2, 2))
             states, covs = run_stonesoup_pf(truth.time_s, toa, building.anchor_positions_m(),
                                             building.tracking_height_m, sigma_s=cfg.toa_sigma_s,
@@ -189,7 +226,8 @@ def print_table(rows: list[dict], maps, trackers=TRACKERS) -> None:
                 a = agg[t]
                 print(f"{spec:<10} {case:<16} {t:<12} {a['rmse_m']:>6.3f} {a['p95_m']:>6.3f} {a['over_v_max']:>7.1%}"
                       f" {a['wall_crossings']:>6.1f} {a['coverage_95']:>8.1%} {a['missing']:>8.1%}"
-                      + (f" {ratio:>10.2f}" if t == "pf" else ""))
+                      + (f" {ratio:>10.2f}" if t == "pf" else "")
+                      + (f" {a['rmse_m'] / agg['pf']['rmse_m']:>10.2f} (pf-mpc / pf)" if t == "pf-mpc" else ""))
 
 
 def main() -> None:
@@ -201,17 +239,20 @@ def main() -> None:
     ap.add_argument("--cases", nargs="+", help="run only these cases (default: all)")
     ap.add_argument("--diffraction", choices=("on", "shadow", "off"), default="shadow",
                     help="edge diffraction in the world's and the map's traces (default: the radio's, shadow)")
+    ap.add_argument("--mpc", action="store_true",
+                    help="also pf-mpc: the worlds' CIRs' multipath components scored against the map's walls "
+                         "(the measurements then draw other noise: a table of its own)")
     ap.add_argument("--json", action="store_true")
     args = ap.parse_args()
     only = tuple(args.cases) if args.cases else None
     mode = {"on": True, "off": False, "shadow": "shadow"}[args.diffraction]
     rows = [r for spec in args.maps for seed in args.seeds
-            for r in run_map(spec, args.seconds, args.particles, seed, only, mode)]
+            for r in run_map(spec, args.seconds, args.particles, seed, only, mode, args.mpc)]
     if args.json:
         print(json.dumps(rows, indent=2))
         return
     print(f"{args.seconds:g} s walks, {args.particles} particles, seeds {args.seeds}; no post-processing for any tracker")
-    print_table(rows, args.maps)
+    print_table(rows, args.maps, TRACKERS + (("pf-mpc",) if args.mpc else ()))
 
 
 if __name__ == "__main__":
