@@ -10,7 +10,7 @@ probabilities, tempered): the multipath components can only add to what ``pf`` w
                                    [--bandwidths 1e9 5e8] [--all-maps mall lcorridor]
                                    [--all-bandwidth 5e8] [--step-steps 100] [--seeds 0]
                                    [--lost-probability 1e-4] [--single-first-path scored]
-                                   [--tempering 0.5] [--json]
+                                   [--tempering 0.5] [--json] [--figure PNG]
 
 Three parts; the measurements, CIRs and ``pf`` through :func:`raytrack.simulation.scenario.run_scenario`
 (as ``raytrack simulate --measurements mpc`` makes them), ``pf-mpc`` on the same epochs:
@@ -120,6 +120,11 @@ def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float
     sees = np.mean(result.measurements.los, axis=1) >= 0.5
     for key, part in (("los", sees), ("nlos", ~sees)):
         row[f"pf_mpc_rmse_{key}_m"] = float(np.sqrt(np.mean(errors[part] ** 2))) if part.any() else float("nan")
+    if args.figure is not None and seed == args.seeds[0]:  # the curves of the figure: first seed only
+        pf_errors = np.linalg.norm(result.runs["pf"].result.states[:, :2] - result.truth.state[:, :2], axis=1)
+        CURVES.append({"label": f"{map_name}, {row['anchors']}, {bandwidth_hz / 1e6:.0f} MHz, seed {seed}",
+                       "time_s": result.truth.time_s - result.truth.time_s[0], "pf": pf_errors,
+                       "pf_mpc": errors, "sees": sees})
     for key, (metrics, ms) in {"pf": (result.runs["pf"].metrics, result.runs["pf"].ms_per_step),
                                "pf_mpc": tuple(mpc)}.items():
         row[f"{key}_rmse_m"] = metrics.rmse_m
@@ -130,6 +135,36 @@ def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float
         row[f"{key}_ms_per_step"] = ms
     row["wall_s"] = time.perf_counter() - t0
     return row
+
+
+CURVES: list[dict] = []
+"""Per-epoch errors of the first seed of each case, for ``--figure``."""
+
+
+def plot_curves(curves: list[dict], path: str) -> None:
+    """One panel per case: each filter's position error along the walk, the epochs where fewer than
+    half the anchors see the tag shaded."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(len(curves), 1, figsize=(8, 2.6 * len(curves)), squeeze=False)
+    for ax, c in zip(axes[:, 0], curves):
+        t = c["time_s"]
+        ax.fill_between(t, 0, 1, where=~c["sees"], transform=ax.get_xaxis_transform(), color="0.88", step="mid",
+                        label="fewer than half the anchors see the tag")
+        for key, name, colour in (("pf", "first-path PF", "tab:blue"), ("pf_mpc", "pf-mpc", "tab:red")):
+            e = c[key]
+            ax.plot(t, e, color=colour, lw=1.0, label=f"{name} (RMSE {np.sqrt(np.mean(e**2)):.2f} m)")
+        ax.set_yscale("log")
+        ax.set_ylabel("position error (m)")
+        ax.set_title(c["label"], fontsize=10)
+        ax.legend(fontsize=8, loc="upper left")
+    axes[-1, 0].set_xlabel("time (s)")
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
 
 
 def mean_over_seeds(rows: list[dict]) -> dict:
@@ -188,12 +223,16 @@ def main() -> None:
                     help="one-anchor pf-mpc: the traced first-path density plus the reflections (explained), "
                          "or the term scoring the direct path too (scored)")
     ap.add_argument("--json", action="store_true", help="print JSON lines instead of tables")
+    ap.add_argument("--figure", help="also draw each case's errors along the walk (first seed) to this PNG "
+                                     "(needs matplotlib)")
     args = ap.parse_args()
 
     cases = [(m, (args.anchor,), b) for m in args.single_maps for b in args.bandwidths]
     cases += [(m, None, args.all_bandwidth) for m in args.all_maps]
     rows = [mean_over_seeds([accuracy(m, a, b, args, seed) for seed in args.seeds]) for m, a, b in cases]
     args.seed = args.seeds[0]
+    if args.figure is not None:
+        plot_curves(CURVES, args.figure)
     step = step_time(args) if args.step_steps > 0 else None
     if args.json:
         for r in rows + ([step] if step else []):
