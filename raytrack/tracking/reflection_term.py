@@ -165,9 +165,11 @@ def building_budget(building: "Building", refl: Reflectors, vertical_mirrors_m: 
 
     mat, thick = surf.material_index[refl.wall_id], surf.thickness_m[refl.wall_id]
     common = int(np.bincount(mat).argmax())  # a blocked direct path crosses the commonest wall
+    wall_power = power_table(eta[mat], thick, frequency_hz, "TE")
     return DetectionBudget(
         snr_1m=snr_1m(frequency_hz, b, noise_power), threshold=kappa, fading_db=fading_db,
-        max_probability=max_probability, wall_power=power_table(eta[mat], thick, frequency_hz, "TE"),
-        mirror_power=np.array(mirror_rows).reshape(len(mirror_rows), -1),
+        max_probability=max_probability, wall_power=wall_power,
+        # no mirror (a filter without floor and ceiling images): no rows, each as wide as a wall's
+        mirror_power=np.array(mirror_rows).reshape(len(mirror_rows), wall_power.shape[1]),
         blocked_power=transmission_power(eta[common], float(np.median(thick[mat == common])), frequency_hz,
                                          BLOCKED_COS))
