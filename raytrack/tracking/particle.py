@@ -55,7 +55,7 @@ from raytrack.tracking.measurement import (
     links_log_likelihood,
     position_fix,
 )
-from raytrack.tracking.receiverband import BandMaps, MultipathByBand, band_share
+from raytrack.tracking.receiverband import BandMaps, band_share
 from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, clip_norm, propagate_particles
 from raytrack.tracking.proposal import sample_free_space
 from raytrack.tracking.resampling import effective_sample_size, get_resampler, normalise_log_weights
@@ -378,11 +378,6 @@ class ParticleFilter:
             raise InputError("a particle filter with a multipath term needs a measurement model without "
                              "missed-detection evidence (missed=None): the term's direct path is that evidence, "
                              "and the TOAs it replaces would count as missed")
-        if isinstance(multipath, MultipathByBand) and (model.band is None or model.num_band_hypotheses
-                                                       != multipath.num_hypotheses):
-            raise InputError(f"a multipath term per bandwidth ({multipath.num_hypotheses}) needs a measurement model "
-                             f"with as many bandwidth hypotheses (it has "
-                             f"{0 if model.band is None else model.num_band_hypotheses})")
         self.multipath = multipath
         self.model = model
         self.config = config or ParticleFilterConfig()
@@ -510,9 +505,6 @@ class ParticleFilter:
         if components is None:
             return 0.0
         assert self.multipath is not None
-        if isinstance(self.multipath, MultipathByBand):  # each particle's reflections at its own bandwidth
-            return self.multipath.epoch_log_likelihood(states[:, :2], components.components, components.anchors,
-                                                       self._bands)
         return self.multipath.epoch_log_likelihood(states[:, :2], components.components, components.anchors)
 
     def _doppler_log_weights(self, states: np.ndarray, doppler_hz: np.ndarray | None) -> np.ndarray | float:

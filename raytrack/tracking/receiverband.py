@@ -42,27 +42,17 @@ Two choices, both measured on the mismatch benchmark's office and L corridor (se
 
 :class:`BandMaps` is the density the measurement model holds: one
 :class:`~raytrack.tracking.walldelay.WallDelayMaps` per bandwidth, in the order of
-:data:`BANDWIDTH_FACTORS`. :class:`MultipathByBand` is the same hypothesis for a filter's
-multipath term: a component's delay error and the distance below which paths merge scale
-with 1/B, so a particle's reflections are scored at its own bandwidth. On the mismatch
-benchmark's L corridor, with a 250 MHz receiver and the term at the stated 500 MHz,
-``pf-mpc`` was 4 % worse than ``pf`` (11 % with everything wrong); with the term at 250 MHz it
-was 21 % and 10 % better.
+:data:`BANDWIDTH_FACTORS`.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import TYPE_CHECKING
 
 import numpy as np
 
 from raytrack.errors import InputError
 from raytrack.tracking.walldelay import WallDelayMaps
-
-if TYPE_CHECKING:
-    from raytrack.channel.mpc import MultipathComponents
-    from raytrack.tracking.likelihood import MultipathTerm
 
 BANDWIDTH_FACTORS = (0.5, 1.0)
 """Factors on the stated bandwidth the builder detects with (the stated one is the prior's likeliest)."""
@@ -184,47 +174,3 @@ class BandMaps:
 
     def detection_probability(self, xy: np.ndarray) -> np.ndarray:
         return self.walls.detection_probability(xy)
-
-
-@dataclass(frozen=True, eq=False)
-class MultipathByBand:
-    """One multipath term per receiver bandwidth (a :class:`~raytrack.tracking.likelihood.MultipathTerm`).
-
-    Parameters
-    ----------
-    terms : tuple of MultipathTerm
-        In the order of the filter's :class:`BandMaps` (each built for that bandwidth).
-    start : int
-        The stated bandwidth's: the term of a hypothesis without a bandwidth.
-    """
-
-    terms: tuple
-    start: int
-
-    def __post_init__(self) -> None:
-        if not self.terms:
-            raise InputError("MultipathByBand needs a term per bandwidth")
-        if not 0 <= int(self.start) < len(self.terms):
-            raise InputError(f"start must index one of the {len(self.terms)} terms, got {self.start}")
-
-    @property
-    def num_hypotheses(self) -> int:
-        return len(self.terms)
-
-    def epoch_log_likelihood(self, xy: np.ndarray, components: "MultipathComponents", anchors: np.ndarray,
-                             bands: np.ndarray | None = None) -> np.ndarray:
-        """``(n,)``: each hypothesis's components scored by its bandwidth's term (``bands (n,)``; None: the
-        stated one's)."""
-        start: MultipathTerm = self.terms[self.start]
-        if bands is None:
-            return start.epoch_log_likelihood(xy, components, anchors)
-        b = np.asarray(bands, dtype=np.int64).reshape(-1)
-        p = np.atleast_2d(np.asarray(xy, dtype=np.float64))
-        if len(b) != len(p) or (len(b) and (b.min() < 0 or b.max() >= len(self.terms))):
-            raise InputError(f"bands must give one of the {len(self.terms)} bandwidths for each of the {len(p)} "
-                             f"hypotheses")
-        out = np.empty(len(p))
-        for k in np.flatnonzero(np.bincount(b, minlength=len(self.terms))):
-            rows = np.flatnonzero(b == k)
-            out[rows] = self.terms[k].epoch_log_likelihood(p[rows], components, anchors)
-        return out
