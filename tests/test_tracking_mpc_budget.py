@@ -125,3 +125,24 @@ def test_far_paths_fade_below_the_threshold():
     _, w_near, _ = like.expected(np.array([[3.0, 1.0]]), 0)
     _, w_far, _ = like.expected(np.array([[11.0, 7.0]]), 0)
     assert w_near[0, 0] > 0.85 and w_far[0, 0] < 0.45, (w_near[0, 0], w_far[0, 0])
+
+
+def test_a_budget_without_floor_and_ceiling_images_has_no_mirror_rows():
+    """A multipath filter built without vertical mirrors (make_mpc_filter's default) gets a budget
+    with no mirror rows, as wide as its wall rows — not a failed reshape of an empty table."""
+    from raytrack.geometry.floorplan import floor_plan
+    from raytrack.io import load_building
+    from raytrack.simulation.measurements import RadioConfig
+    from raytrack.simulation.scenario import vertical_mirrors_m
+    from raytrack.tracking.reflection_term import building_budget
+    from raytrack.tracking.reflectors import reflectors_of
+
+    building = load_building("shoebox")
+    refl = reflectors_of(floor_plan(building))
+    radio = RadioConfig()
+    kw = dict(frequency_hz=building.frequency_hz, bandwidth_hz=radio.bandwidth_hz, noise_power=radio.noise_power_relative())
+    bare = building_budget(building, refl, (), **kw)
+    full = building_budget(building, refl, vertical_mirrors_m(building), **kw)
+    assert bare.mirror_power.shape == (0, full.wall_power.shape[1])
+    assert full.mirror_power.shape == (2, full.wall_power.shape[1])
+    np.testing.assert_array_equal(bare.wall_power, full.wall_power)

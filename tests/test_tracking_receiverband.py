@@ -14,9 +14,7 @@ from raytrack.simulation.measurements import RadioConfig
 from raytrack.tracking.models import make_measurement_model
 from raytrack.tracking.motion import MotionLimits
 from raytrack.tracking.noise import ToaModel
-from raytrack.simulation.mpcfilter import make_mpc_filter
-from raytrack.tracking.constraints import ConstraintSet
-from raytrack.tracking.receiverband import BandMaps, BandwidthModel, MultipathByBand, band_share
+from raytrack.tracking.receiverband import BandMaps, BandwidthModel, band_share
 from raytrack.tracking.runner import make_tracker
 
 FACTORS = (0.5, 1.0)  # half the stated bandwidth, the stated one
@@ -99,47 +97,3 @@ def test_band_maps_checks(office):
         BandMaps(bands=maps.bands, bandwidths_hz=maps.bandwidths_hz, start=2)
     with pytest.raises(InputError, match="bandwidth_factors"):
         traced_band_maps(None, None, np.random.default_rng(0), bandwidth_factors=(1.0, 0.5))
-
-
-class _ConstantTerm:
-    """A multipath term that says only which term it is (its log-likelihood is its value)."""
-
-    def __init__(self, value: float) -> None:
-        self.value = value
-
-    def epoch_log_likelihood(self, xy, components, anchors):  # noqa: ANN001, ANN201
-        return np.full(len(np.atleast_2d(xy)), self.value)
-
-
-def test_multipath_by_band_scores_each_hypothesis_at_its_own_bandwidth():
-    by_band = MultipathByBand((_ConstantTerm(-1.0), _ConstantTerm(-2.0)), start=1)
-    xy = np.zeros((5, 2))
-    got = by_band.epoch_log_likelihood(xy, None, np.array([0]), np.array([0, 1, 1, 0, 1]))
-    np.testing.assert_array_equal(got, [-1.0, -2.0, -2.0, -1.0, -2.0])
-    np.testing.assert_array_equal(by_band.epoch_log_likelihood(xy, None, np.array([0])), np.full(5, -2.0))
-    with pytest.raises(InputError, match="bands"):
-        by_band.epoch_log_likelihood(xy, None, np.array([0]), np.array([0, 2, 1, 0, 1]))
-    with pytest.raises(InputError, match="bands"):
-        by_band.epoch_log_likelihood(xy, None, np.array([0]), np.array([0, 1]))
-    with pytest.raises(InputError, match="start"):
-        MultipathByBand((_ConstantTerm(0.0),), start=1)
-    with pytest.raises(InputError, match="a term per bandwidth"):
-        MultipathByBand((), start=0)
-
-
-def test_pf_mpc_builds_its_reflections_term_for_each_bandwidth(office):
-    """With the first paths' bandwidth hypotheses, pf-mpc's reflections are scored at each bandwidth:
-    a component's σ and the merge distance are twice as wide at half the bandwidth."""
-    building, plan, maps = office
-    pf = make_mpc_filter(building, plan, building.anchor_positions_m(), RadioConfig(), ToaModel(sigma_s=0.5e-9), maps,
-                         limits=MotionLimits(2.0, 3.0), num_particles=200, accel_psd_m2_s3=1.5,
-                         constraints=ConstraintSet(), rng=np.random.default_rng(0))
-    assert isinstance(pf.multipath, MultipathByBand) and pf.multipath.start == maps.start
-    half, stated = pf.multipath.terms
-    assert half.sigma_s == pytest.approx(2 * stated.sigma_s) and half.resolution_s == pytest.approx(2 * stated.resolution_s)
-    # a filter without bandwidth hypotheses cannot take one
-    model = make_measurement_model(building.anchor_positions_m(), building.tracking_height_m, ToaModel(sigma_s=0.5e-9),
-                                   likelihood="traced", traced_map=maps, robust=False, missed=False)
-    with pytest.raises(InputError, match="bandwidth hypotheses"):
-        make_tracker("pf", model, wall_map=plan, limits=MotionLimits(2.0, 3.0), num_particles=200,
-                     rng=np.random.default_rng(0), multipath=pf.multipath)
