@@ -101,7 +101,8 @@ def run_mpc(result, cfg: ScenarioConfig, lost_probability: float, first_path: st
 
 
 def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float, args: argparse.Namespace,
-             seed: int) -> dict:
+             seed: int) -> tuple[dict, dict]:
+    """One case and seed: its row of numbers, and its per-epoch errors of both filters (for ``--figure``)."""
     building = load_building(map_name)
     cfg = ScenarioConfig(seconds=args.seconds, rate_hz=args.rate_hz, filters=("pf",), particles=args.particles,
                          measurements="mpc", anchors=anchors, seed=seed,
@@ -120,11 +121,9 @@ def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float
     sees = np.mean(result.measurements.los, axis=1) >= 0.5
     for key, part in (("los", sees), ("nlos", ~sees)):
         row[f"pf_mpc_rmse_{key}_m"] = float(np.sqrt(np.mean(errors[part] ** 2))) if part.any() else float("nan")
-    if args.figure is not None and seed == args.seeds[0]:  # the curves of the figure: first seed only
-        pf_errors = np.linalg.norm(result.runs["pf"].result.states[:, :2] - result.truth.state[:, :2], axis=1)
-        CURVES.append({"label": f"{map_name}, {row['anchors']}, {bandwidth_hz / 1e6:.0f} MHz, seed {seed}",
-                       "time_s": result.truth.time_s - result.truth.time_s[0], "pf": pf_errors,
-                       "pf_mpc": errors, "sees": sees})
+    pf_errors = np.linalg.norm(result.runs["pf"].result.states[:, :2] - result.truth.state[:, :2], axis=1)
+    curve = {"label": f"{map_name}, {row['anchors']}, {bandwidth_hz / 1e6:.0f} MHz, seed {seed}",
+             "time_s": result.truth.time_s - result.truth.time_s[0], "pf": pf_errors, "pf_mpc": errors, "sees": sees}
     for key, (metrics, ms) in {"pf": (result.runs["pf"].metrics, result.runs["pf"].ms_per_step),
                                "pf_mpc": tuple(mpc)}.items():
         row[f"{key}_rmse_m"] = metrics.rmse_m
@@ -134,11 +133,7 @@ def accuracy(map_name: str, anchors: tuple[str, ...] | None, bandwidth_hz: float
         row[f"{key}_coverage"] = metrics.coverage_95
         row[f"{key}_ms_per_step"] = ms
     row["wall_s"] = time.perf_counter() - t0
-    return row
-
-
-CURVES: list[dict] = []
-"""Per-epoch errors of the first seed of each case, for ``--figure``."""
+    return row, curve
 
 
 def plot_curves(curves: list[dict], path: str) -> None:
@@ -229,10 +224,11 @@ def main() -> None:
 
     cases = [(m, (args.anchor,), b) for m in args.single_maps for b in args.bandwidths]
     cases += [(m, None, args.all_bandwidth) for m in args.all_maps]
-    rows = [mean_over_seeds([accuracy(m, a, b, args, seed) for seed in args.seeds]) for m, a, b in cases]
+    runs = [[accuracy(m, a, b, args, seed) for seed in args.seeds] for m, a, b in cases]
+    rows = [mean_over_seeds([row for row, _ in case]) for case in runs]
     args.seed = args.seeds[0]
     if args.figure is not None:
-        plot_curves(CURVES, args.figure)
+        plot_curves([case[0][1] for case in runs], args.figure)  # the first seed of each case
     step = step_time(args) if args.step_steps > 0 else None
     if args.json:
         for r in rows + ([step] if step else []):
