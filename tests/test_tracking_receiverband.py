@@ -4,17 +4,23 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
+from scipy.special import logsumexp
 from traced_worlds import world_toa
 
+from raytrack.channel.mpc import MultipathComponents
 from raytrack.errors import InputError
 from raytrack.geometry.floorplan import floor_plan
 from raytrack.io import load_building
 from raytrack.simulation.biasmap import traced_band_maps
 from raytrack.simulation.measurements import RadioConfig
+from raytrack.simulation.mpcfilter import make_mpc_filter
+from raytrack.tracking.constraints import ConstraintSet
 from raytrack.tracking.models import make_measurement_model
 from raytrack.tracking.motion import MotionLimits
+from raytrack.tracking.mpc_likelihood import MultipathLikelihood
+from raytrack.tracking.multipath import MultipathEpoch
 from raytrack.tracking.noise import ToaModel
-from raytrack.tracking.receiverband import BandMaps, BandwidthModel, band_share
+from raytrack.tracking.receiverband import BandMaps, BandMixedMultipath, BandwidthModel, band_share
 from raytrack.tracking.runner import make_tracker
 
 FACTORS = (0.5, 1.0)  # half the stated bandwidth, the stated one
@@ -97,3 +103,79 @@ def test_band_maps_checks(office):
         BandMaps(bands=maps.bands, bandwidths_hz=maps.bandwidths_hz, start=2)
     with pytest.raises(InputError, match="bandwidth_factors"):
         traced_band_maps(None, None, np.random.default_rng(0), bandwidth_factors=(1.0, 0.5))
+
+
+class _Term:
+    """A multipath term with a fixed log-likelihood per hypothesis (x + offset), recording the shares it got."""
+
+    def __init__(self, offset: float, fail: bool = False):
+        self.offset, self.fail, self.shares = offset, fail, []
+
+    def epoch_log_likelihood(self, xy, components, anchors, band_share=None):
+        assert not self.fail, "a bandwidth without particles was scored"
+        self.shares.append(None if band_share is None else np.array(band_share))
+        return xy[:, 0] + self.offset
+
+
+def _no_components(num_anchors: int) -> MultipathEpoch:
+    e = np.zeros(0)
+    return MultipathEpoch(MultipathComponents(np.zeros(0, np.int64), e, e.astype(complex), e, e, num_anchors),
+                          np.arange(num_anchors), "kept")
+
+
+def test_band_mixed_multipath_mixes_the_bandwidths_terms_by_their_share():
+    xy = np.array([[0.0, 0.0], [1.0, 0.0], [-2.0, 1.0]])
+    half, stated = _Term(-1.0), _Term(0.5)
+    mixed = BandMixedMultipath((half, stated), start=1)
+    epoch = _no_components(1)
+    np.testing.assert_allclose(mixed.epoch_log_likelihood(xy, epoch.components, epoch.anchors), xy[:, 0] + 0.5)
+    np.testing.assert_allclose(mixed.epoch_log_likelihood(xy, epoch.components, epoch.anchors, np.array([0.3, 0.7])),
+                               logsumexp([xy[:, 0] - 1.0 + np.log(0.3), xy[:, 0] + 0.5 + np.log(0.7)], axis=0))
+    # shares are normalised; a bandwidth no particle holds is not scored
+    only_half = BandMixedMultipath((half, _Term(0.0, fail=True)), start=1)
+    np.testing.assert_allclose(only_half.epoch_log_likelihood(xy, epoch.components, epoch.anchors, np.array([2.0, 0.0])),
+                               xy[:, 0] - 1.0)
+    for bad in (np.array([1.0]), np.array([0.5, -0.1]), np.zeros(2)):
+        with pytest.raises(InputError, match="band_share"):
+            mixed.epoch_log_likelihood(xy, epoch.components, epoch.anchors, bad)
+    with pytest.raises(InputError):
+        BandMixedMultipath((), start=0)
+    with pytest.raises(InputError, match="start"):
+        BandMixedMultipath((half,), start=1)
+
+
+def test_the_filter_gives_its_multipath_term_the_bandwidths_prior_share(office):
+    """Each epoch the term gets the particles' share of each bandwidth before that epoch's evidence."""
+    building, plan, maps = office
+    model = make_measurement_model(building.anchor_positions_m(), building.tracking_height_m, ToaModel(sigma_s=0.5e-9),
+                                   likelihood="traced", traced_map=maps, robust=True, missed=False)
+    term = _Term(0.0)
+    pf = make_tracker("pf", model, wall_map=plan, limits=MotionLimits(2.0, 3.0), num_particles=1000,
+                      rng=np.random.default_rng(3), multipath=term)
+    xy = np.column_stack([np.linspace(8.5, 11.5, 12), np.full(12, 2.5)])
+    toa = world_toa(building, maps.hypothesis(0).hypothesis(0), xy, np.random.default_rng(1))
+    before = []
+    for k in range(len(xy)):
+        before.append(None if pf.log_weights is None else pf.band_share)
+        pf.step(0.1 * k, toa[k], components=_no_components(len(building.anchors)))
+    assert len(term.shares) == len(xy) and all(s is not None and s.shape == (2,) for s in term.shares)
+    np.testing.assert_allclose([s.sum() for s in term.shares], 1.0)
+    np.testing.assert_allclose(term.shares[0], np.bincount(pf.draw_bands(200000), minlength=2) / 200000, atol=0.05)
+    for got, prior in zip(term.shares[1:], before[1:]):  # the last posterior, moved by the jumps (1 %)
+        np.testing.assert_allclose(got, prior, atol=0.03)
+    assert abs(term.shares[-1][0] - term.shares[1][0]) > 0.05  # the share moves with the first paths
+
+
+def test_pf_mpc_builds_the_reflections_term_at_each_bandwidth_of_its_first_paths(office):
+    building, plan, maps = office
+    anchors = building.anchor_positions_m()
+    kw = dict(limits=MotionLimits(2.0, 3.0), num_particles=200, accel_psd_m2_s3=0.5, constraints=ConstraintSet(),
+              rng=np.random.default_rng(0))
+    radio = RadioConfig()
+    pf = make_mpc_filter(building, plan, anchors, radio, ToaModel(sigma_s=0.5e-9), maps, **kw)
+    mixed = pf.multipath
+    assert isinstance(mixed, BandMixedMultipath) and mixed.start == maps.start == 1
+    assert [t.resolution_s for t in mixed.terms] == pytest.approx([1.5 / b for b in maps.bandwidths_hz])
+    one = make_mpc_filter(building, plan, anchors, radio, ToaModel(sigma_s=0.5e-9), maps.hypothesis(1), **kw)
+    assert isinstance(one.multipath, MultipathLikelihood)
+    assert one.multipath.resolution_s == pytest.approx(1.5 / radio.bandwidth_hz)

@@ -9,10 +9,14 @@ floor plan's LOS/NLOS mixture weighs anchors without components), under the lost
 prior of :mod:`raytrack.tracking.reacquisition` (a lone anchor loses the tag whenever it
 is out of sight). Missed-TOA evidence is off: the term pays for a CIR's missed paths
 through its detection budget (:func:`~raytrack.tracking.reflection_term.building_budget`).
+Where the first-path density carries the receiver's bandwidth as a particle state, the
+reflections' term is built for each of its bandwidths and mixed by the particles' share
+of them (:class:`~raytrack.tracking.receiverband.BandMixedMultipath`).
 """
 
 from __future__ import annotations
 
+from dataclasses import replace
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
@@ -24,6 +28,7 @@ from raytrack.tracking.models import make_measurement_model
 from raytrack.tracking.motion import MotionLimits
 from raytrack.tracking.noise import ToaModel
 from raytrack.tracking.reacquisition import ReacquiringFilter, ReacquisitionConfig
+from raytrack.tracking.receiverband import BandMaps, BandMixedMultipath
 from raytrack.tracking.reflection_term import TEMPERING, building_budget, reflection_term
 from raytrack.tracking.reflectors import reflectors_of
 from raytrack.tracking.runner import make_tracker
@@ -97,6 +102,10 @@ def make_mpc_filter(building: Building, plan, anchors_m: np.ndarray, radio: Radi
                                        robust=robust, missed=False)
     term = mpc_term(building, plan, anchors, radio, first_path=mode, tempering=tempering,
                     vertical_mirrors_m=vertical_mirrors_m)
+    if isinstance(traced_map, BandMaps) and mode == "explained":  # the first paths' bandwidths: a term at each
+        term = BandMixedMultipath(tuple(term if b == radio.bandwidth_hz else mpc_term(
+            building, plan, anchors, replace(radio, bandwidth_hz=float(b)), first_path=mode, tempering=tempering,
+            vertical_mirrors_m=vertical_mirrors_m) for b in traced_map.bandwidths_hz), traced_map.start)
     pf = make_tracker("pf", model, wall_map=plan, limits=limits, num_particles=num_particles,
                       accel_psd_m2_s3=accel_psd_m2_s3, rng=rng, constraints=constraints, multipath=term,
                       **tracker_options)

@@ -86,9 +86,13 @@ class MultipathTerm(Protocol):
     """
 
     def epoch_log_likelihood(self, xy: np.ndarray, components: "MultipathComponents",
-                             anchors: np.ndarray) -> np.ndarray:
+                             anchors: np.ndarray, band_share: np.ndarray | None = None) -> np.ndarray:
         """``xy (n, 2)``, one epoch's ``components`` (``cir_index`` 0..C−1), ``anchors (C,)`` the anchor of
-        each CIR → ``(n,)`` log-likelihoods (a CIR without components still counts)."""
+        each CIR → ``(n,)`` log-likelihoods (a CIR without components still counts).
+
+        ``band_share`` is the filter's prior share of each receiver bandwidth of its first-path
+        density (:attr:`~raytrack.tracking.particle.ParticleFilter.band_share`; None without
+        bandwidth hypotheses). A term built for one bandwidth ignores it."""
         ...
 
 

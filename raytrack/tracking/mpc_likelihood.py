@@ -400,7 +400,7 @@ class MultipathLikelihood:
         return self.tempering * (-self.clutter_rate - w.sum(axis=1) + log_lambda.sum(axis=1))  # eq. (2)
 
     def epoch_log_likelihood(self, xy: np.ndarray, components: "MultipathComponents",
-                             anchors: np.ndarray) -> np.ndarray:
+                             anchors: np.ndarray, band_share: np.ndarray | None = None) -> np.ndarray:
         """Sum of eq. (2) over the CIRs of one epoch.
 
         Parameters
@@ -411,6 +411,9 @@ class MultipathLikelihood:
         anchors : (num_cirs,) int64
             The anchor of each CIR (a CIR with no component still counts: its expected
             components were all missed).
+        band_share : ignored
+            The term is built for one bandwidth (the seam's argument,
+            :class:`~raytrack.tracking.likelihood.MultipathTerm`).
 
         Returns
         -------

@@ -500,12 +500,18 @@ class ParticleFilter:
         spread = np.array([c.max() - c.min() for c in self.particles.T])  # per column: faster than axis=0
         return K * spread * n ** (-1.0 / STATE_DIM)
 
-    def _multipath_log_weights(self, states: np.ndarray, components: MultipathEpoch | None) -> np.ndarray | float:
-        """The multipath term of this epoch's components (0 without)."""
+    def _multipath_log_weights(self, states: np.ndarray, components: MultipathEpoch | None,
+                               prior_weights: np.ndarray | None) -> np.ndarray | float:
+        """The multipath term of this epoch's components (0 without), given the bandwidths' prior share
+        (``states``' normalised prior weights; None: equal)."""
         if components is None:
             return 0.0
         assert self.multipath is not None
-        return self.multipath.epoch_log_likelihood(states[:, :2], components.components, components.anchors)
+        share = None
+        if self._bands is not None:
+            w = np.full(len(self._bands), 1.0 / len(self._bands)) if prior_weights is None else prior_weights
+            share = band_share(self._bands, w, self.model.num_band_hypotheses)
+        return self.multipath.epoch_log_likelihood(states[:, :2], components.components, components.anchors, share)
 
     def _doppler_log_weights(self, states: np.ndarray, doppler_hz: np.ndarray | None) -> np.ndarray | float:
         """The Doppler term of this epoch's shifts (0 without any)."""
@@ -532,7 +538,8 @@ class ParticleFilter:
         self._bands = self.draw_bands(len(states))
         lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
                                            likelihood, self._adaptive, self._bands)
-        lw = lw0 + lw_meas + self._multipath_log_weights(states, components)
+        prior = normalise_log_weights(lw0)[0] if np.isfinite(lw0).any() else None
+        lw = lw0 + lw_meas + self._multipath_log_weights(states, components, prior)
         lw = lw + self._doppler_log_weights(states, doppler)
         if not np.isfinite(lw).any():  # the epoch itself is inconsistent: keep the spread prior
             lw = np.where(np.isfinite(lw0), lw0, 0.0)
@@ -638,7 +645,7 @@ class ParticleFilter:
                                                  None if links is None else links.ranges_m)
                 if power < 1.0:
                     discounted = (1.0 - power) * lw_meas  # what the power held back: the likelihood below has it
-            lw = lw + power * lw_meas + self._multipath_log_weights(states, components)
+            lw = lw + power * lw_meas + self._multipath_log_weights(states, components, w_prior)
             lw[np.isnan(lw)] = -np.inf
         if doppler is not None:
             lw = lw + self._doppler_log_weights(states, doppler)

@@ -117,7 +117,8 @@ class ReacquiringFilter:
         ll = measurement_log_weights(pf.model, pf.config.constraints, states, toa, rss_dbm, arrivals_s, likelihood,
                                      pf.adaptive_state, bands)
         if components is not None and pf.multipath is not None:
-            ll = ll + pf.multipath.epoch_log_likelihood(xy, components.components, components.anchors)
+            ll = ll + pf.multipath.epoch_log_likelihood(xy, components.components, components.anchors,
+                                                        pf.band_share)
         ll = np.where(np.isnan(ll), -np.inf, ll)
         if not np.isfinite(ll).any():
             return result

@@ -43,16 +43,45 @@ Two choices, both measured on the mismatch benchmark's office and L corridor (se
 :class:`BandMaps` is the density the measurement model holds: one
 :class:`~raytrack.tracking.walldelay.WallDelayMaps` per bandwidth, in the order of
 :data:`BANDWIDTH_FACTORS`.
+
+:class:`BandMixedMultipath` carries the same hypothesis to a filter's reflections' term:
+a component's delay error and the distance below which paths merge scale with 1/B, so
+the term is built for each bandwidth and the filter weighs each particle by their
+mixture, ``log Σ_b π_b p_b(Z | x)``, with ``π`` the particles' prior share of each
+bandwidth. The share is learnt from the first paths alone: the reflections use it but
+do not feed it back (a *cut* in the model, Plummer 2015, "Cuts in Bayesian graphical
+models", Statistics and Computing 25(1)). Both ways of feeding it back were measured
+on the mismatch benchmark (``--mpc``, seeds 0–2, the world's receiver 250 MHz, the
+stated one 500 MHz):
+
+* each particle's reflections at its own bandwidth: the reflections then pull the share
+  of the bandwidth whose sharper term fits a wrong position; the L corridor with
+  everything wrong was 1.09 × the first-path PF;
+* the bandwidth chosen by the reflections' own predictive evidence (over the cloud, with
+  forgetting): it kept the stated bandwidth on every epoch of the L corridor's 250 MHz
+  logs (share 1.00), as the narrower term is the sharper one wherever the cloud is.
+
+With the first paths' share (0.7–0.9 on the half bandwidth where the receiver has it,
+0.06–0.19 where it does not) the L corridor's ``pf-mpc`` went from 0.378 to 0.322 m with
+the 250 MHz receiver and from 0.398 to 0.319 m with everything wrong (the first-path PF
+0.363 and 0.346 m); the office and the shoebox stayed below the first-path PF (0.94× and
+0.96× with the 250 MHz receiver), and the cases with the stated receiver within 0.01 m.
 """
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import TYPE_CHECKING
 
 import numpy as np
+from scipy.special import logsumexp
 
 from raytrack.errors import InputError
 from raytrack.tracking.walldelay import WallDelayMaps
+
+if TYPE_CHECKING:
+    from raytrack.channel.mpc import MultipathComponents
+    from raytrack.tracking.likelihood import MultipathTerm
 
 BANDWIDTH_FACTORS = (0.5, 1.0)
 """Factors on the stated bandwidth the builder detects with (the stated one is the prior's likeliest)."""
@@ -174,3 +203,41 @@ class BandMaps:
 
     def detection_probability(self, xy: np.ndarray) -> np.ndarray:
         return self.walls.detection_probability(xy)
+
+
+@dataclass(frozen=True, eq=False)
+class BandMixedMultipath:
+    """A multipath term per receiver bandwidth, mixed by the filter's bandwidth share (module doc).
+
+    A :class:`~raytrack.tracking.likelihood.MultipathTerm`.
+
+    Parameters
+    ----------
+    terms : tuple of MultipathTerm
+        One per bandwidth of the filter's :class:`BandMaps`, in its order.
+    start : int
+        The stated bandwidth's term: the one used without a share.
+    """
+
+    terms: tuple["MultipathTerm", ...]
+    start: int
+
+    def __post_init__(self) -> None:
+        if not self.terms:
+            raise InputError("BandMixedMultipath needs a term per bandwidth")
+        if not 0 <= int(self.start) < len(self.terms):
+            raise InputError(f"start must index one of the {len(self.terms)} terms, got {self.start}")
+
+    def epoch_log_likelihood(self, xy: np.ndarray, components: "MultipathComponents", anchors: np.ndarray,
+                             band_share: np.ndarray | None = None) -> np.ndarray:
+        """``(n,)``: ``log Σ_b π_b p_b(Z | x)`` with ``π = band_share``; the stated term's without one."""
+        if band_share is None:
+            return self.terms[self.start].epoch_log_likelihood(xy, components, anchors)
+        share = np.asarray(band_share, dtype=np.float64).reshape(-1)
+        if len(share) != len(self.terms) or not (np.all(share >= 0) and share.sum() > 0):
+            raise InputError(f"band_share must hold {len(self.terms)} shares >= 0 with a positive sum, "
+                             f"got {share.tolist()}")
+        share = share / share.sum()
+        used = np.flatnonzero(share > 0)  # a bandwidth with no particle costs nothing
+        ll = np.array([self.terms[b].epoch_log_likelihood(xy, components, anchors) for b in used])
+        return logsumexp(ll + np.log(share[used])[:, None], axis=0)
