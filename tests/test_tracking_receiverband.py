@@ -179,3 +179,25 @@ def test_pf_mpc_builds_the_reflections_term_at_each_bandwidth_of_its_first_paths
     one = make_mpc_filter(building, plan, anchors, radio, ToaModel(sigma_s=0.5e-9), maps.hypothesis(1), **kw)
     assert isinstance(one.multipath, MultipathLikelihood)
     assert one.multipath.resolution_s == pytest.approx(1.5 / radio.bandwidth_hz)
+
+
+def test_initialise_keeps_given_bands_without_drawing(office):
+    building, plan, maps = office
+    anchors, h = building.anchor_positions_m(), building.tracking_height_m
+    model = make_measurement_model(anchors, h, ToaModel(sigma_s=0.5e-9), likelihood="traced", traced_map=maps)
+    pf = make_tracker("pf", model, wall_map=plan, limits=MotionLimits(2.0, 3.0), num_particles=50,
+                      rng=np.random.default_rng(0))
+    cloud = np.column_stack([np.full(50, 10.0), np.full(50, 2.5), np.zeros((50, 2))])
+    state = pf.rng.bit_generator.state
+    pf.initialise(cloud, 0.0, bands=np.arange(50) % 2)
+    assert pf.rng.bit_generator.state == state  # the filter's random stream is untouched
+    np.testing.assert_array_equal(pf.bands, np.arange(50) % 2)
+    pf.initialise(cloud, 0.0)  # without: drawn from the prior
+    assert pf.rng.bit_generator.state != state and pf.bands is not None
+    with pytest.raises(InputError, match="indices below 2"):
+        pf.initialise(cloud, 0.0, bands=np.full(50, 2))
+    plain = make_tracker("pf", make_measurement_model(anchors, h, ToaModel(sigma_s=0.5e-9), likelihood="floorplan",
+                                                      wall_map=plan), wall_map=plan, num_particles=50,
+                         rng=np.random.default_rng(0))
+    with pytest.raises(InputError, match="no bandwidth hypotheses"):
+        plain.initialise(cloud, 0.0, bands=np.zeros(50, np.int64))

@@ -478,14 +478,16 @@ class ParticleFilter:
         lw = np.zeros(len(states)) if log_weights is None else np.asarray(log_weights, dtype=np.float64).reshape(-1)
         if len(lw) != len(states) or not np.isfinite(lw).any() or not np.all(np.isfinite(states)):
             raise InputError("initialise: particles must be finite (N, 4) with N log-weights, not all -inf")
-        self.particles, self.log_weights = states, lw - normalise_log_weights(lw)[1]
-        self._bands = self.draw_bands(len(states))
-        if bands is not None and self._bands is not None:
+        if bands is not None:
+            if self.model.band is None:
+                raise InputError("initialise: bands given, but the measurement model has no bandwidth hypotheses")
             b = np.asarray(bands, dtype=np.int64).reshape(-1)
             if len(b) != len(states) or b.min(initial=0) < 0 or b.max(initial=0) >= self.model.num_band_hypotheses:
                 raise InputError(f"initialise: bands must be N = {len(states)} indices below "
                                  f"{self.model.num_band_hypotheses}")
-            self._bands = b.copy()
+        self.particles, self.log_weights = states, lw - normalise_log_weights(lw)[1]
+        # drawn only when not given: a prior's bands must not move the filter's random stream
+        self._bands = self.draw_bands(len(states)) if bands is None else b.copy()
         self.time_s = float(time_s)
         self._jitter = None
         self.estimate = self.weights @ states
