@@ -21,6 +21,7 @@ from raytrack.tracking.mpc_likelihood import MultipathLikelihood
 from raytrack.tracking.multipath import MultipathEpoch
 from raytrack.tracking.noise import ToaModel
 from raytrack.tracking.receiverband import BandMaps, BandMixedMultipath, BandwidthModel, band_share
+from raytrack.tracking.reflection_term import at_bandwidth, reflection_term
 from raytrack.tracking.runner import make_tracker
 
 FACTORS = (0.5, 1.0)  # half the stated bandwidth, the stated one
@@ -108,11 +109,10 @@ def test_band_maps_checks(office):
 class _Term:
     """A multipath term with a fixed log-likelihood per hypothesis (x + offset), recording the shares it got."""
 
-    def __init__(self, offset: float, fail: bool = False):
-        self.offset, self.fail, self.shares = offset, fail, []
+    def __init__(self, offset: float):
+        self.offset, self.shares = offset, []
 
     def epoch_log_likelihood(self, xy, components, anchors, band_share=None):
-        assert not self.fail, "a bandwidth without particles was scored"
         self.shares.append(None if band_share is None else np.array(band_share))
         return xy[:, 0] + self.offset
 
@@ -123,25 +123,41 @@ def _no_components(num_anchors: int) -> MultipathEpoch:
                           np.arange(num_anchors), "kept")
 
 
-def test_band_mixed_multipath_mixes_the_bandwidths_terms_by_their_share():
-    xy = np.array([[0.0, 0.0], [1.0, 0.0], [-2.0, 1.0]])
-    half, stated = _Term(-1.0), _Term(0.5)
-    mixed = BandMixedMultipath((half, stated), start=1)
-    epoch = _no_components(1)
-    np.testing.assert_allclose(mixed.epoch_log_likelihood(xy, epoch.components, epoch.anchors), xy[:, 0] + 0.5)
-    np.testing.assert_allclose(mixed.epoch_log_likelihood(xy, epoch.components, epoch.anchors, np.array([0.3, 0.7])),
-                               logsumexp([xy[:, 0] - 1.0 + np.log(0.3), xy[:, 0] + 0.5 + np.log(0.7)], axis=0))
-    # shares are normalised; a bandwidth no particle holds is not scored
-    only_half = BandMixedMultipath((half, _Term(0.0, fail=True)), start=1)
-    np.testing.assert_allclose(only_half.epoch_log_likelihood(xy, epoch.components, epoch.anchors, np.array([2.0, 0.0])),
-                               xy[:, 0] - 1.0)
+def test_band_mixed_multipath_mixes_the_bandwidths_terms_by_their_share(office):
+    building, plan, _ = office
+    anchors, h = building.anchor_positions_m(), building.tracking_height_m
+    stated = reflection_term(plan, anchors, h, 500e6)
+    half = at_bandwidth(stated, 250e6)
+    assert stated.shares_geometry(half) and half.resolution_s == pytest.approx(2 * stated.resolution_s)
+    apart = reflection_term(plan, anchors, h, 250e6)  # built on its own: the same numbers, its own geometry
+    assert not stated.shares_geometry(apart)
+    rng = np.random.default_rng(5)
+    xy = np.column_stack([rng.uniform(2, 18, 400), rng.uniform(1, 11, 400)])
+    xy = xy[plan.contains(xy)]
+    delays = np.array([30e-9, 34e-9, 41e-9, 38e-9, 52e-9])
+    comps = MultipathComponents(np.array([0, 0, 0, 1, 1]), delays, np.ones(5, complex), np.full(5, np.nan),
+                                np.full(5, 20.0), 2)
+    cirs = np.array([0, 3])
+    each = [t.epoch_log_likelihood(xy, comps, cirs) for t in (half, stated)]
+    np.testing.assert_allclose(apart.epoch_log_likelihood(xy, comps, cirs), each[0], rtol=1e-12)
+    assert np.ptp(each[0] - each[1]) > 0.1  # the bandwidths disagree
+    for pair in ((half, stated), (apart, stated)):  # shared geometry and not: the same mixture
+        mixed = BandMixedMultipath(pair, start=1)
+        np.testing.assert_allclose(mixed.epoch_log_likelihood(xy, comps, cirs), each[1], rtol=1e-12)
+        np.testing.assert_allclose(mixed.epoch_log_likelihood(xy, comps, cirs, np.array([0.3, 0.7])),
+                                   logsumexp([each[0] + np.log(0.3), each[1] + np.log(0.7)], axis=0), rtol=1e-12)
+        # shares are normalised; a bandwidth no particle holds drops out
+        np.testing.assert_allclose(mixed.epoch_log_likelihood(xy, comps, cirs, np.array([2.0, 0.0])), each[0],
+                                   rtol=1e-12)
     for bad in (np.array([1.0]), np.array([0.5, -0.1]), np.zeros(2)):
         with pytest.raises(InputError, match="band_share"):
-            mixed.epoch_log_likelihood(xy, epoch.components, epoch.anchors, bad)
+            mixed.epoch_log_likelihood(xy, comps, cirs, bad)
     with pytest.raises(InputError):
         BandMixedMultipath((), start=0)
     with pytest.raises(InputError, match="start"):
         BandMixedMultipath((half,), start=1)
+    with pytest.raises(InputError, match="budget"):
+        at_bandwidth(stated, 250e6, budget=object())
 
 
 def test_the_filter_gives_its_multipath_term_the_bandwidths_prior_share(office):

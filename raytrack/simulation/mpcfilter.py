@@ -29,7 +29,7 @@ from raytrack.tracking.motion import MotionLimits
 from raytrack.tracking.noise import ToaModel
 from raytrack.tracking.reacquisition import ReacquiringFilter, ReacquisitionConfig
 from raytrack.tracking.receiverband import BandMaps, BandMixedMultipath
-from raytrack.tracking.reflection_term import TEMPERING, building_budget, reflection_term
+from raytrack.tracking.reflection_term import TEMPERING, at_bandwidth, building_budget, reflection_term
 from raytrack.tracking.reflectors import reflectors_of
 from raytrack.tracking.runner import make_tracker
 
@@ -57,11 +57,15 @@ def mpc_term(building: Building, plan, anchors_m: np.ndarray, radio: RadioConfig
     """The multipath term of :func:`make_mpc_filter` (also what a recording draws the virtual anchors from)."""
     anchors = np.asarray(anchors_m, dtype=np.float64).reshape(-1, 3)
     refl = reflectors_of(plan)
-    budget = building_budget(building, refl, vertical_mirrors_m, frequency_hz=radio.frequency_hz or building.frequency_hz,
-                             bandwidth_hz=radio.bandwidth_hz, noise_power=radio.noise_power_relative())
+    budget = _budget(building, refl, radio, vertical_mirrors_m)
     return reflection_term(plan, anchors, building.tracking_height_m, radio.bandwidth_hz,
                            vertical_mirrors_m=vertical_mirrors_m, reflectors=refl, budget=budget, first_path=first_path,
                            tempering=tempering)
+
+
+def _budget(building: Building, refl, radio: RadioConfig, vertical_mirrors_m: tuple[float, ...]):
+    return building_budget(building, refl, vertical_mirrors_m, frequency_hz=radio.frequency_hz or building.frequency_hz,
+                           bandwidth_hz=radio.bandwidth_hz, noise_power=radio.noise_power_relative())
 
 
 def make_mpc_filter(building: Building, plan, anchors_m: np.ndarray, radio: RadioConfig, toa: ToaModel,
@@ -103,9 +107,9 @@ def make_mpc_filter(building: Building, plan, anchors_m: np.ndarray, radio: Radi
     term = mpc_term(building, plan, anchors, radio, first_path=mode, tempering=tempering,
                     vertical_mirrors_m=vertical_mirrors_m)
     if isinstance(traced_map, BandMaps) and mode == "explained":  # the first paths' bandwidths: a term at each
-        term = BandMixedMultipath(tuple(term if b == radio.bandwidth_hz else mpc_term(
-            building, plan, anchors, replace(radio, bandwidth_hz=float(b)), first_path=mode, tempering=tempering,
-            vertical_mirrors_m=vertical_mirrors_m) for b in traced_map.bandwidths_hz), traced_map.start)
+        term = BandMixedMultipath(tuple(term if b == radio.bandwidth_hz else at_bandwidth(
+            term, b, _budget(building, term.reflectors, replace(radio, bandwidth_hz=float(b)), vertical_mirrors_m))
+            for b in traced_map.bandwidths_hz), traced_map.start)
     pf = make_tracker("pf", model, wall_map=plan, limits=limits, num_particles=num_particles,
                       accel_psd_m2_s3=accel_psd_m2_s3, rng=rng, constraints=constraints, multipath=term,
                       **tracker_options)

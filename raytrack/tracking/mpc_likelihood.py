@@ -104,6 +104,24 @@ class LineOfSight(Protocol):
 
 
 @dataclass(frozen=True, eq=False)
+class EpochGeometry:
+    """What one epoch's hypotheses see (:meth:`MultipathLikelihood.epoch_geometry`).
+
+    Attributes
+    ----------
+    xy_m : (n, 2) float64
+    anchors : (C,) int64 — the anchor of each CIR
+    visible : (V, n) bool — each reachable virtual anchor seen from each hypothesis
+    blocked : (n, M) bool — the direct path of each anchor crosses a wall
+    """
+
+    xy_m: np.ndarray
+    anchors: np.ndarray
+    visible: np.ndarray
+    blocked: np.ndarray
+
+
+@dataclass(frozen=True, eq=False)
 class MultipathLikelihood:
     """Eq. (2) per hypothesis, for one anchor's measured components or a whole epoch's.
 
@@ -422,23 +440,27 @@ class MultipathLikelihood:
         idx = np.asarray(anchors, dtype=np.int64).reshape(-1)
         if len(idx) != components.num_cirs:
             raise InputError(f"anchors must name the anchor of each of the {components.num_cirs} CIRs, got {len(idx)}")
-        if len(idx) and not (0 <= idx.min() and idx.max() < len(self.virtual.anchor_m)):
-            raise InputError(f"anchors must lie in 0..{len(self.virtual.anchor_m) - 1}, got {idx.tolist()}")
-        p = np.ascontiguousarray(np.atleast_2d(np.asarray(xy, dtype=np.float64))[:, :2])
         if self.mode == "soft":
+            p = self._anchored_points(xy, idx)
             total = np.zeros(len(p))
             for c, m in enumerate(idx):
                 mine = components.cir_index == c
                 total += self.log_likelihood(p, int(m), components.delay_s[mine], components.delay_sigma_s[mine])
             return total  # tempered per CIR
-        z = np.asarray(components.delay_s, dtype=np.float64)
-        if not np.all(np.isfinite(z)) or np.any(z < 0):
-            raise InputError("measured delays must be finite and >= 0")
-        s = np.asarray(components.delay_sigma_s, dtype=np.float64)
-        s = np.where(np.isfinite(s) & (s > 0), s, self.sigma_s)
-        order = np.lexsort((z, components.cir_index))  # the kernel's binary search needs delays sorted per CIR
-        comp_start = np.searchsorted(components.cir_index[order], np.arange(len(idx) + 1)).astype(np.int64)
-        reach, va_start, scene = self._reach  # type: ignore[attr-defined]
+        return self.score_epoch(self.epoch_geometry(xy, idx), components)
+
+    def _anchored_points(self, xy: np.ndarray, idx: np.ndarray) -> np.ndarray:
+        if len(idx) and not (0 <= idx.min() and idx.max() < len(self.virtual.anchor_m)):
+            raise InputError(f"anchors must lie in 0..{len(self.virtual.anchor_m) - 1}, got {idx.tolist()}")
+        return np.ascontiguousarray(np.atleast_2d(np.asarray(xy, dtype=np.float64))[:, :2])
+
+    def epoch_geometry(self, xy: np.ndarray, anchors: np.ndarray) -> "EpochGeometry":
+        """Which virtual anchors each hypothesis sees and which direct paths a wall blocks, for the hard
+        form's :meth:`score_epoch`: the receiver's settings do not enter, so terms that
+        :meth:`shares_geometry` with this one score the same geometry."""
+        idx = np.asarray(anchors, dtype=np.int64).reshape(-1)
+        p = self._anchored_points(xy, idx)
+        reach, _, _ = self._reach  # type: ignore[attr-defined]
         used = np.unique(idx)
         keep, sub = self._used_vas(tuple(used.tolist()))
         if sub is None:  # every anchor's VAs: no copy
@@ -448,10 +470,35 @@ class MultipathLikelihood:
             visible[keep] = visible_by_va(sub, self.reflectors, p, wall_map=self.wall_map)
         blocked = np.zeros((len(p), len(self.virtual.anchor_m)), bool)
         blocked[:, used] = self._blocked(p, used)
+        return EpochGeometry(p, idx, visible, blocked)
+
+    def shares_geometry(self, other: "MultipathLikelihood") -> bool:
+        """Whether ``other``'s :meth:`epoch_geometry` is this one's (the same virtual anchors, reflectors,
+        walls, line of sight, heights and mirrors)."""
+        return (other.virtual is self.virtual and other.reflectors is self.reflectors
+                and other.wall_map is self.wall_map and other.line_of_sight is self.line_of_sight
+                and other.tag_height_m == self.tag_height_m and other.vertical_mirrors_m == self.vertical_mirrors_m)
+
+    def score_epoch(self, geometry: "EpochGeometry", components: "MultipathComponents") -> np.ndarray:
+        """The hard form of :meth:`epoch_log_likelihood` on a computed :meth:`epoch_geometry`."""
+        if self.mode != "hard":
+            raise InputError("score_epoch is the hard form's; the soft form scores through epoch_log_likelihood")
+        idx = geometry.anchors
+        if len(idx) != components.num_cirs:
+            raise InputError(f"the geometry holds {len(idx)} CIRs, the components {components.num_cirs}")
+        z = np.asarray(components.delay_s, dtype=np.float64)
+        if not np.all(np.isfinite(z)) or np.any(z < 0):
+            raise InputError("measured delays must be finite and >= 0")
+        s = np.asarray(components.delay_sigma_s, dtype=np.float64)
+        s = np.where(np.isfinite(s) & (s > 0), s, self.sigma_s)
+        order = np.lexsort((z, components.cir_index))  # the kernel's binary search needs delays sorted per CIR
+        comp_start = np.searchsorted(components.cir_index[order], np.arange(len(idx) + 1)).astype(np.int64)
+        _, _, scene = self._reach  # type: ignore[attr-defined]
+        p = geometry.xy_m
         out = np.zeros(len(p))
-        epoch_kernel(scene, KernelEpoch(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]), visible, blocked,
-                                        idx, comp_start, np.ascontiguousarray(z[order]),
-                                        np.ascontiguousarray(s[order] ** 2)), out)
+        epoch_kernel(scene, KernelEpoch(np.ascontiguousarray(p[:, 0]), np.ascontiguousarray(p[:, 1]),
+                                        geometry.visible, geometry.blocked, idx, comp_start,
+                                        np.ascontiguousarray(z[order]), np.ascontiguousarray(s[order] ** 2)), out)
         if self.tempering != 1.0:
             out *= self.tempering
         return out

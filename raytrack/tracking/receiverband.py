@@ -70,6 +70,8 @@ the 250 MHz receiver and from 0.398 to 0.319 m with everything wrong (the first-
 
 from __future__ import annotations
 
+import os
+from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -81,7 +83,7 @@ from raytrack.tracking.walldelay import WallDelayMaps
 
 if TYPE_CHECKING:
     from raytrack.channel.mpc import MultipathComponents
-    from raytrack.tracking.likelihood import MultipathTerm
+    from raytrack.tracking.mpc_likelihood import MultipathLikelihood
 
 BANDWIDTH_FACTORS = (0.5, 1.0)
 """Factors on the stated bandwidth the builder detects with (the stated one is the prior's likeliest)."""
@@ -209,17 +211,21 @@ class BandMaps:
 class BandMixedMultipath:
     """A multipath term per receiver bandwidth, mixed by the filter's bandwidth share (module doc).
 
-    A :class:`~raytrack.tracking.likelihood.MultipathTerm`.
+    A :class:`~raytrack.tracking.likelihood.MultipathTerm`. Hard-form terms that share their
+    geometry (:meth:`~raytrack.tracking.mpc_likelihood.MultipathLikelihood.shares_geometry`:
+    :func:`~raytrack.tracking.reflection_term.at_bandwidth` builds them so) find the visible
+    virtual anchors once per epoch and score them in parallel threads (the kernel releases the
+    GIL).
 
     Parameters
     ----------
-    terms : tuple of MultipathTerm
+    terms : tuple of MultipathLikelihood
         One per bandwidth of the filter's :class:`BandMaps`, in its order.
     start : int
         The stated bandwidth's term: the one used without a share.
     """
 
-    terms: tuple["MultipathTerm", ...]
+    terms: tuple["MultipathLikelihood", ...]
     start: int
 
     def __post_init__(self) -> None:
@@ -227,6 +233,9 @@ class BandMixedMultipath:
             raise InputError("BandMixedMultipath needs a term per bandwidth")
         if not 0 <= int(self.start) < len(self.terms):
             raise InputError(f"start must index one of the {len(self.terms)} terms, got {self.start}")
+        first = self.terms[self.start]
+        shared = all(t.mode == "hard" and first.shares_geometry(t) for t in self.terms)
+        object.__setattr__(self, "_shared", shared)
 
     def epoch_log_likelihood(self, xy: np.ndarray, components: "MultipathComponents", anchors: np.ndarray,
                              band_share: np.ndarray | None = None) -> np.ndarray:
@@ -239,5 +248,24 @@ class BandMixedMultipath:
                              f"got {share.tolist()}")
         share = share / share.sum()
         used = np.flatnonzero(share > 0)  # a bandwidth with no particle costs nothing
-        ll = np.array([self.terms[b].epoch_log_likelihood(xy, components, anchors) for b in used])
-        return logsumexp(ll + np.log(share[used])[:, None], axis=0)
+        terms = [self.terms[b] for b in used]
+        if self._shared:  # type: ignore[attr-defined]
+            geometry = self.terms[self.start].epoch_geometry(xy, anchors)
+            if len(terms) == 1:
+                ll = [terms[0].score_epoch(geometry, components)]
+            else:
+                ll = list(_pool().map(lambda t: t.score_epoch(geometry, components), terms))
+        else:
+            ll = [t.epoch_log_likelihood(xy, components, anchors) for t in terms]
+        return logsumexp(np.array(ll) + np.log(share[used])[:, None], axis=0)
+
+
+_POOL: ThreadPoolExecutor | None = None
+
+
+def _pool() -> ThreadPoolExecutor:
+    """Threads for the bandwidths' kernels (one per core, started on first use)."""
+    global _POOL
+    if _POOL is None:
+        _POOL = ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2), thread_name_prefix="raytrack-bands")
+    return _POOL

@@ -104,20 +104,37 @@ def reflection_term(
     from raytrack.tracking.reflectors import reflectors_of
     from raytrack.tracking.virtual_anchors import virtual_anchors
 
-    b = float(bandwidth_hz)
-    if not (math.isfinite(b) and b > 0):
-        raise InputError(f"bandwidth_hz must be a finite number > 0, got {bandwidth_hz}")
     anchors = np.asarray(anchors_m, dtype=np.float64).reshape(-1, 3)
     refl = reflectors_of(plan) if reflectors is None else reflectors
     walls = plan.walls_m.reshape(-1, 2)
     diagonal_m = float(np.linalg.norm(walls.max(axis=0) - walls.min(axis=0))) if len(walls) else 50.0
-    model_sigma_s = max(REFLECTION_SIGMA_PERIODS / b, 1.0 / (2.0 * b * math.sqrt(12.0)))
-    settings = {"map_sigma_s": model_sigma_s, "sigma_s": model_sigma_s, "resolution_s": 1.5 / b,
-                "clutter_rate": CLUTTER_PER_CIR, "max_delay_s": diagonal_m / SPEED_OF_LIGHT_M_S,
-                "first_path": "explained", "tempering": TEMPERING, **options}
+    settings = {**_bandwidth_settings(bandwidth_hz), "clutter_rate": CLUTTER_PER_CIR,
+                "max_delay_s": diagonal_m / SPEED_OF_LIGHT_M_S, "first_path": "explained", "tempering": TEMPERING,
+                **options}
     los = FloorPlanLos(plan, anchors, raster_m=los_raster_m)
     return MultipathLikelihood(virtual_anchors(refl, anchors), refl, plan, tag_height_m=float(height_m),
                                vertical_mirrors_m=tuple(vertical_mirrors_m), line_of_sight=los, **settings)
+
+
+def _bandwidth_settings(bandwidth_hz: float) -> dict[str, float]:
+    """The term's settings that follow the receiver's bandwidth B: the model σ, the merge distance."""
+    b = float(bandwidth_hz)
+    if not (math.isfinite(b) and b > 0):
+        raise InputError(f"bandwidth_hz must be a finite number > 0, got {bandwidth_hz}")
+    model_sigma_s = max(REFLECTION_SIGMA_PERIODS / b, 1.0 / (2.0 * b * math.sqrt(12.0)))
+    return {"map_sigma_s": model_sigma_s, "sigma_s": model_sigma_s, "resolution_s": 1.5 / b}
+
+
+def at_bandwidth(term: "MultipathLikelihood", bandwidth_hz: float,
+                 budget: DetectionBudget | None = None) -> "MultipathLikelihood":
+    """:func:`reflection_term`'s ``term`` for a receiver of another bandwidth (with that receiver's detection
+    ``budget``, if the term has one): the same virtual anchors, walls and line of sight, so the two
+    share their epoch geometry (:meth:`~raytrack.tracking.mpc_likelihood.MultipathLikelihood.shares_geometry`)."""
+    from dataclasses import replace
+
+    if (term.budget is None) != (budget is None):
+        raise InputError("at_bandwidth: give a detection budget exactly when the term has one")
+    return replace(term, budget=budget, **_bandwidth_settings(bandwidth_hz))
 
 
 def building_budget(building: "Building", refl: Reflectors, vertical_mirrors_m: tuple[float, ...], *,
