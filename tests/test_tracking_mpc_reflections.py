@@ -138,3 +138,24 @@ def test_tempering_scales_the_term(rng):
     np.testing.assert_allclose(half.log_likelihood(xy, 0, z, np.full(len(z), 0.05e-9)), 0.5 * full, rtol=1e-10)
     with pytest.raises(InputError, match="tempering"):
         likelihood("explained", tempering=0.0)
+
+
+@pytest.mark.parametrize("along_m", [4.0, 12.0, 15.0])
+def test_across_a_corridor_the_truth_explains_its_own_paths_best(along_m):
+    """A corridor seen along its centre line: the side walls' reflections trail the direct path by a
+    fraction of a pulse. Given the truth's own paths, no point across the corridor may score better than
+    the truth by more than 0.1 nats. (When the direct path's merged run was cut whole, a point 0.7 m off the centre line
+    scored 2.1 nats better 6.75 m from the anchor, 4.2 nats 3.75 m from it: a ghost beside the walk.)"""
+    walls = np.array([[[0.0, 0.0], [20.0, 0.0]], [[0.0, 2.5], [20.0, 2.5]], [[0.0, 0.0], [0.0, 2.5]],
+                      [[20.0, 0.0], [20.0, 2.5]]])
+    refl = reflectors(walls, np.arange(len(walls)))
+    b = 1e9
+    like = MultipathLikelihood(virtual_anchors(refl, np.array([[18.75, 1.25, 2.5]])), refl,
+                               SegmentWalls(walls, np.array([[0.0, 0.0], [20.0, 2.5]])), tag_height_m=1.2,
+                               vertical_mirrors_m=(0.0, 3.0), sigma_s=0.3 / b, map_sigma_s=0.3 / b,
+                               resolution_s=1.5 / b, first_path="explained")
+    tau, w, _ = like.expected(np.array([[along_m, 1.25]]), 0)
+    z = np.sort(tau[0][w[0] > 0])
+    y = np.linspace(0.3, 2.2, 1901)  # 1 mm apart, the truth at 1.25 m
+    ll = like.epoch_log_likelihood(np.column_stack([np.full_like(y, along_m), y]), components([z]), np.array([0]))
+    assert ll[950] >= ll.max() - 0.1, f"{y[np.argmax(ll)]:.3f} m scores {ll.max() - ll[950]:.2f} nats over the truth"

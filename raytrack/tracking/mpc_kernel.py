@@ -66,12 +66,15 @@ def _sort_by_delay(tau, w, e2, k):
 
 
 @njit(cache=True, nogil=True)
-def _first_run_end(tau, k, resolution_s):
-    """End of the run that starts at component 0 (sorted delays: the chain of gaps below ``resolution_s``)."""
-    b = 1
-    while b < k and tau[b] - tau[b - 1] < resolution_s:
-        b += 1
-    return b
+def resolved_share(gap_s, resolution_s):
+    """Share of a path's detection that is its own, ``gap_s`` after the direct path: a smoothstep of
+    ``gap / resolution``, 0 inside the direct path's pulse, 1 a resolution after it."""
+    x = gap_s / resolution_s
+    if x >= 1.0:
+        return 1.0
+    if x <= 0.0:
+        return 0.0
+    return x * x * (3.0 - 2.0 * x)
 
 
 @njit(cache=True, nogil=True)
@@ -144,8 +147,9 @@ class KernelScene(NamedTuple):
         ``resolution_s`` (expected components closer than this are one, 0: never),
         ``μ_c / T_max``, ``μ_c``, ``CUTOFF_SIGMA²``, and 1 when the first arrival is
         explained (the earliest measured component of a CIR is the first-path density's:
-        it and the expected component that holds the direct path, the earliest after
-        merging, are left out; a CIR with no component still pays that one's miss).
+        it and the direct path are left out, and each later path keeps the share
+        :func:`resolved_share` of its ``P``; a CIR with no component still pays the direct
+        path's miss).
     """
 
     anchor_xy: np.ndarray
@@ -229,10 +233,9 @@ def epoch_kernel(scene, epoch, out):
     ``scene`` is a :class:`KernelScene`, ``epoch`` a :class:`KernelEpoch`.
 
     With a budget and the first arrival explained, a CIR with components never uses the
-    ``P`` of the run that holds the direct path (it is left out whole, and runs are cut by
-    delays alone), so its components' ``P`` are evaluated only once the run is known: a
-    component whose ``P`` is surely positive is kept as ``w = −SNR`` until then (eq. (1) is
-    the costliest step of a component).
+    direct path's ``P``, so the components' ``P`` are evaluated after sorting, once the
+    direct path is known: a component whose ``P`` is surely positive is kept as
+    ``w = −SNR`` until then (eq. (1) is the costliest step of a component).
     """
     anchor_xy, dz2, va_xy, va_start = scene.anchor_xy, scene.dz2, scene.va_xy, scene.va_start
     va_normal, va_power, va_gain, mirror_power = scene.va_normal, scene.va_power, scene.va_gain, scene.mirror_power
@@ -266,7 +269,7 @@ def epoch_kernel(scene, epoch, out):
         for c in range(C):
             m = cir_anchor[c]
             l0, l1 = comp_start[c], comp_start[c + 1]
-            defer = use_budget and explain_first and l1 > l0  # the direct path's run is not scored (doc)
+            defer = use_budget and explain_first and l1 > l0  # the direct path is not scored (doc)
             # the expected components of this hypothesis and CIR
             if blocked[i, m]:
                 w0, e0, through = weights[1], extra2[1], budget[4]
@@ -284,7 +287,7 @@ def epoch_kernel(scene, epoch, out):
                     power = through if j == 0 else _table(mirror_power, j, height[m, j] * inv)
                     snr = snr_1m * power * (inv * inv)
                     if defer and (j == 0 or snr > positive_snr):
-                        wj = -max(snr, 1e-300)  # P later, if its run is scored (the direct path's never is)
+                        wj = -max(snr, 1e-300)  # P later, unless it is the direct path
                     else:
                         wj = _detection(snr, form, table)
                 else:
@@ -318,13 +321,15 @@ def epoch_kernel(scene, epoch, out):
             if resolution_s > 0.0 and k > 1:
                 _sort_by_delay(tau, w, e2, k)  # stable: the direct path stays first among equal delays
             if explain_first and l1 > l0:
-                # the first measured component and the expected run that holds the direct path are the
-                # first-path density's: merged runs are cut by delay alone, so that run ends here
-                a0 = _first_run_end(tau, k, resolution_s) if resolution_s > 0.0 else 1
+                # the first measured component and the direct path are the first-path density's; a later
+                # path keeps the share of its detection the direct path's pulse does not hold
+                a0 = 1
                 l0 += 1
                 for a in range(a0, k):
                     if w[a] < 0.0:
                         w[a] = _detection(-w[a], form, table)
+                    if resolution_s > 0.0:
+                        w[a] *= resolved_share(tau[a] - tau[0], resolution_s)
             if resolution_s > 0.0 and k > a0 + 1:
                 k = _merge_unresolved(tau, w, e2, a0, k, resolution_s)
             # eq. (2): the missed mass, then the intensity at each measured component

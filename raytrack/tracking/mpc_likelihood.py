@@ -62,10 +62,16 @@ any of them is (``1 − Π(1 − P_k)``) at their ``P``-weighted mean delay.
 First path explained (``first_path="explained"``): a filter that keeps its own first-path
 TOA density (e.g. the traced map's) already explains the first arrival, so this term adds
 only what the reflections say: in each CIR with components the earliest measured one and
-the expected component that holds the direct path (the earliest, after merging) are left
-out of eqs. (1)–(2), and the rest are associated as above. A CIR with no component still
-pays the direct path's miss (the first-path density has no missed-detection evidence).
-Nothing of the direct path's delay is counted twice.
+the direct path are left out of eqs. (1)–(2), and the rest are associated as above. A path
+``g`` after the direct one keeps the share ``r(g / resolution_s)`` of its detection
+probability (``r`` a smoothstep from 0 to 1): the rest lies in the direct path's pulse,
+which the first-path density explains. Cutting the direct path's whole merged run instead
+(every path chained to it closer than ``resolution_s``) made the term a staircase across a
+corridor seen along its centre line, where the side walls' reflections trail the direct
+path by a fraction of a pulse: a point 0.2–0.3 m from a wall scored up to 4 nats an epoch
+over the centre line, and on the L corridor at 1 GHz the filter held a track 1 m beside the
+walk. A CIR with no component still pays the direct path's miss (the first-path density
+has no missed-detection evidence). Nothing of the direct path's delay is counted twice.
 
 The hard form of :meth:`MultipathLikelihood.epoch_log_likelihood` runs in one compiled
 pass over hypotheses and CIRs (:mod:`~raytrack.tracking.mpc_kernel`); the soft form
@@ -399,15 +405,21 @@ class MultipathLikelihood:
             raise InputError("measured delays must be finite and >= 0")
         s = np.where(np.isfinite(s) & (s > 0), s, self.sigma_s)
         tau, w, extra = self.expected(xy, anchor)
+        explain = self.first_path == "explained" and len(z) > 0
+        if explain:
+            # the direct path (column 0, the earliest) and the first arrival are the TOA's; each later
+            # path keeps the share of its detection that the direct path's pulse does not hold
+            first = int(np.argmin(z))
+            z, s = np.delete(z, first), np.delete(s, first)
+            if self.resolution_s > 0:
+                gap = (tau[:, 1:] - tau[:, :1]) / self.resolution_s
+                x = np.clip(gap, 0.0, 1.0)
+                w = np.column_stack([w[:, :1], w[:, 1:] * x * x * (3.0 - 2.0 * x)])  # resolved_share
+            tau, w, extra = tau[:, 1:], w[:, 1:], extra[:, 1:]
         if self.resolution_s > 0:  # unresolved expected components are one
             tau, w, e2 = np.array(tau), np.array(w), np.array(extra) ** 2
             merge_rows(tau, w, e2, float(self.resolution_s))
             extra = np.sqrt(e2)
-        if self.first_path == "explained" and len(z):
-            # the direct path is column 0 (first, or first of the merged runs); the first arrival is the TOA's
-            first = int(np.argmin(z))
-            z, s = np.delete(z, first), np.delete(s, first)
-            tau, w, extra = tau[:, 1:], w[:, 1:], extra[:, 1:]
         var = s[None, None, :] ** 2 + extra[:, :, None] ** 2  # (n, K, L)
         log_n = -0.5 * (z[None, None, :] - tau[:, :, None]) ** 2 / var - 0.5 * np.log(var) - _LOG_SQRT_2PI
         with np.errstate(divide="ignore"):
