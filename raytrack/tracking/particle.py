@@ -36,6 +36,7 @@ from __future__ import annotations
 
 import logging
 import warnings
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Literal
 
@@ -619,6 +620,9 @@ class ParticleFilter:
         level_ll = wall_ll = None
         terms = innovated = discounted = pick = links = None
         if num_used or self.model.missed is not None or components is not None:
+            # the multipath term needs only the prior: its compiled kernels run while the first paths are scored
+            pending = None if components is None else _worker().submit(
+                self._multipath_log_weights, states, components, w_prior)
             lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
                                                likelihood, self._adaptive, self._bands)
             adaptive = [m for m in (self.model.noise, self.model.wall) if m is not None]
@@ -647,7 +651,7 @@ class ParticleFilter:
                                                  None if links is None else links.ranges_m)
                 if power < 1.0:
                     discounted = (1.0 - power) * lw_meas  # what the power held back: the likelihood below has it
-            lw = lw + power * lw_meas + self._multipath_log_weights(states, components, w_prior)
+            lw = lw + power * lw_meas + _result(pending)
             lw[np.isnan(lw)] = -np.inf
         if doppler is not None:
             lw = lw + self._doppler_log_weights(states, doppler)
@@ -727,3 +731,18 @@ class ParticleFilter:
         # report the spread about the reported state over all particles: honest when split
         _, cov = weighted_moments(self.particles, w, about=state)
         return state, cov, split
+
+
+_WORKER: ThreadPoolExecutor | None = None
+
+
+def _worker() -> ThreadPoolExecutor:
+    """One thread for an epoch's multipath term beside the first paths (made on first use)."""
+    global _WORKER
+    if _WORKER is None:
+        _WORKER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="raytrack-multipath")
+    return _WORKER
+
+
+def _result(pending: Future | None) -> np.ndarray | float:
+    return 0.0 if pending is None else pending.result()
