@@ -31,7 +31,8 @@ Three parts; the measurements, CIRs and ``pf`` through :func:`raytrack.simulatio
    30 s, seed 0, it cost RMSE: 0.21 m without, 0.27 m with ε = 0.01).
 3. **Step time**: ``pf-mpc`` and ``pf`` at ``--particles`` on the office's 6 anchors
    (order-1 virtual anchors, floor and ceiling images), the median of ``--step-steps``
-   warm steps (compilation excluded), wall-clock on this machine.
+   warm steps (compilation excluded), wall-clock on this machine; the two filters step
+   in turn on each epoch, so that a shared machine's slower spells fall on both.
 
 Both filters get the same anchors, particles, motion model and constraints, and no
 post-processing. The map's default trajectory (capped at ``--seconds``); each of ``--seeds``
@@ -185,16 +186,19 @@ def step_time(args: argparse.Namespace) -> dict:
     epochs = split_epochs(meas.components, meas.num_epochs, len(meas.anchor_ids), first_paths="kept")
     bias = scenario_bias_map(building, plan, cfg, np.random.default_rng(args.seed + 2))
     out = {"map": "office", "anchors": len(meas.anchor_ids), "particles": args.particles}
-    for name in ("pf", "pf-mpc"):
-        rng = np.random.default_rng(args.seed + 3)
-        tracker = (mpc_tracker(cfg, building, plan, meas.anchors_m, bias, rng) if name == "pf-mpc" else
-                   scenario_tracker(name, cfg, meas.anchors_m, building.tracking_height_m, plan, bias, rng))
-        times = []
-        for k in range(meas.num_epochs):
+    trackers = {
+        "pf": scenario_tracker("pf", cfg, meas.anchors_m, building.tracking_height_m, plan, bias,
+                               np.random.default_rng(args.seed + 3)),
+        "pf-mpc": mpc_tracker(cfg, building, plan, meas.anchors_m, bias, np.random.default_rng(args.seed + 3)),
+    }
+    times: dict[str, list[float]] = {name: [] for name in trackers}
+    for k in range(meas.num_epochs):  # the two filters epoch by epoch: a shared machine's drift hits both
+        for name, tracker in trackers.items():
             t0 = time.perf_counter()
             tracker.step(float(meas.time_s[k]), meas.toa_s[k], components=epochs[k] if name == "pf-mpc" else None)
-            times.append(time.perf_counter() - t0)
-        out[f"{name.replace('-', '_')}_ms_per_step"] = 1e3 * float(np.median(times[10:]))
+            times[name].append(time.perf_counter() - t0)
+    for name, t in times.items():
+        out[f"{name.replace('-', '_')}_ms_per_step"] = 1e3 * float(np.median(t[10:]))
     out["load_average_1min"] = os.getloadavg()[0]  # a shared machine: compare the ratio, not the times
     return out
 
