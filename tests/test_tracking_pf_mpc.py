@@ -159,3 +159,29 @@ def test_split_epochs_and_run_filter(rng):
     one = [epoch(np.array([1e-8, 2e-8])), None, epoch(np.array([1.2e-8]))]
     res = run_filter(pf, np.array([0.1, 0.2, 0.3]), np.full((3, 1), 1e-8), components=one)
     assert len(res) == 3 and np.all(np.isfinite(res.states))
+
+
+def test_the_multipath_term_scores_the_particles_the_first_paths_score(rng):
+    # the term runs in a thread beside the first paths: it must see the same moved particles
+    # and enter the weights once, as a direct call of the term on them does (the components
+    # stand in for their anchor's first path: the plain filter gets no TOA)
+    bounds = np.array([[0.0, 0.0], [LX, LY]])
+    like = term(ROOM, bounds)
+    cfg = ParticleFilterConfig(num_particles=800, bounds_xy=tuple(map(tuple, bounds)), init_uniform_fraction=1.0,
+                               ess_threshold=0.0)
+    model = MeasurementModel(ANCHOR, HEIGHT_M, ToaModel(sigma_s=SIGMA_S))
+    plain = ParticleFilter(model, cfg, np.random.default_rng(5), wall_map=SegmentWalls(ROOM, bounds))
+    armed = ParticleFilter(model, cfg, np.random.default_rng(5), wall_map=SegmentWalls(ROOM, bounds), multipath=like)
+    images = np.array([[-1.0, 1.0], [2 * LX - 1.0, 1.0], [1.0, -1.0]])
+    added = 0.0
+    for k in range(4):
+        z = path_delays(np.array([4.2, 2.7]), np.vstack([ANCHOR[:, :2], images])) + SIGMA_S * rng.standard_normal(4)
+        e = epoch(z)
+        plain.step(0.1 * (k + 1), np.array([np.nan]))
+        armed.step(0.1 * (k + 1), np.array([z[0]]), components=e)
+        np.testing.assert_array_equal(plain.particles, armed.particles)
+        added = added + like.epoch_log_likelihood(armed.particles[:, :2], e.components, e.anchors)
+        expected = plain.log_weights + added
+        expected = expected - np.logaddexp.reduce(expected)
+        assert np.isfinite(armed.log_weights).sum() > 100
+        np.testing.assert_allclose(armed.log_weights, expected, atol=1e-9)
