@@ -172,8 +172,10 @@ class KernelEpoch(NamedTuple):
     """One epoch's hypotheses and components.
 
     px, py : (n,) float64
-    visible : (V, n) bool
-        VA-major (as :func:`~raytrack.tracking.virtual_anchors.visible_by_va` gives it).
+    visible : (n, V) bool
+        Point-major: a hypothesis's virtual anchors are contiguous (VA-major rows, as
+        :func:`~raytrack.tracking.virtual_anchors.visible_by_va` gives them, made every read a
+        cache miss).
     blocked : (n, M) bool
         The direct path crosses a wall.
     cir_anchor : (C,) int64
@@ -298,7 +300,7 @@ def epoch_kernel(scene, epoch, out):
                     tau[k], w[k], e2[k] = length * inv_c, wj, e0
                     k += 1
             for v in range(va_start[m], va_start[m + 1]):
-                if not visible[v, i]:
+                if not visible[i, v]:
                     continue
                 dx, dy = px[i] - va_xy[v, 0], py[i] - va_xy[v, 1]
                 r2 = dx * dx + dy * dy

@@ -117,7 +117,8 @@ class EpochGeometry:
     ----------
     xy_m : (n, 2) float64
     anchors : (C,) int64 — the anchor of each CIR
-    visible : (V, n) bool — each reachable virtual anchor seen from each hypothesis
+    visible : (n, V) bool — each reachable virtual anchor seen from each hypothesis (point-major:
+    the kernel reads one hypothesis's row at a time)
     blocked : (n, M) bool — the direct path of each anchor crosses a wall
     """
 
@@ -482,7 +483,7 @@ class MultipathLikelihood:
             visible[keep] = visible_by_va(sub, self.reflectors, p, wall_map=self.wall_map)
         blocked = np.zeros((len(p), len(self.virtual.anchor_m)), bool)
         blocked[:, used] = self._blocked(p, used)
-        return EpochGeometry(p, idx, visible, blocked)
+        return EpochGeometry(p, idx, np.ascontiguousarray(visible.T), blocked)
 
     def shares_geometry(self, other: "MultipathLikelihood") -> bool:
         """Whether ``other``'s :meth:`epoch_geometry` is this one's (the same virtual anchors, reflectors,
