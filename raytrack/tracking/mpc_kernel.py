@@ -69,11 +69,7 @@ def _sort_by_delay(tau, w, e2, k):
 def resolved_share(gap_s, resolution_s):
     """Share of a path's detection that is its own, ``gap_s`` after the direct path: a smoothstep of
     ``gap / resolution``, 0 inside the direct path's pulse, 1 a resolution after it."""
-    x = gap_s / resolution_s
-    if x >= 1.0:
-        return 1.0
-    if x <= 0.0:
-        return 0.0
+    x = np.minimum(np.maximum(gap_s / resolution_s, 0.0), 1.0)  # scalars in the kernel, arrays beside it
     return x * x * (3.0 - 2.0 * x)
 
 

@@ -91,7 +91,8 @@ from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
 from raytrack.tracking.constraints import WallMap
 from raytrack.tracking.mpc_budget import TABLE_DEGREE, TABLE_STEP, DetectionBudget, table_rows, table_value
-from raytrack.tracking.mpc_kernel import CUTOFF_SIGMA, KernelEpoch, KernelScene, epoch_kernel, merge_rows
+from raytrack.tracking.mpc_kernel import (CUTOFF_SIGMA, KernelEpoch, KernelScene, epoch_kernel, merge_rows,
+                                          resolved_share)
 from raytrack.tracking.virtual_anchors import (Reflectors, VirtualAnchors, reflection_softness, visibility,
                                                visible_by_va)
 
@@ -413,9 +414,8 @@ class MultipathLikelihood:
             first = int(np.argmin(z))
             z, s = np.delete(z, first), np.delete(s, first)
             if self.resolution_s > 0:
-                gap = (tau[:, 1:] - tau[:, :1]) / self.resolution_s
-                x = np.clip(gap, 0.0, 1.0)
-                w = np.column_stack([w[:, :1], w[:, 1:] * x * x * (3.0 - 2.0 * x)])  # resolved_share
+                share = resolved_share(tau[:, 1:] - tau[:, :1], float(self.resolution_s))
+                w = np.column_stack([w[:, :1], w[:, 1:] * share])
             tau, w, extra = tau[:, 1:], w[:, 1:], extra[:, 1:]
         if self.resolution_s > 0:  # unresolved expected components are one
             tau, w, e2 = np.array(tau), np.array(w), np.array(extra) ** 2

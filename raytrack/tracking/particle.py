@@ -36,13 +36,13 @@ from __future__ import annotations
 
 import logging
 import warnings
-from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass, field, replace
 from typing import TYPE_CHECKING, Literal
 
 import numpy as np
 
 from raytrack.errors import InputError
+from raytrack.threads import worker_pool
 from raytrack.tracking import constraints as C
 from raytrack.tracking.adaptation import adapt_evidence_power, adapt_noise_level, adapt_state, adapt_wall_index
 from raytrack.tracking.doppler import DopplerModel, doppler_log_likelihood, epoch_shifts_hz, sample_velocities
@@ -621,7 +621,7 @@ class ParticleFilter:
         terms = innovated = discounted = pick = links = None
         if num_used or self.model.missed is not None or components is not None:
             # the multipath term needs only the prior: its compiled kernels run while the first paths are scored
-            pending = None if components is None else _worker().submit(
+            pending = None if components is None else worker_pool("raytrack-multipath", 1).submit(
                 self._multipath_log_weights, states, components, w_prior)
             lw_meas, terms = measurement_terms(self.model, self.config.constraints, states, toa, rss, arrivals,
                                                likelihood, self._adaptive, self._bands)
@@ -651,7 +651,7 @@ class ParticleFilter:
                                                  None if links is None else links.ranges_m)
                 if power < 1.0:
                     discounted = (1.0 - power) * lw_meas  # what the power held back: the likelihood below has it
-            lw = lw + power * lw_meas + _result(pending)
+            lw = lw + power * lw_meas + (0.0 if pending is None else pending.result())
             lw[np.isnan(lw)] = -np.inf
         if doppler is not None:
             lw = lw + self._doppler_log_weights(states, doppler)
@@ -731,18 +731,3 @@ class ParticleFilter:
         # report the spread about the reported state over all particles: honest when split
         _, cov = weighted_moments(self.particles, w, about=state)
         return state, cov, split
-
-
-_WORKER: ThreadPoolExecutor | None = None
-
-
-def _worker() -> ThreadPoolExecutor:
-    """One thread for an epoch's multipath term beside the first paths (made on first use)."""
-    global _WORKER
-    if _WORKER is None:
-        _WORKER = ThreadPoolExecutor(max_workers=1, thread_name_prefix="raytrack-multipath")
-    return _WORKER
-
-
-def _result(pending: Future | None) -> np.ndarray | float:
-    return 0.0 if pending is None else pending.result()

@@ -71,7 +71,6 @@ the 250 MHz receiver and from 0.398 to 0.319 m with everything wrong (the first-
 from __future__ import annotations
 
 import os
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import TYPE_CHECKING
 
@@ -79,6 +78,7 @@ import numpy as np
 from scipy.special import logsumexp
 
 from raytrack.errors import InputError
+from raytrack.threads import worker_pool
 from raytrack.tracking.walldelay import WallDelayMaps
 
 if TYPE_CHECKING:
@@ -254,18 +254,9 @@ class BandMixedMultipath:
             if len(terms) == 1:
                 ll = [terms[0].score_epoch(geometry, components)]
             else:
-                ll = list(_pool().map(lambda t: t.score_epoch(geometry, components), terms))
+                pool = worker_pool("raytrack-bands", max(2, os.cpu_count() or 2))  # one thread per core
+                ll = list(pool.map(lambda t: t.score_epoch(geometry, components), terms))
         else:
             ll = [t.epoch_log_likelihood(xy, components, anchors) for t in terms]
         return logsumexp(np.array(ll) + np.log(share[used])[:, None], axis=0)
 
-
-_POOL: ThreadPoolExecutor | None = None
-
-
-def _pool() -> ThreadPoolExecutor:
-    """Threads for the bandwidths' kernels (one per core, started on first use)."""
-    global _POOL
-    if _POOL is None:
-        _POOL = ThreadPoolExecutor(max_workers=max(2, os.cpu_count() or 2), thread_name_prefix="raytrack-bands")
-    return _POOL

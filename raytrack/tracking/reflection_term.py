@@ -30,6 +30,7 @@ ceiling for a receiver: each expected component's detection probability from its
 from __future__ import annotations
 
 import math
+from dataclasses import replace
 from typing import TYPE_CHECKING
 
 import numpy as np
@@ -130,8 +131,6 @@ def at_bandwidth(term: "MultipathLikelihood", bandwidth_hz: float,
     """:func:`reflection_term`'s ``term`` for a receiver of another bandwidth (with that receiver's detection
     ``budget``, if the term has one): the same virtual anchors, walls and line of sight, so the two
     share their epoch geometry (:meth:`~raytrack.tracking.mpc_likelihood.MultipathLikelihood.shares_geometry`)."""
-    from dataclasses import replace
-
     if (term.budget is None) != (budget is None):
         raise InputError("at_bandwidth: give a detection budget exactly when the term has one")
     return replace(term, budget=budget, **_bandwidth_settings(bandwidth_hz))
