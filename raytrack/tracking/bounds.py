@@ -157,15 +157,41 @@ def posterior_crlb(
     if np.any(np.diff(t) <= 0):
         raise InputError("times_s must increase strictly")
     mask = np.ones((len(t), model.num_anchors), dtype=bool) if measured is None else np.asarray(measured, bool)
+    jz = np.zeros((len(t), 2, 2))
+    for k in range(len(t)):  # T small matrices
+        if mask[k].any():
+            jz[k] = measurement_fim(xy[k], MeasurementModel(model.anchors_m[mask[k]], model.height_m, model.toa,
+                                                            model.rss))
+    return posterior_bound(jz, t, accel_psd_m2_s3, prior_covariance)
+
+
+def posterior_bound(position_information: np.ndarray, times_s: np.ndarray, accel_psd_m2_s3: float,
+                    prior_covariance: np.ndarray) -> PosteriorBound:
+    """Posterior CRLB of the CV model given each epoch's information about the position.
+
+    Parameters
+    ----------
+    position_information : (T, 2, 2) float64
+        Measurement information at each epoch, evaluated on the true trajectory (e.g.
+        :func:`measurement_fim`, or a CIR's: :mod:`raytrack.channel.position_information`).
+    times_s : (T,) float64
+        Strictly increasing.
+    accel_psd_m2_s3 : float
+    prior_covariance : (4, 4) float64
+        Of the state at the first epoch (``J_0 = P_0⁻¹ + Jz_0``).
+    """
+    info = np.asarray(position_information, dtype=np.float64)
+    t = np.asarray(times_s, dtype=np.float64).reshape(-1)
+    if info.shape != (len(t), 2, 2) or len(t) == 0:
+        raise InputError(f"position_information must be (T, 2, 2) for T = {len(t)} >= 1 epochs, got {info.shape}")
+    if np.any(np.diff(t) <= 0):
+        raise InputError("times_s must increase strictly")
     d = STATE_DIM
-    J = np.empty((len(t), d, d))
     jz = np.zeros((len(t), d, d))
-    for k in range(len(t)):  # T small matrices; the recursion is sequential anyway
-        sub = MeasurementModel(model.anchors_m[mask[k]], model.height_m, model.toa, model.rss) if mask[k].any() else None
-        if sub is not None:
-            jz[k, :2, :2] = measurement_fim(xy[k], sub)
+    jz[:, :2, :2] = info
+    J = np.empty((len(t), d, d))
     J[0] = cho_solve(cho_factor(np.asarray(prior_covariance, float)), np.eye(d)) + jz[0]
-    for k in range(1, len(t)):
+    for k in range(1, len(t)):  # sequential
         dt = t[k] - t[k - 1]
         J[k] = tichavsky_step(J[k - 1], cv_transition(dt), cv_process_noise(dt, accel_psd_m2_s3), jz[k])
     cov = np.stack([cho_solve(cho_factor(Jk), np.eye(d)) for Jk in J])
