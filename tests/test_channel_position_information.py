@@ -127,3 +127,21 @@ def test_bad_input_is_a_clear_error():
         cir_position_information(np.array([1e-8]), np.array([1.0]), np.array([[1.0, 0.0]]), bandwidth_hz=B,
                                  noise_power=0.0)
     assert np.all(info([], [], np.zeros((0, 2))) == 0)
+
+
+def test_one_anchor_on_a_corridors_axis_hardly_sees_across_it():
+    """The L corridor's A3 stands on its long leg's axis: a traced CIR from a tag on the axis says nothing
+    about the offset from it; half a metre off it says little far away and much near the anchor."""
+    from raytrack.io import load_building
+    from raytrack.simulation.measurements import RadioConfig
+    from raytrack.tracing import Tracer
+
+    radio = RadioConfig()
+    tracer = Tracer(load_building("lcorridor"), radio.trace_config())
+    rx = np.array([[10.0, 1.25, 1.2], [10.0, 1.75, 1.2], [16.0, 1.75, 1.2]])
+    paths = tracer.trace(np.array([18.75, 1.25, 2.5]), rx, **radio.trace_fields())
+    j = link_position_information(paths, len(rx), bandwidth_hz=1e9, noise_power=radio.noise_power_relative())
+    assert j[0, 1, 1] < 1e-9 * j[0, 0, 0]  # on the axis: the side walls' reflections mirror each other
+    sigma_across = 1.0 / np.sqrt(j[1:, 1, 1])
+    assert sigma_across[0] > 1.0  # 8.75 m from the anchor (2.1 m measured)
+    assert sigma_across[1] < 0.1  # 2.75 m from it (0.05 m measured)
