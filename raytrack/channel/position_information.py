@@ -24,11 +24,9 @@ from __future__ import annotations
 
 import numpy as np
 
-from raytrack.channel.cir import Pulse, pulse_period_s, pulse_shape, taps
+from raytrack.channel.cir import _TAIL_PERIODS, Pulse, pulse_period_s, pulse_shape, taps
 from raytrack.errors import InputError
 from raytrack.tracing.paths import Paths
-
-_TAIL_PERIODS = 8.0  # the simulator's raised-cosine truncation (raytrack.channel.cir)
 
 
 def cir_position_information(delay_s: np.ndarray, amplitude: np.ndarray, delay_gradient_s_m: np.ndarray, *,
@@ -70,7 +68,7 @@ def cir_position_information(delay_s: np.ndarray, amplitude: np.ndarray, delay_g
         return np.zeros((d, d))
     period = pulse_period_s(bandwidth_hz, pulse, rolloff)
     dt = period / max(int(oversampling), 4)
-    tail = _TAIL_PERIODS * period
+    tail = _TAIL_PERIODS[pulse] * period  # the simulator's truncation of the pulse
     t = np.arange(tau.min() - tail, tau.max() + tail + dt, dt)
     u = t[:, None] - tau[None, :]  # (T, K)
     g = pulse_shape(u, bandwidth_hz, pulse, rolloff)
@@ -96,14 +94,10 @@ def link_position_information(paths: Paths, num_rx: int, *, bandwidth_hz: float,
     The gradients are the tracer's (``Paths.delay_gradient_s_m``, the receiver's x and y);
     a receiver without a path gets zero information.
     """
-    r = int(num_rx)
     delay, amplitude = taps(paths)
     grad = np.asarray(paths.delay_gradient_s_m, dtype=np.float64)[:, :2]
-    out = np.zeros((r, 2, 2))
-    order = np.argsort(paths.rx_index, kind="stable")
-    bounds = np.searchsorted(paths.rx_index[order], np.arange(r + 1))
-    for k in range(r):  # one small dense problem per CIR
-        sel = order[bounds[k]:bounds[k + 1]]
+    out = np.zeros((int(num_rx), 2, 2))
+    for k, sel in enumerate(paths.receiver_rows(num_rx)):  # one small dense problem per CIR
         if len(sel):
             out[k] = cir_position_information(delay[sel], amplitude[sel], grad[sel], bandwidth_hz=bandwidth_hz,
                                               noise_power=noise_power, pulse=pulse, rolloff=rolloff)

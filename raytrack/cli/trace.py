@@ -228,15 +228,14 @@ def print_table(building, paths, receivers: list[dict], max_order: int, diffract
           f"max order {max_order}" + (", edge diffraction" + (" in shadow" if diffraction == "shadow" else "")
                                       if diffraction else "")
           + (", diffuse scattering" if scattering else ""))
-    order = np.argsort(paths.rx_index, kind="stable")
-    bounds = np.searchsorted(paths.rx_index[order], np.arange(paths.num_rx + 1))
+    rows = paths.receiver_rows()
     for r, summary in enumerate(receivers):
         total = "no power" if summary["total_power_db"] is None else f"total {summary['total_power_db']:.1f} dB"
         print(f"\nrx {r} at {np.round(paths.rx_m[r], 3).tolist()}: {plural(summary['num_paths'], 'path')}, "
               f"{'LOS' if summary['los'] else 'NLOS'}, {total}"
               + (f", TOA {summary['toa_s'] * 1e9:.3f} ns" if summary.get("toa_s") is not None else ""))
         print(f"  {'order':>5} {'interactions':<28} {'length m':>10} {'delay ns':>10} {'power dB':>9} {'phase°':>7}")
-        sub = paths.select(order[bounds[r]:bounds[r + 1]])
+        sub = paths.select(rows[r])
         for i in range(len(sub)):
             kinds = [INTERACTION_NAMES[int(k)][0].upper() + str(int(s)) for k, s in zip(sub.interaction[i], sub.surface[i]) if k]
             g = sub.gain[i]

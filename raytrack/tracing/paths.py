@@ -165,6 +165,12 @@ class Paths:
             **{name: value[idx] for name, value in fields.items()},
         )
 
+    def receiver_rows(self, num_rx: int | None = None) -> list[np.ndarray]:
+        """Each receiver's path indices (``num_rx`` receivers, default :attr:`num_rx`), in path order."""
+        order = np.argsort(self.rx_index, kind="stable")
+        bounds = np.searchsorted(self.rx_index[order], np.arange((self.num_rx if num_rx is None else int(num_rx)) + 1))
+        return [order[a:b] for a, b in zip(bounds[:-1], bounds[1:])]
+
     def for_rx(self, rx: int) -> "Paths":
         """Paths of receiver ``rx`` only (``rx_m`` is kept whole)."""
         return self.select(self.rx_index == rx)
