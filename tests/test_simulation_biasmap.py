@@ -185,3 +185,23 @@ def test_wall_delay_is_marginalised(office):
     for bad in ((-0.1, 1.0), (1.5, 1.0), (0.0, np.inf)):
         with pytest.raises(InputError, match="wall_delay_factor"):
             traced_bias_map(building, plan, np.random.default_rng(1), wall_delay_factor=bad, **kw)
+
+
+def test_wall_loss_is_marginalised(office):
+    """Each sample draws an extra loss per penetrated wall: where it buries the through-wall direct path
+    the detector takes a later arrival (or nothing), so NLOS cells detect less and later; LOS cells keep
+    their unbiased first path."""
+    building, plan, radio, tracers, _ = office
+    kw = dict(radio=radio, cell_m=1.0, samples_per_cell=4, tracers=tracers, wall_delay_factor=(1.0, 1.0))
+    nominal = traced_bias_map(building, plan, np.random.default_rng(2), wall_loss_db=(0.0, 0.0), **kw)
+    lossy = traced_bias_map(building, plan, np.random.default_rng(2), wall_loss_db=(40.0, 40.0), **kw)
+    blocked = (nominal.known & ~nominal.los).reshape(nominal.num_anchors, -1)
+    clear = (nominal.known & nominal.los).reshape(nominal.num_anchors, -1)
+    late = lambda bm, sel: float(np.nanpercentile(bm.bias_samples_s[sel], 75))  # noqa: E731
+    found = lambda bm, sel: float(np.mean(np.isfinite(bm.bias_samples_s[sel])))  # noqa: E731
+    assert late(lossy, blocked) > late(nominal, blocked) + 1e-9, (late(nominal, blocked), late(lossy, blocked))
+    assert found(lossy, blocked) < found(nominal, blocked)
+    assert abs(np.nanmedian(lossy.bias_samples_s[clear]) - np.nanmedian(nominal.bias_samples_s[clear])) < 0.05e-9
+    for bad in ((-1.0, 10.0), (20.0, 10.0), (0.0, np.inf)):
+        with pytest.raises(InputError, match="wall_loss_db"):
+            traced_bias_map(building, plan, np.random.default_rng(1), wall_loss_db=bad, **kw)

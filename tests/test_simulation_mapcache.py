@@ -50,7 +50,7 @@ def test_cache_reused_and_rebuilt_on_any_change(shoebox, tmp_path):
     assert not np.array_equal(first.bands[0].maps[1].bias_samples_s, first.bands[1].maps[1].bias_samples_s,
                               equal_nan=True)
     # a map of other wall-delay or bandwidth hypotheses is another map
-    assert _build(shoebox, cache, replace(SPEC, wall_delay_hypotheses=((1.0, 1.0),), wall_delay_start=0))[1] == "built"
+    assert _build(shoebox, cache, replace(SPEC, wall_delay_hypotheses=((1.0, 1.0),), wall_delay_start=0, wall_loss_db=None))[1] == "built"
     assert _build(shoebox, cache, replace(SPEC, bandwidth_factors=(1.0,), bandwidth_start=0))[1] == "built"
     # another receiver, other anchors, another mesh: each a map of its own
     assert _build(shoebox, cache, replace(SPEC, radio=replace(SPEC.radio, bandwidth_hz=1e9)))[1] == "built"

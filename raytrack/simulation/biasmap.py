@@ -20,6 +20,16 @@ builds one density per hypothesis about that delay from one trace, for a track t
 among online (:mod:`raytrack.tracking.walldelay`); :func:`traced_band_maps` builds them for
 the stated receiver bandwidth and its neighbours, again from the same trace
 (:mod:`raytrack.tracking.receiverband`).
+
+A wall's loss is as uncertain as its delay, and it decides more: where the through-wall
+direct path falls more than the detector's search-back window below a reflection, the
+receiver reports the reflection, nanoseconds late. A slab of the map's material is
+homogeneous; a real wall holds studs, wiring and foil, and another simulator may not find
+the refracted path at all (along the office's walk, Sionna RT finds no direct path from
+anchor A1 on 65 of 300 epochs where raytrack traces one through plasterboard, a few dB
+down). The thin-wall hypothesis therefore also draws an extra loss per penetrated wall for
+each sample point (:data:`WALL_LOSS_DB`), so its density holds the late arrivals and the
+misses a lossier wall makes; the marginal and the nominal hypotheses keep the slabs' loss.
 """
 
 from __future__ import annotations
@@ -46,24 +56,35 @@ WALL_DELAY_HYPOTHESES = ((0.0, 0.0), (0.0, 1.5), (1.0, 1.0))
 """The walls' delay hypotheses of :func:`traced_bias_maps`: none (a thin-wall world), the marginal
 over ``f ~ U(0, 1.5)`` (where a track starts), the nominal slab."""
 
+WALL_LOSS_DB = ((0.0, 20.0), (0.0, 0.0), (0.0, 0.0))
+"""Per hypothesis of :data:`WALL_DELAY_HYPOTHESES`, the range of the extra loss (dB) each sample point draws
+per penetrated wall: the thin-wall world doubts the slabs' loss as well as their delay; the marginal (where a
+track starts) and the nominal hypotheses keep the slabs' loss. A lossy start cost raytrack's own office, whose
+walls are the map's, more than it gained elsewhere (``benchmarks/bench_mismatch.py``, seeds 0–2: with the
+250 MHz receiver 0.124 m against 0.119 m)."""
+
 
 def traced_bias_maps(building: Building, floor_plan, rng: np.random.Generator, *,
-                     hypotheses: tuple = WALL_DELAY_HYPOTHESES, start: int = 1, **options) -> WallDelayMaps:
+                     hypotheses: tuple = WALL_DELAY_HYPOTHESES, start: int = 1,
+                     wall_loss_db: tuple | None = WALL_LOSS_DB, **options) -> WallDelayMaps:
     """:func:`traced_bias_map` for each wall-delay factor range of ``hypotheses``, from one trace.
 
     The sample points, their paths and the anchors are shared; each hypothesis has its own
-    detections (its delays, its noise draws). ``options`` are :func:`traced_bias_map`'s.
+    detections (its delays, its noise draws). ``wall_loss_db``: one extra-loss range per hypothesis
+    (:data:`WALL_LOSS_DB`; None: none). ``options`` are :func:`traced_bias_map`'s.
     """
     if "wall_delay_factor" in options:
         raise InputError("traced_bias_maps takes hypotheses=, not wall_delay_factor=")
     ranges = tuple((float(lo), float(hi)) for lo, hi in hypotheses)
-    maps = _traced(building, floor_plan, rng, ranges, (1.0,), **options)[0]
+    maps = _traced(building, floor_plan, rng, ranges, (1.0,), wall_loss_db=wall_loss_db,
+                   **options)[0]
     return WallDelayMaps(maps=tuple(maps), factors=ranges, start=int(start))
 
 
 def traced_band_maps(building: Building, floor_plan, rng: np.random.Generator, *,
                      bandwidth_factors: tuple = BANDWIDTH_FACTORS, bandwidth_start: int = 1,
-                     hypotheses: tuple = WALL_DELAY_HYPOTHESES, start: int = 1, **options) -> BandMaps:
+                     hypotheses: tuple = WALL_DELAY_HYPOTHESES, start: int = 1,
+                     wall_loss_db: tuple | None = WALL_LOSS_DB, **options) -> BandMaps:
     """:func:`traced_bias_maps` at each of ``bandwidth_factors`` × the radio's bandwidth, from one trace.
 
     Each bandwidth detects the same traced paths with its own pulse and its own noise power
@@ -78,14 +99,16 @@ def traced_band_maps(building: Building, floor_plan, rng: np.random.Generator, *
         raise InputError(f"bandwidth_factors must be distinct, finite, > 0 and increasing, got {bandwidth_factors}")
     ranges = tuple((float(lo), float(hi)) for lo, hi in hypotheses)
     radio = options.pop("radio", None) or RadioConfig()
-    per_band = _traced(building, floor_plan, rng, ranges, factors, radio=radio, **options)
+    per_band = _traced(building, floor_plan, rng, ranges, factors, radio=radio,
+                       wall_loss_db=wall_loss_db, **options)
     bands = tuple(WallDelayMaps(maps=tuple(maps), factors=ranges, start=int(start)) for maps in per_band)
     return BandMaps(bands=bands, bandwidths_hz=tuple(radio.bandwidth_hz * f for f in factors),
                     start=int(bandwidth_start))
 
 
 def traced_bias_map(building: Building, floor_plan, rng: np.random.Generator, *,
-                    wall_delay_factor: tuple[float, float] = (0.0, 1.5), **options) -> TracedBiasMap:
+                    wall_delay_factor: tuple[float, float] = (0.0, 1.5),
+                    wall_loss_db: tuple[float, float] = (0.0, 0.0), **options) -> TracedBiasMap:
     """Trace and detect ``samples_per_cell`` points per raster cell for every anchor.
 
     Parameters
@@ -124,8 +147,12 @@ def traced_bias_map(building: Building, floor_plan, rng: np.random.Generator, *,
     wall_delay_factor : (float, float)
         Bounds of the uniform factor each sample point draws on its paths' wall excess delay
         (see the module doc); ``(1, 1)`` trusts the nominal slabs.
+    wall_loss_db : (float, float)
+        Bounds (dB) of the uniform extra loss each sample point draws per penetrated wall (see
+        the module doc); ``(0, 0)`` trusts the slabs' loss.
     """
-    return _traced(building, floor_plan, rng, (tuple(wall_delay_factor),), (1.0,), **options)[0][0]
+    return _traced(building, floor_plan, rng, (tuple(wall_delay_factor),), (1.0,),
+                   wall_loss_db=(tuple(wall_loss_db),), **options)[0][0]
 
 
 def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tuple, band_factors: tuple, *,
@@ -133,7 +160,7 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
             kernel_sigma_s: float = 1e-9, height_m: float | None = None, tracers: dict | None = None,
             clearance_m: float = 0.05, outlier_weight: float = 0.03, min_samples: int = 2,
             snr_db: float | None = None, anchors_m: np.ndarray | None = None, progress=None,
-            spatial_weight: float = 0.5) -> list[list[TracedBiasMap]]:
+            spatial_weight: float = 0.5, wall_loss_db: tuple | None = None) -> list[list[TracedBiasMap]]:
     """Per factor of ``band_factors`` on the radio's bandwidth, one traced map per wall-delay factor range
     of ``ranges``; the options and their defaults of :func:`traced_bias_map` and
     :func:`traced_bias_maps` (documented there) are these."""
@@ -148,6 +175,7 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
         f_lo, f_hi = (float(v) for v in r)
         if not (np.isfinite(f_lo) and np.isfinite(f_hi) and 0.0 <= f_lo <= f_hi):
             raise InputError(f"wall_delay_factor must be 0 <= low <= high, got {r}")
+    losses = _loss_ranges(wall_loss_db, len(ranges))
     if anchors_m is None:
         if not building.anchors:
             raise InputError(f"{building.name}: no anchors")
@@ -179,6 +207,9 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
               for rx in receivers]
     pts = np.column_stack([xy, np.full(len(xy), h)])
     shared: Tracer | None = None  # one scene, an image tree cached per anchor
+    # the extra losses draw from a stream of their own: the detections of hypotheses without one are those
+    # of a map built without any
+    loss_rng = rng.spawn(1)[0] if any(hi > 0 for _, hi in losses) else None
     for m, (key, anchor_m) in enumerate(zip(keys, positions)):
         use = ok & (np.linalg.norm(pts - anchor_m, axis=1) > 1e-2)  # the tracer rejects coincident points
         idx = np.flatnonzero(use)
@@ -188,8 +219,14 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
             tracer = shared
         traced = tracer.trace(anchor_m, pts[idx], **radio.trace_fields())  # the radio decides, not the tracer
         distance_s = np.linalg.norm(pts[idx] - anchor_m, axis=1) / SPEED_OF_LIGHT_M_S
+        # one uniform draw per sample point, shared by the hypotheses' loss ranges
+        u = loss_rng.uniform(0.0, 1.0, len(idx))[traced.rx_index] if loss_rng is not None else None
         for k, (f_lo, f_hi) in enumerate(ranges):
             paths = traced
+            l_lo, l_hi = losses[k]
+            if l_hi > 0:  # every penetrated wall of a path loses the sample point's extra loss
+                extra_db = (l_lo + (l_hi - l_lo) * u) * paths.num_transmissions
+                paths = replace(paths, gain=paths.gain * 10.0 ** (-extra_db / 20.0))
             if (f_lo, f_hi) != (1.0, 1.0):
                 f = rng.uniform(f_lo, f_hi, len(idx))[paths.rx_index]
                 extra = (f - 1.0) * paths.excess_delay_s  # τ = L/c + f·Δτ_wall
@@ -210,6 +247,20 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
                                  (los_frac > 0.5).reshape(M, nx, ny), attempts.reshape(M, nx, ny),
                                  kernel_sigma_s, outlier_weight, min_samples=min_samples, connected=links,
                                  spatial_weight=spatial_weight) for k in range(K)] for band in range(B)]
+
+
+def _loss_ranges(wall_loss_db, count: int) -> tuple:
+    """``wall_loss_db`` as one checked ``(low, high)`` dB range per wall-delay hypothesis (None: no extra loss)."""
+    if wall_loss_db is None:
+        return ((0.0, 0.0),) * count
+    ranges = tuple(tuple(float(v) for v in r) for r in wall_loss_db)
+    if len(ranges) != count:
+        raise InputError(f"wall_loss_db needs one (low, high) range per wall-delay hypothesis ({count}), "
+                         f"got {len(ranges)}")
+    for r in ranges:
+        if len(r) != 2 or not (np.isfinite(r[0]) and np.isfinite(r[1]) and 0.0 <= r[0] <= r[1]):
+            raise InputError(f"wall_loss_db must be 0 <= low <= high dB, finite, got {r}")
+    return ranges
 
 
 def neighbour_links(floor_plan, xy: np.ndarray, valid: np.ndarray, nx: int, ny: int) -> np.ndarray:

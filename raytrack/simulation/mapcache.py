@@ -33,7 +33,7 @@ from raytrack.cachedir import cache_dir
 from raytrack.catalog import map_digest
 from raytrack.errors import InputError
 from raytrack.geometry.building import Building
-from raytrack.simulation.biasmap import WALL_DELAY_HYPOTHESES, traced_band_maps
+from raytrack.simulation.biasmap import WALL_DELAY_HYPOTHESES, WALL_LOSS_DB, traced_band_maps
 from raytrack.simulation.measurements import RadioConfig
 from raytrack.tracking.receiverband import BANDWIDTH_FACTORS, BandMaps
 from raytrack.tracking.tracedmap import tabulate_traced_map
@@ -68,6 +68,9 @@ class TracedMapSpec:
         sample (:func:`~raytrack.simulation.biasmap.traced_bias_maps`); a track chooses
         among them online and starts from ``wall_delay_start``.
     wall_delay_start : int
+    wall_loss_db : tuple of (float, float) or None
+        Per wall-delay hypothesis, the range of the extra loss per penetrated wall each sample
+        draws (:data:`~raytrack.simulation.biasmap.WALL_LOSS_DB`; None: none).
     bandwidth_factors : tuple of float
         The receiver-bandwidth hypotheses, as factors on ``radio.bandwidth_hz``
         (:func:`~raytrack.simulation.biasmap.traced_band_maps`); a track starts from
@@ -85,6 +88,7 @@ class TracedMapSpec:
     spatial_weight: float = 0.5
     wall_delay_hypotheses: tuple = WALL_DELAY_HYPOTHESES
     wall_delay_start: int = 1
+    wall_loss_db: tuple | None = WALL_LOSS_DB
     bandwidth_factors: tuple = BANDWIDTH_FACTORS
     bandwidth_start: int = 1
 
@@ -195,7 +199,8 @@ def load_or_build(
                                 kernel_sigma_s=spec.kernel_sigma_s, height_m=h, outlier_weight=spec.outlier_weight,
                                 snr_db=spec.snr_db, anchors_m=anchors, progress=progress,
                                 spatial_weight=spec.spatial_weight, hypotheses=spec.wall_delay_hypotheses,
-                                start=spec.wall_delay_start, bandwidth_factors=spec.bandwidth_factors,
+                                start=spec.wall_delay_start, wall_loss_db=spec.wall_loss_db,
+                                bandwidth_factors=spec.bandwidth_factors,
                                 bandwidth_start=spec.bandwidth_start)
 
     if not use_cache:
