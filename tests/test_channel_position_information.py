@@ -105,6 +105,41 @@ def test_a_line_of_sight_link_is_the_toa_bound_of_its_range():
     assert np.all(got[np.setdiff1d(np.arange(len(rx)), paths.rx_index)] == 0)  # no path: no information
 
 
+def test_a_first_path_receiver_knows_the_first_path_only():
+    """``first_path_only`` on the tracer's office CIRs (direct path, floor, ceiling and wall reflections):
+    the later paths' gradients do not enter it; the floor and ceiling reflections within a pulse of the
+    direct path take most of its information; moved a pulse tail away they take none (eq. 4 along the
+    direct path's gradient); the whole CIR knows more."""
+    from dataclasses import replace
+
+    from raytrack.channel.cir import pulse_period_s
+    from raytrack.io import load_building
+    from raytrack.tracing import TraceConfig, Tracer
+
+    tracer = Tracer(load_building("office"), TraceConfig(max_order=1))
+    tx = np.array([1.0, 6.0, 2.5])
+    rng = np.random.default_rng(5)
+    rx = np.column_stack([rng.uniform(2.0, 9.0, 16), rng.uniform(5.2, 6.8, 16), np.full(16, 1.2)])
+    paths = tracer.trace(tx, rx)
+    kw = dict(bandwidth_hz=B, noise_power=NOISE)
+    first = link_position_information(paths, len(rx), first_path_only=True, **kw)
+    earliest = np.zeros(len(paths.delay_s), dtype=bool)
+    for sel in paths.receiver_rows(len(rx)):
+        earliest[sel[np.argmin(paths.delay_s[sel])]] = True
+    lone = [single_path_information(paths.gain[i], C * paths.delay_gradient_s_m[i, :2]) for i in np.flatnonzero(earliest)]
+    ratio = np.array([np.trace(f) / np.trace(w) for f, w in zip(first, lone)])
+    assert np.all(ratio <= 1 + 1e-6) and np.median(ratio) < 0.5, ratio
+    later = np.where(earliest[:, None], 1.0, 3.0)  # the later paths' gradients, tripled
+    moved = replace(paths, delay_gradient_s_m=later * paths.delay_gradient_s_m)
+    np.testing.assert_allclose(link_position_information(moved, len(rx), first_path_only=True, **kw), first)
+    tail = 9 * pulse_period_s(B, "raised_cosine", 0.5)  # beyond the simulator's truncated pulse
+    apart = replace(paths, delay_s=np.where(earliest, paths.delay_s, paths.delay_s + tail))
+    for got, want in zip(link_position_information(apart, len(rx), first_path_only=True, **kw), lone):
+        np.testing.assert_allclose(got, want, rtol=2e-3, atol=1e-9 * np.trace(want))
+    whole = link_position_information(paths, len(rx), **kw)
+    assert np.trace(whole.sum(axis=0)) > np.trace(first.sum(axis=0))
+
+
 def test_posterior_bound_is_posterior_crlb_of_the_same_information():
     anchors = np.array([[0.0, 0.0, 2.0], [10.0, 0.0, 2.0], [0.0, 8.0, 2.0]])
     model = MeasurementModel(anchors, 1.0, ToaModel(sigma_s=1e-9))

@@ -88,16 +88,27 @@ def cir_position_information(delay_s: np.ndarray, amplitude: np.ndarray, delay_g
 
 
 def link_position_information(paths: Paths, num_rx: int, *, bandwidth_hz: float, noise_power: float,
-                              pulse: Pulse = "raised_cosine", rolloff: float = 0.5) -> np.ndarray:
+                              pulse: Pulse = "raised_cosine", rolloff: float = 0.5,
+                              first_path_only: bool = False) -> np.ndarray:
     """``(R, 2, 2)`` information about each receiver's horizontal position in its CIR from ``paths.tx_m``.
 
     The gradients are the tracer's (``Paths.delay_gradient_s_m``, the receiver's x and y);
-    a receiver without a path gets zero information.
+    a receiver without a path gets zero information. ``first_path_only``: what a first-path
+    receiver can know — only the earliest path's delay is a function of the position; the
+    later paths are still in the CIR (their amplitudes unknown, their delays known), where
+    they overlap it.
     """
     delay, amplitude = taps(paths)
-    grad = np.asarray(paths.delay_gradient_s_m, dtype=np.float64)[:, :2]
+    grad = np.array(paths.delay_gradient_s_m, dtype=np.float64)[:, :2]
+    rows = paths.receiver_rows(num_rx)
+    if first_path_only:
+        keep = np.zeros(len(grad), dtype=bool)
+        for sel in rows:
+            if len(sel):
+                keep[sel[np.argmin(delay[sel])]] = True
+        grad[~keep] = 0.0
     out = np.zeros((int(num_rx), 2, 2))
-    for k, sel in enumerate(paths.receiver_rows(num_rx)):  # one small dense problem per CIR
+    for k, sel in enumerate(rows):  # one small dense problem per CIR
         if len(sel):
             out[k] = cir_position_information(delay[sel], amplitude[sel], grad[sel], bandwidth_hz=bandwidth_hz,
                                               noise_power=noise_power, pulse=pulse, rolloff=rolloff)
