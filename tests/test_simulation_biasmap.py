@@ -197,8 +197,8 @@ def test_wall_loss_is_marginalised(office):
     lossy = traced_bias_map(building, plan, np.random.default_rng(2), wall_loss_db=(40.0, 40.0), **kw)
     blocked = (nominal.known & ~nominal.los).reshape(nominal.num_anchors, -1)
     clear = (nominal.known & nominal.los).reshape(nominal.num_anchors, -1)
-    late = lambda bm, sel: float(np.nanpercentile(bm.bias_samples_s[sel], 75))  # noqa: E731
-    found = lambda bm, sel: float(np.mean(np.isfinite(bm.bias_samples_s[sel])))  # noqa: E731
+    late = lambda bm, sel: float(np.nanpercentile(bm.bias_samples_s[sel], 75))
+    found = lambda bm, sel: float(np.mean(np.isfinite(bm.bias_samples_s[sel])))
     assert late(lossy, blocked) > late(nominal, blocked) + 1e-9, (late(nominal, blocked), late(lossy, blocked))
     assert found(lossy, blocked) < found(nominal, blocked)
     assert abs(np.nanmedian(lossy.bias_samples_s[clear]) - np.nanmedian(nominal.bias_samples_s[clear])) < 0.05e-9

@@ -33,7 +33,11 @@ from raytrack.cachedir import cache_dir
 from raytrack.catalog import map_digest
 from raytrack.errors import InputError
 from raytrack.geometry.building import Building
-from raytrack.simulation.biasmap import WALL_DELAY_HYPOTHESES, WALL_LOSS_DB, traced_band_maps
+from raytrack.simulation.biasmap import (
+    WALL_DELAY_HYPOTHESES,
+    WALL_LOSS_DB,
+    traced_band_maps,
+)
 from raytrack.simulation.measurements import RadioConfig
 from raytrack.tracking.receiverband import BANDWIDTH_FACTORS, BandMaps
 from raytrack.tracking.tracedmap import tabulate_traced_map
