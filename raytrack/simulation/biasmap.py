@@ -172,9 +172,7 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
     if not ranges:
         raise InputError("no wall-delay factor range given")
     for r in ranges:
-        f_lo, f_hi = (float(v) for v in r)
-        if not (np.isfinite(f_lo) and np.isfinite(f_hi) and 0.0 <= f_lo <= f_hi):
-            raise InputError(f"wall_delay_factor must be 0 <= low <= high, got {r}")
+        _checked_range("wall_delay_factor", r)
     losses = _loss_ranges(wall_loss_db, len(ranges))
     if anchors_m is None:
         if not building.anchors:
@@ -253,14 +251,19 @@ def _loss_ranges(wall_loss_db, count: int) -> tuple:
     """``wall_loss_db`` as one checked ``(low, high)`` dB range per wall-delay hypothesis (None: no extra loss)."""
     if wall_loss_db is None:
         return ((0.0, 0.0),) * count
-    ranges = tuple(tuple(float(v) for v in r) for r in wall_loss_db)
+    ranges = tuple(_checked_range("wall_loss_db", r) for r in wall_loss_db)
     if len(ranges) != count:
         raise InputError(f"wall_loss_db needs one (low, high) range per wall-delay hypothesis ({count}), "
                          f"got {len(ranges)}")
-    for r in ranges:
-        if len(r) != 2 or not (np.isfinite(r[0]) and np.isfinite(r[1]) and 0.0 <= r[0] <= r[1]):
-            raise InputError(f"wall_loss_db must be 0 <= low <= high dB, finite, got {r}")
     return ranges
+
+
+def _checked_range(name: str, r) -> tuple[float, float]:
+    """``r`` as a finite ``(low, high)`` with ``0 <= low <= high``, or an InputError naming ``name``."""
+    values = tuple(float(v) for v in r)
+    if len(values) != 2 or not (np.all(np.isfinite(values)) and 0.0 <= values[0] <= values[1]):
+        raise InputError(f"{name} must be finite, 0 <= low <= high, got {r}")
+    return values
 
 
 def neighbour_links(floor_plan, xy: np.ndarray, valid: np.ndarray, nx: int, ny: int) -> np.ndarray:
