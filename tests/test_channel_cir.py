@@ -114,6 +114,22 @@ def test_cir_energy_of_overlapping_paths_follows_the_pulse_autocorrelation(rng):
     assert abs(expected - np.sum(np.abs(c) ** 2)) > 0.05 * expected, "the paths must overlap for this test"
 
 
+@pytest.mark.parametrize("pulse,rolloff,fs", [("sinc", 0.25, 2 * B), ("raised_cosine", 0.3, 2 * B),
+                                              ("raised_cosine", 0.5, 3.7 * B), ("sinc", 0.25, 1.3 * B)])
+def test_cir_samples_are_eq_2_summed_pulse_by_pulse(pulse, rolloff, fs, rng):
+    """Eq. (2) at every sample from :func:`pulse_shape` itself (the CIR takes the pulses' sines by the
+    angle-difference identities): equal to 1e-12 of the strongest tap, delays on and off the grid."""
+    delay = np.concatenate([[20e-9, 20e-9 + 1 / fs], 10e-9 + rng.uniform(0, 40e-9, 40)])
+    p = make_paths(delay, rng.normal(size=len(delay)) + 1j * rng.normal(size=len(delay)), frequency_hz=FC)
+    h = band_limited_cir(p, bandwidth_hz=B, sample_rate_hz=fs, pulse=pulse, rolloff=rolloff)
+    _, c = taps(p)
+    t = h.time_s[:, None] - delay[None, :]
+    tail = cir_module._TAIL_PERIODS[pulse] * cir_module.pulse_period_s(B, pulse, rolloff)
+    inside = np.abs(np.rint(delay * fs)[None, :] / fs - h.time_s[:, None]) <= np.ceil(tail * fs) / fs + 1e-15
+    expected = np.sum(np.where(inside, pulse_shape(t, B, pulse, rolloff) * c[None, :], 0.0), axis=1)
+    np.testing.assert_allclose(h.h[0], expected, rtol=0, atol=1e-12 * np.max(np.abs(c)))
+
+
 def test_cir_peak_equals_tap_amplitude_on_grid():
     a, tau = 0.7 * np.exp(0.3j), 20e-9  # 20 ns is sample 20 at fs = 1 GHz
     h = band_limited_cir(make_paths([tau], [a], frequency_hz=FC), bandwidth_hz=B)

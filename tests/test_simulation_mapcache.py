@@ -50,15 +50,17 @@ def test_cache_reused_and_rebuilt_on_any_change(shoebox, tmp_path):
     assert not np.array_equal(first.bands[0].maps[1].bias_samples_s, first.bands[1].maps[1].bias_samples_s,
                               equal_nan=True)
     # a map of other wall-delay or bandwidth hypotheses is another map
-    assert _build(shoebox, cache, replace(SPEC, wall_delay_hypotheses=((1.0, 1.0),), wall_delay_start=0, wall_loss_db=None))[1] == "built"
+    assert _build(shoebox, cache, replace(SPEC, wall_delay_hypotheses=((1.0, 1.0),), wall_delay_start=0, wall_loss_db=None,
+                                          through_wall_order=None))[1] == "built"
     assert _build(shoebox, cache, replace(SPEC, bandwidth_factors=(1.0,), bandwidth_start=0))[1] == "built"
+    assert _build(shoebox, cache, replace(SPEC, through_wall_order=(0, 0, 0)))[1] == "built"
     # another receiver, other anchors, another mesh: each a map of its own
     assert _build(shoebox, cache, replace(SPEC, radio=replace(SPEC.radio, bandwidth_hz=1e9)))[1] == "built"
     moved = load_building(str(shoebox)).anchor_positions_m() + [0.1, 0.0, 0.0]
     assert _build(shoebox, cache, anchors=moved)[1] == "built"
     shoebox.write_text(shoebox.read_text() + "<!-- edited -->\n")  # same geometry, other bytes: the digest decides
     assert _build(shoebox, cache)[1] == "built"
-    assert len(list(cache.glob("*.npz"))) == 6
+    assert len(list(cache.glob("*.npz"))) == 7
 
 
 def test_corrupt_or_foreign_cache_is_rebuilt_not_trusted(shoebox, tmp_path):

@@ -33,6 +33,7 @@ def office():
     plan = floor_plan(building)
     maps = traced_band_maps(building, plan, np.random.default_rng(4), radio=RadioConfig(), cell_m=1.0,
                             samples_per_cell=6, kernel_sigma_s=0.5e-9, hypotheses=((0.0, 1.5),), start=0, wall_loss_db=None,
+                            through_wall_order=None,
                             bandwidth_factors=FACTORS, bandwidth_start=1)
     return building, plan, maps
 

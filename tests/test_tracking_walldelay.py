@@ -26,7 +26,7 @@ def office():
     plan = floor_plan(building)
     maps = traced_bias_maps(building, plan, np.random.default_rng(4), radio=RadioConfig(), cell_m=1.0,
                             samples_per_cell=6, kernel_sigma_s=0.5e-9, hypotheses=HYPOTHESES, start=1,
-                            wall_loss_db=None)
+                            wall_loss_db=None, through_wall_order=None)
     return building, plan, maps
 
 

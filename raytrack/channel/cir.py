@@ -131,6 +131,29 @@ def pulse_shape(t_s: np.ndarray, bandwidth_hz: float, pulse: Pulse = "sinc", rol
     return np.where(singular, (np.pi / 4.0) * np.sinc(1.0 / (2.0 * beta)), out)
 
 
+def _pulse_rows(phase: np.ndarray, offsets: np.ndarray, cycles: float, pulse: Pulse, rolloff: float) -> np.ndarray:
+    """``(n, W)`` :func:`pulse_shape` at ``u = (offsets − phase) · cycles`` (``phase (n,)``, ``offsets (W,)``).
+
+    The same values by the angle-difference identities: the sines and cosines of the offsets are
+    taken once and those of each path's phase once, not once per sample (the CIR's pulses are
+    most of a traced map's cost)."""
+    u = (offsets[None, :] - phase[:, None]) * cycles
+    a, b = np.pi * cycles * offsets, np.pi * cycles * phase
+    sin_u = np.sin(a)[None, :] * np.cos(b)[:, None] - np.cos(a)[None, :] * np.sin(b)[:, None]  # sin(πu)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = sin_u / (np.pi * u)  # sinc(u), but at u = 0
+    out[u == 0.0] = 1.0
+    beta = 0.0 if pulse == "sinc" else _checked_rolloff(rolloff)
+    if beta == 0.0:
+        return out
+    a, b = beta * a, beta * b
+    cos_bu = np.cos(a)[None, :] * np.cos(b)[:, None] + np.sin(a)[None, :] * np.sin(b)[:, None]  # cos(πβu)
+    den = 1.0 - (2.0 * beta * u) ** 2
+    singular = np.abs(den) < 1e-10
+    out = out * cos_bu / np.where(singular, 1.0, den)
+    return np.where(singular, (np.pi / 4.0) * np.sinc(1.0 / (2.0 * beta)), out)
+
+
 def pulse_energy_s(bandwidth_hz: float, pulse: Pulse = "sinc", rolloff: float = 0.25) -> float:
     """``E_p = ∫ |p(t)|² dt`` of :func:`pulse_shape`, in seconds.
 
@@ -273,9 +296,12 @@ def band_limited_cir(
     step = max(1, _MAX_BLOCK // len(offsets))
     for start in range(0, len(delay), step):  # chunks of paths bound the (n, 2W+1) block
         sl = slice(start, start + step)
-        k = np.rint(delay[sl] * fs).astype(np.int64)[:, None] - k0 + offsets  # sample indices (n, 2W+1)
+        centre = np.rint(delay[sl] * fs)
+        k = centre.astype(np.int64)[:, None] - k0 + offsets  # sample indices (n, 2W+1)
         keep = (k >= 0) & (k < num_t)
-        contrib = amplitude[sl, None] * pulse_shape((k0 + k) / fs - delay[sl, None], b, pulse, rolloff)
+        # the pulse at t = (centre + offset)/fs − delay, i.e. u = (offset − phase)/(fs·period)
+        contrib = amplitude[sl, None] * _pulse_rows(delay[sl] * fs - centre, offsets.astype(np.float64),
+                                                    1.0 / (fs * period), pulse, rolloff)
         flat = (paths.rx_index[sl, None] * num_t + k)[keep]
         # eq. (2): sum over each receiver's paths (bincount: real and imaginary parts)
         flat_h += np.bincount(flat, weights=contrib.real[keep], minlength=r * num_t)

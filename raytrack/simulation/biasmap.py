@@ -30,6 +30,15 @@ anchor A1 on 65 of 300 epochs where raytrack traces one through plasterboard, a 
 down). The thin-wall hypothesis therefore also draws an extra loss per penetrated wall for
 each sample point (:data:`WALL_LOSS_DB`), so its density holds the late arrivals and the
 misses a lossier wall makes; the marginal and the nominal hypotheses keep the slabs' loss.
+
+What the receiver reports behind a wall is then often not the map's next path either. The
+map's tracer lets only the direct segment through walls (``transmission="direct"``), so once
+the direct path is lost its next arrival is a reflection inside the tag's own room; a world
+whose walls pass every ray (Sionna RT's, a real building's) also delivers the reflections off
+the walls of the anchor's room or the corridor *through* the partition, earlier than those.
+The thin-wall hypothesis therefore also holds those paths, up to :data:`THROUGH_WALL_ORDER`
+reflections, from a second trace of that order that lets every segment through walls (without
+diffraction: the shadow's arrivals are already in the first trace).
 """
 
 from __future__ import annotations
@@ -43,9 +52,10 @@ from raytrack.constants import SPEED_OF_LIGHT_M_S
 from raytrack.errors import InputError
 from raytrack.geometry.building import Building
 from raytrack.simulation.measurements import RadioConfig
-from raytrack.tracing import Tracer
-from raytrack.tracking.tracedkernels import NEIGHBOUR_STEPS
+from raytrack.tracing import Paths, Tracer
+from raytrack.tracing.paths import concatenate
 from raytrack.tracking.receiverband import BANDWIDTH_FACTORS, BandMaps
+from raytrack.tracking.tracedkernels import NEIGHBOUR_STEPS
 from raytrack.tracking.tracedmap import TracedBiasMap, check_kernel, tabulate_traced_map
 from raytrack.tracking.walldelay import WallDelayMaps
 
@@ -63,28 +73,36 @@ track starts) and the nominal hypotheses keep the slabs' loss. A lossy start cos
 walls are the map's, more than it gained elsewhere (``benchmarks/bench_mismatch.py``, seeds 0–2: with the
 250 MHz receiver 0.124 m against 0.119 m)."""
 
+THROUGH_WALL_ORDER = (2, 0, 0)
+"""Per hypothesis of :data:`WALL_DELAY_HYPOTHESES`, the most reflections a path that penetrates a wall may
+have besides the direct path (0: only the direct segment passes walls, the tracer's ``transmission="direct"``).
+The thin-wall world also passes the reflections off the walls beyond a partition (see the module doc)."""
+
 
 def traced_bias_maps(building: Building, floor_plan, rng: np.random.Generator, *,
                      hypotheses: tuple = WALL_DELAY_HYPOTHESES, start: int = 1,
-                     wall_loss_db: tuple | None = WALL_LOSS_DB, **options) -> WallDelayMaps:
+                     wall_loss_db: tuple | None = WALL_LOSS_DB,
+                     through_wall_order: tuple | None = THROUGH_WALL_ORDER, **options) -> WallDelayMaps:
     """:func:`traced_bias_map` for each wall-delay factor range of ``hypotheses``, from one trace.
 
     The sample points, their paths and the anchors are shared; each hypothesis has its own
     detections (its delays, its noise draws). ``wall_loss_db``: one extra-loss range per hypothesis
-    (:data:`WALL_LOSS_DB`; None: none). ``options`` are :func:`traced_bias_map`'s.
+    (:data:`WALL_LOSS_DB`; None: none); ``through_wall_order``: one order per hypothesis
+    (:data:`THROUGH_WALL_ORDER`; None: 0 for all). ``options`` are :func:`traced_bias_map`'s.
     """
     if "wall_delay_factor" in options:
         raise InputError("traced_bias_maps takes hypotheses=, not wall_delay_factor=")
     ranges = tuple((float(lo), float(hi)) for lo, hi in hypotheses)
     maps = _traced(building, floor_plan, rng, ranges, (1.0,), wall_loss_db=wall_loss_db,
-                   **options)[0]
+                   through_wall_order=through_wall_order, **options)[0]
     return WallDelayMaps(maps=tuple(maps), factors=ranges, start=int(start))
 
 
 def traced_band_maps(building: Building, floor_plan, rng: np.random.Generator, *,
                      bandwidth_factors: tuple = BANDWIDTH_FACTORS, bandwidth_start: int = 1,
                      hypotheses: tuple = WALL_DELAY_HYPOTHESES, start: int = 1,
-                     wall_loss_db: tuple | None = WALL_LOSS_DB, **options) -> BandMaps:
+                     wall_loss_db: tuple | None = WALL_LOSS_DB,
+                     through_wall_order: tuple | None = THROUGH_WALL_ORDER, **options) -> BandMaps:
     """:func:`traced_bias_maps` at each of ``bandwidth_factors`` × the radio's bandwidth, from one trace.
 
     Each bandwidth detects the same traced paths with its own pulse and its own noise power
@@ -100,7 +118,7 @@ def traced_band_maps(building: Building, floor_plan, rng: np.random.Generator, *
     ranges = tuple((float(lo), float(hi)) for lo, hi in hypotheses)
     radio = options.pop("radio", None) or RadioConfig()
     per_band = _traced(building, floor_plan, rng, ranges, factors, radio=radio,
-                       wall_loss_db=wall_loss_db, **options)
+                       wall_loss_db=wall_loss_db, through_wall_order=through_wall_order, **options)
     bands = tuple(WallDelayMaps(maps=tuple(maps), factors=ranges, start=int(start)) for maps in per_band)
     return BandMaps(bands=bands, bandwidths_hz=tuple(radio.bandwidth_hz * f for f in factors),
                     start=int(bandwidth_start))
@@ -108,7 +126,8 @@ def traced_band_maps(building: Building, floor_plan, rng: np.random.Generator, *
 
 def traced_bias_map(building: Building, floor_plan, rng: np.random.Generator, *,
                     wall_delay_factor: tuple[float, float] = (0.0, 1.5),
-                    wall_loss_db: tuple[float, float] = (0.0, 0.0), **options) -> TracedBiasMap:
+                    wall_loss_db: tuple[float, float] = (0.0, 0.0), through_wall_order: int = 0,
+                    **options) -> TracedBiasMap:
     """Trace and detect ``samples_per_cell`` points per raster cell for every anchor.
 
     Parameters
@@ -150,9 +169,13 @@ def traced_bias_map(building: Building, floor_plan, rng: np.random.Generator, *,
     wall_loss_db : (float, float)
         Bounds (dB) of the uniform extra loss each sample point draws per penetrated wall (see
         the module doc); ``(0, 0)`` trusts the slabs' loss.
+    through_wall_order : int
+        Most reflections a path that penetrates walls may have besides the direct path (see
+        the module doc); 0 lets only the direct segment through walls.
     """
     return _traced(building, floor_plan, rng, (tuple(wall_delay_factor),), (1.0,),
-                   wall_loss_db=(tuple(wall_loss_db),), **options)[0][0]
+                   wall_loss_db=(tuple(wall_loss_db),), through_wall_order=(through_wall_order,),
+                   **options)[0][0]
 
 
 def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tuple, band_factors: tuple, *,
@@ -160,7 +183,8 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
             kernel_sigma_s: float = 1e-9, height_m: float | None = None, tracers: dict | None = None,
             clearance_m: float = 0.05, outlier_weight: float = 0.03, min_samples: int = 2,
             snr_db: float | None = None, anchors_m: np.ndarray | None = None, progress=None,
-            spatial_weight: float = 0.5, wall_loss_db: tuple | None = None) -> list[list[TracedBiasMap]]:
+            spatial_weight: float = 0.5, wall_loss_db: tuple | None = None,
+            through_wall_order: tuple | None = None) -> list[list[TracedBiasMap]]:
     """Per factor of ``band_factors`` on the radio's bandwidth, one traced map per wall-delay factor range
     of ``ranges``; the options and their defaults of :func:`traced_bias_map` and
     :func:`traced_bias_maps` (documented there) are these."""
@@ -174,6 +198,7 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
     for r in ranges:
         _checked_range("wall_delay_factor", r)
     losses = _loss_ranges(wall_loss_db, len(ranges))
+    orders = _through_wall_orders(through_wall_order, len(ranges))
     if anchors_m is None:
         if not building.anchors:
             raise InputError(f"{building.name}: no anchors")
@@ -199,6 +224,7 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
     los = np.zeros((M, C * J), dtype=bool)
     tried = np.zeros((M, C * J), dtype=bool)
     cfg = radio.trace_config()
+    reach = min(max(orders), cfg.max_order)  # a radio that traces no reflections gets none through walls
     receivers = [replace(radio, bandwidth_hz=radio.bandwidth_hz * f) for f in band_factors]
     # each receiver's noise level (thermal noise scales with its bandwidth), or the AGC's SNR
     levels = [{"noise_power": rx.noise_power_relative()} if snr_db is None else {"snr_db": float(snr_db)}
@@ -216,14 +242,17 @@ def _traced(building: Building, floor_plan, rng: np.random.Generator, ranges: tu
             shared = shared or Tracer(building, cfg, cache_size=max(16, M))
             tracer = shared
         traced = tracer.trace(anchor_m, pts[idx], **radio.trace_fields())  # the radio decides, not the tracer
+        beyond = _through_wall_reflections(tracer, anchor_m, pts[idx], reach, traced) if reach else None
         distance_s = np.linalg.norm(pts[idx] - anchor_m, axis=1) / SPEED_OF_LIGHT_M_S
         # one uniform draw per sample point, shared by the hypotheses' loss ranges
-        u = loss_rng.uniform(0.0, 1.0, len(idx))[traced.rx_index] if loss_rng is not None else None
+        u = loss_rng.uniform(0.0, 1.0, len(idx)) if loss_rng is not None else None
         for k, (f_lo, f_hi) in enumerate(ranges):
             paths = traced
+            if orders[k] and beyond is not None:
+                paths = concatenate([traced, beyond.select(beyond.order <= orders[k])])
             l_lo, l_hi = losses[k]
             if l_hi > 0:  # every penetrated wall of a path loses the sample point's extra loss
-                extra_db = (l_lo + (l_hi - l_lo) * u) * paths.num_transmissions
+                extra_db = (l_lo + (l_hi - l_lo) * u[paths.rx_index]) * paths.num_transmissions
                 paths = replace(paths, gain=paths.gain * 10.0 ** (-extra_db / 20.0))
             if (f_lo, f_hi) != (1.0, 1.0):
                 f = rng.uniform(f_lo, f_hi, len(idx))[paths.rx_index]
@@ -256,6 +285,35 @@ def _loss_ranges(wall_loss_db, count: int) -> tuple:
         raise InputError(f"wall_loss_db needs one (low, high) range per wall-delay hypothesis ({count}), "
                          f"got {len(ranges)}")
     return ranges
+
+
+def _through_wall_reflections(tracer: Tracer, anchor_m: np.ndarray, rx_m: np.ndarray, order: int,
+                              first: Paths) -> Paths:
+    """The paths of up to ``order`` reflections that penetrate a wall, with every segment free to pass walls
+    (the direct path and the wall-free reflections are ``first``'s, the trace of ``rx_m``). Only the
+    receivers ``first`` finds no line of sight to: behind the anchor's walls these paths come before the
+    tag room's own reflections; with the direct path in sight they come after it, where the detector's
+    first arrival is decided already (and tracing them would cost more than the first trace)."""
+    blocked = np.ones(len(rx_m), dtype=bool)
+    blocked[first.rx_index[first.los]] = False
+    rows = np.flatnonzero(blocked)
+    if len(rows) == 0:
+        return first.select(np.zeros(len(first), dtype=bool))
+    extra = tracer.trace(anchor_m, rx_m[rows], max_order=int(order), transmission="all", diffraction=False,
+                         scattering=False)
+    return extra.select((extra.num_transmissions > 0) & (extra.order > 0)).on_receivers(rx_m, rows)
+
+
+def _through_wall_orders(through_wall_order, count: int) -> tuple:
+    """``through_wall_order`` as one checked non-negative int per wall-delay hypothesis (None: 0 for all)."""
+    if through_wall_order is None:
+        return (0,) * count
+    orders = tuple(through_wall_order)
+    if len(orders) != count or not all(isinstance(o, (int, np.integer)) and not isinstance(o, bool) and o >= 0
+                                       for o in orders):
+        raise InputError(f"through_wall_order needs one integer >= 0 per wall-delay hypothesis ({count}), "
+                         f"got {through_wall_order!r}")
+    return tuple(int(o) for o in orders)
 
 
 def _checked_range(name: str, r) -> tuple[float, float]:

@@ -34,6 +34,7 @@ from raytrack.catalog import map_digest
 from raytrack.errors import InputError
 from raytrack.geometry.building import Building
 from raytrack.simulation.biasmap import (
+    THROUGH_WALL_ORDER,
     WALL_DELAY_HYPOTHESES,
     WALL_LOSS_DB,
     traced_band_maps,
@@ -75,6 +76,9 @@ class TracedMapSpec:
     wall_loss_db : tuple of (float, float) or None
         Per wall-delay hypothesis, the range of the extra loss per penetrated wall each sample
         draws (:data:`~raytrack.simulation.biasmap.WALL_LOSS_DB`; None: none).
+    through_wall_order : tuple of int or None
+        Per wall-delay hypothesis, the most reflections a path through a wall may have
+        (:data:`~raytrack.simulation.biasmap.THROUGH_WALL_ORDER`; None: 0, the direct path only).
     bandwidth_factors : tuple of float
         The receiver-bandwidth hypotheses, as factors on ``radio.bandwidth_hz``
         (:func:`~raytrack.simulation.biasmap.traced_band_maps`); a track starts from
@@ -93,6 +97,7 @@ class TracedMapSpec:
     wall_delay_hypotheses: tuple = WALL_DELAY_HYPOTHESES
     wall_delay_start: int = 1
     wall_loss_db: tuple | None = WALL_LOSS_DB
+    through_wall_order: tuple | None = THROUGH_WALL_ORDER
     bandwidth_factors: tuple = BANDWIDTH_FACTORS
     bandwidth_start: int = 1
 
@@ -204,6 +209,7 @@ def load_or_build(
                                 snr_db=spec.snr_db, anchors_m=anchors, progress=progress,
                                 spatial_weight=spec.spatial_weight, hypotheses=spec.wall_delay_hypotheses,
                                 start=spec.wall_delay_start, wall_loss_db=spec.wall_loss_db,
+                                through_wall_order=spec.through_wall_order,
                                 bandwidth_factors=spec.bandwidth_factors,
                                 bandwidth_start=spec.bandwidth_start)
 
