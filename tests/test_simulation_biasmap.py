@@ -211,8 +211,7 @@ def test_wall_loss_is_marginalised(office):
 def test_through_wall_reflections_complete_the_thin_wall_world(office):
     """The thin-wall hypothesis's second trace adds exactly the reflections that pass a wall: with the first
     trace's paths they are the tracer's ``transmission="all"`` set, nothing twice, nothing missing, at every
-    point the anchor does not see (where it does, the second trace is skipped). Where a lossy wall buries the
-    through-wall direct path, those reflections are what the detector finds instead."""
+    point the anchor does not see (where it does, the second trace is skipped), one wall per path."""
     building, plan, radio, tracers, _ = office
     anchor = building.anchors[0]
     xy = free_space_points(plan, 300, np.random.default_rng(4), clearance_m=0.1)
@@ -221,36 +220,33 @@ def test_through_wall_reflections_complete_the_thin_wall_world(office):
     a = anchor.position_m
     first = tracer.trace(a, pts, max_order=1, transmission="direct", diffraction=False)
     extra = _through_wall_reflections(tracer, a, pts, 1, first)
-    whole = tracer.trace(a, pts, max_order=1, transmission="all", diffraction=False)
-    assert len(extra) > 0 and np.all(extra.num_transmissions > 0) and np.all(extra.order == 1)
+    whole = tracer.trace(a, pts, max_order=1, transmission="all", max_transmissions=1, diffraction=False)
+    assert len(extra) > 0 and np.all(extra.num_transmissions == 1) and np.all(extra.order == 1)
     seen = np.zeros(len(pts), dtype=bool)
     seen[first.rx_index[first.los]] = True
     assert 0 < seen.sum() < len(pts) and not np.any(seen[extra.rx_index])
     blind = lambda p: p.select(~seen[p.rx_index]).sorted()
-    both, want = blind(concatenate([first, extra])), blind(whole)
+    both = concatenate([first, extra])
+    both = blind(both.select(both.num_transmissions <= 1))  # the "all" trace's one wall per path
+    want = blind(whole)
     assert len(both) == len(want)
     np.testing.assert_array_equal(both.rx_index, want.rx_index)
     np.testing.assert_allclose(both.delay_s, want.delay_s, rtol=0, atol=1e-15)
     np.testing.assert_allclose(np.abs(both.gain), np.abs(want.gain), rtol=1e-12)
 
-    # where a lossy wall buries the through-wall direct path, the reflections through the walls come before
-    # the tag room's own: the late tail shrinks; under the slabs' loss they overlap the direct path's pulse
-    # and pull its detection late; the LOS cells' first path stays unbiased
+    # behind a wall the reflections through it overlap the through-wall direct path's pulse (they trail it by
+    # less than a pulse off the anchor room's walls) and pull its detection late; the points the anchor
+    # sees keep their unbiased first path
     kw = {"radio": radio, "cell_m": 1.0, "samples_per_cell": 4, "tracers": tracers, "wall_delay_factor": (0.0, 0.0)}
-    tail = lambda bm, sel, q: float(np.nanpercentile(bm.bias_samples_s[sel], q))
-    for loss, q in (((40.0, 40.0), 90), ((0.0, 0.0), 75)):
-        direct = traced_bias_map(building, plan, np.random.default_rng(2), wall_loss_db=loss, **kw)
-        if q == 90:
-            same = traced_bias_map(building, plan, np.random.default_rng(2), wall_loss_db=loss, through_wall_order=0,
-                                   **kw)
-            np.testing.assert_array_equal(direct.bias_samples_s, same.bias_samples_s)
-        beyond = traced_bias_map(building, plan, np.random.default_rng(2), wall_loss_db=loss, through_wall_order=1,
-                                 **kw)
-        blocked = (direct.known & ~direct.los).reshape(direct.num_anchors, -1)
-        clear = (direct.known & direct.los).reshape(direct.num_anchors, -1)
-        before, after = tail(direct, blocked, q), tail(beyond, blocked, q)
-        assert (after < before - 1e-9) if q == 90 else (after > before + 0.1e-9), (loss, before, after)
-        assert abs(np.nanmedian(beyond.bias_samples_s[clear]) - np.nanmedian(direct.bias_samples_s[clear])) < 0.05e-9
+    direct = traced_bias_map(building, plan, np.random.default_rng(2), **kw)
+    same = traced_bias_map(building, plan, np.random.default_rng(2), through_wall_order=0, **kw)
+    np.testing.assert_array_equal(direct.bias_samples_s, same.bias_samples_s)
+    beyond = traced_bias_map(building, plan, np.random.default_rng(2), through_wall_order=1, **kw)
+    blocked = (direct.known & ~direct.los).reshape(direct.num_anchors, -1)
+    clear = (direct.known & direct.los).reshape(direct.num_anchors, -1)
+    late = lambda bm: float(np.nanpercentile(bm.bias_samples_s[blocked], 75))
+    assert late(beyond) > late(direct) + 0.1e-9, (late(direct), late(beyond))
+    assert abs(np.nanmedian(beyond.bias_samples_s[clear]) - np.nanmedian(direct.bias_samples_s[clear])) < 0.05e-9
     for bad in (-1, 1.5, True):
         with pytest.raises(InputError, match="through_wall_order"):
             traced_bias_map(building, plan, np.random.default_rng(1), through_wall_order=bad, **kw)

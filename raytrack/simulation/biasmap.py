@@ -37,8 +37,9 @@ the direct path is lost its next arrival is a reflection inside the tag's own ro
 whose walls pass every ray (Sionna RT's, a real building's) also delivers the reflections off
 the walls of the anchor's room or the corridor *through* the partition, earlier than those.
 The thin-wall hypothesis therefore also holds those paths, up to :data:`THROUGH_WALL_ORDER`
-reflections, from a second trace of that order that lets every segment through walls (without
-diffraction: the shadow's arrivals are already in the first trace).
+reflections through one wall, from a second trace of that order that lets every segment through
+walls (without diffraction: the shadow's arrivals are already in the first trace), at the sample
+points the anchor does not see.
 """
 
 from __future__ import annotations
@@ -293,14 +294,17 @@ def _through_wall_reflections(tracer: Tracer, anchor_m: np.ndarray, rx_m: np.nda
     (the direct path and the wall-free reflections are ``first``'s, the trace of ``rx_m``). Only the
     receivers ``first`` finds no line of sight to: behind the anchor's walls these paths come before the
     tag room's own reflections; with the direct path in sight they come after it, where the detector's
-    first arrival is decided already (and tracing them would cost more than the first trace)."""
+    first arrival is decided already (and tracing them would cost more than the first trace). One wall
+    each: a second costs its loss again, and tracing it half as much again as the whole first trace
+    (``raytrack track``'s map 25.6 s against 21.0 s; on Sionna RT's office no better: 0.99× and 0.98× the
+    map-free PF against 0.91× and 1.02×, ``benchmarks/bench_sionna_logs.py``)."""
     blocked = np.ones(len(rx_m), dtype=bool)
     blocked[first.rx_index[first.los]] = False
     rows = np.flatnonzero(blocked)
     if len(rows) == 0:
         return first.select(np.zeros(len(first), dtype=bool))
-    extra = tracer.trace(anchor_m, rx_m[rows], max_order=int(order), transmission="all", diffraction=False,
-                         scattering=False)
+    extra = tracer.trace(anchor_m, rx_m[rows], max_order=int(order), transmission="all", max_transmissions=1,
+                         diffraction=False, scattering=False)
     return extra.select((extra.num_transmissions > 0) & (extra.order > 0)).on_receivers(rx_m, rows)
 
 
