@@ -131,7 +131,7 @@ def test_dropout_rate_adapts_to_random_losses():
 
 def test_speed_of_light_binds_the_inlier_part_only_with_an_outlier_model():
     from raytrack.tracking import ConstraintSet
-    from raytrack.tracking.particle import measurement_log_weights
+    from raytrack.tracking.particle_weights import measurement_log_weights
 
     model = MeasurementModel(ANCHORS, 1.0, ToaModel(sigma_s=0.5e-9))
     robust = MeasurementModel(ANCHORS, 1.0, ToaModel(sigma_s=0.5e-9), outlier=OutlierModel())

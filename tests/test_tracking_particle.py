@@ -14,7 +14,9 @@ from raytrack.tracking.kalman import kf_predict, kf_update
 from raytrack.tracking.measurement import MeasurementModel
 from raytrack.tracking.noise import ToaModel, gaussian_logpdf
 from raytrack.tracking.motion import MotionLimits, cv_process_noise, cv_transition
-from raytrack.tracking.particle import ParticleFilter, ParticleFilterConfig, measurement_log_weights, move_particles
+from raytrack.tracking.particle import ParticleFilter, ParticleFilterConfig
+from raytrack.tracking.particle_motion import move_particles
+from raytrack.tracking.particle_weights import measurement_log_weights
 from raytrack.tracking.proposal import sample_free_space
 from raytrack.tracking.summaries import dominant_mode
 from raytrack.tracking.runner import run_filter

@@ -18,6 +18,8 @@ Stages, each in its own module:
   ``kf_update`` take FilterPy's argument order (``update(x, P, z, R, H)``).
 * :mod:`~raytrack.tracking.interop` — Stone Soup's state order ``[x, vx, y, vy]`` and back.
 * :mod:`~raytrack.tracking.particle` — constrained particle filter (eqs. 37–41).
+* :mod:`~raytrack.tracking.particle_weights` — its measurement log-weights (eq. 40).
+* :mod:`~raytrack.tracking.particle_motion` — its move: CV propagation and the walls (eqs. 13, 21–22, 25).
 * :mod:`~raytrack.tracking.resampling` — systematic, stratified, residual, multinomial.
 * :mod:`~raytrack.tracking.bounds` — static CRLB and posterior CRLB.
 * :mod:`~raytrack.tracking.metrics` — accuracy, plausibility and calibration metrics.

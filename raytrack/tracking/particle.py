@@ -4,7 +4,10 @@ Per epoch: propagate every particle with the CV physics (speed and acceleration 
 eqs. 21–22), reject (−inf) or reflect the moves that cross a wall (eq. 25), add the
 log-likelihood of the TOA/RSS (a LOS/NLOS mixture, optionally map-aware) and the
 constraint log-weights (eq. 40 = likelihood × constraints), estimate, then resample when
-the effective sample size drops below ``ess_threshold · N`` and roughen.
+the effective sample size drops below ``ess_threshold · N`` and roughen. The move is
+:func:`~raytrack.tracking.particle_motion.move_particles`, the measurement log-weights
+:func:`~raytrack.tracking.particle_weights.measurement_terms`; both are importable from
+here too.
 
 The measurement model's outlier weights and dropout rates (the robust likelihood,
 :mod:`~raytrack.tracking.likelihood`) are re-estimated after each epoch from the posterior
@@ -49,15 +52,21 @@ from raytrack.tracking.doppler import DopplerModel, doppler_log_likelihood, epoc
 from raytrack.tracking.likelihood import MultipathTerm, ToaLikelihood
 from raytrack.tracking.measurement import (
     AdaptiveState,
-    EpochLinks,
     EpochTerms,
     MeasurementModel,
     epoch_links,
-    links_log_likelihood,
     position_fix,
 )
 from raytrack.tracking.receiverband import BandMaps, band_share
-from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, clip_norm, propagate_particles
+from raytrack.tracking.motion import PEDESTRIAN, STATE_DIM, MotionLimits, clip_norm
+# the measurement terms and the move have modules of their own; imported from here as before too
+from raytrack.tracking.particle_motion import move_particles
+from raytrack.tracking.particle_weights import (
+    links_measurement_terms,
+    measurement_log_weights,
+    measurement_terms,
+    noise_level_log_likelihood,
+)
 from raytrack.tracking.proposal import sample_free_space
 from raytrack.tracking.resampling import effective_sample_size, get_resampler, normalise_log_weights
 from raytrack.tracking.results import StepResult
@@ -66,6 +75,18 @@ from raytrack.tracking.tempering import evidence_power, remember_gain
 
 if TYPE_CHECKING:
     from raytrack.tracking.multipath import MultipathEpoch
+
+__all__ = [
+    "Estimator",
+    "ParticleFilter",
+    "ParticleFilterConfig",
+    "WallPolicy",
+    "links_measurement_terms",
+    "measurement_log_weights",
+    "measurement_terms",
+    "move_particles",
+    "noise_level_log_likelihood",
+]
 
 logger = logging.getLogger(__name__)
 
@@ -152,198 +173,6 @@ class ParticleFilterConfig:
         for name in ("roughening", "mode_bandwidth_m", "recovery_radius_m", "init_box_margin_m"):
             if not getattr(self, name) >= 0:
                 raise InputError(f"{name} must be >= 0, got {getattr(self, name)}")
-
-
-# --- pure building blocks ----------------------------------------------------------------
-
-
-def measurement_log_weights(
-    model: MeasurementModel,
-    constraints: C.ConstraintSet,
-    states: np.ndarray,
-    toa_s: np.ndarray,
-    rss_dbm: np.ndarray | None = None,
-    arrivals_s: np.ndarray | None = None,
-    likelihood: ToaLikelihood | None = None,
-    state: AdaptiveState | None = None,
-    bands: np.ndarray | None = None,
-) -> np.ndarray:
-    """Log-likelihood plus measurement-constraint log-weights of each hypothesis (eq. 40): ``(n,)``, possibly −inf.
-
-    See :func:`measurement_terms`, which also returns the per-link parts.
-    """
-    return measurement_terms(model, constraints, states, toa_s, rss_dbm, arrivals_s, likelihood, state, bands)[0]
-
-
-def measurement_terms(
-    model: MeasurementModel,
-    constraints: C.ConstraintSet,
-    states: np.ndarray,
-    toa_s: np.ndarray,
-    rss_dbm: np.ndarray | None = None,
-    arrivals_s: np.ndarray | None = None,
-    likelihood: ToaLikelihood | None = None,
-    state: AdaptiveState | None = None,
-    bands: np.ndarray | None = None,
-) -> tuple[np.ndarray, EpochTerms]:
-    """Eq. 40 for every hypothesis, and the epoch's per-link likelihood parts.
-
-    Parameters
-    ----------
-    model : MeasurementModel
-    constraints : ConstraintSet
-        Speed of light (eqs. 17–18), delay ordering (eq. 19), path loss (eq. 20).
-    states : (n, 4) float64
-    toa_s : (M,) float64
-        NaN = missing.
-    rss_dbm : (M,) float64 or None
-    arrivals_s : (M, K) float64 or None
-        Later arrivals per anchor (ordering constraint).
-    likelihood : ToaLikelihood, optional
-        This epoch's TOA density instead of the model's.
-    state : AdaptiveState, optional
-        The robust likelihood's current weights.
-    bands : (n,) int, optional
-        Each hypothesis's receiver bandwidth (:mod:`raytrack.tracking.receiverband`).
-
-    Returns
-    -------
-    log_weights : (n,) float64, possibly −inf
-    terms : EpochTerms
-    """
-    state = model.initial_state() if state is None else state
-    links = epoch_links(model, states[:, :2], toa_s, rss_dbm, None, state)
-    return links_measurement_terms(model, constraints, links, rss_dbm, arrivals_s, likelihood, state, bands)
-
-
-def links_measurement_terms(
-    model: MeasurementModel,
-    constraints: C.ConstraintSet,
-    links: EpochLinks,
-    rss_dbm: np.ndarray | None,
-    arrivals_s: np.ndarray | None,
-    likelihood: ToaLikelihood | None,
-    state: AdaptiveState,
-    bands: np.ndarray | None = None,
-) -> tuple[np.ndarray, EpochTerms]:
-    """:func:`measurement_terms` of the links of :func:`~raytrack.tracking.measurement.epoch_links`
-    (made at ``state``'s dropout rates; the density and the slacks follow ``state``'s noise level)."""
-    cs = constraints
-    d, toa, measured = links.ranges_m, links.toa_s, links.measured
-    # the slack is in units of the timing noise in force: a noisier receiver's early lobes are further out
-    scale = 1.0 if likelihood is not None else model.noise_scale(state.noise_level)
-    slack = cs.sol_slack_sigma * model.toa.sigma_m * scale
-    v_sol = None
-    if cs.speed_of_light.mode != "off" and len(measured):
-        v_sol = C.sol_violation_m(d[:, measured], toa[measured], slack)  # eqs. 17–18
-    # with an outlier model the speed of light binds the inlier part of each link only
-    robust_sol = cs.speed_of_light.log_weight(v_sol) if v_sol is not None and model.outlier is not None else None
-    terms = links_log_likelihood(model, links, likelihood, state, robust_sol, bands)
-    lw = terms.total.copy()
-    if v_sol is not None and robust_sol is None:
-        lw += cs.speed_of_light.total(v_sol, axes=(1,))
-    if arrivals_s is not None and cs.delay_ordering.mode != "off":
-        lw += cs.delay_ordering.total(C.delay_ordering_violation_m(d, arrivals_s, slack), axes=(1, 2))  # eq. 19
-    if rss_dbm is not None and model.rss is not None and cs.path_loss.mode != "off":
-        rss = np.asarray(rss_dbm, dtype=np.float64)
-        if np.isfinite(rss).any():
-            pl_slack = cs.path_loss_slack_sigma * model.rss.sigma_db
-            lw += cs.path_loss.total(C.path_loss_violation_db(rss, model.rss.mean_dbm(d), pl_slack), axes=(1,))
-    return lw, terms
-
-
-def noise_level_log_likelihood(
-    model: MeasurementModel,
-    constraints: C.ConstraintSet,
-    states: np.ndarray,
-    toa_s: np.ndarray,
-    rss_dbm: np.ndarray | None,
-    arrivals_s: np.ndarray | None,
-    state: AdaptiveState,
-    current: np.ndarray,
-    field: str = "noise_level",
-    bands: np.ndarray | None = None,
-    links: EpochLinks | None = None,
-) -> np.ndarray:
-    """``(3,)`` predictive log-likelihood ``log mean_i p(z | x_i, level)`` at the noise level − 1, itself and + 1.
-
-    ``states`` are equally weighted draws from the prior and ``current`` their
-    :func:`measurement_log_weights` at ``state``'s own level (the filter has them already);
-    the same draws score the neighbours. −inf beyond the model's bounds. ``field="wall_index"``
-    scores the wall-delay hypotheses instead (:mod:`raytrack.tracking.walldelay`). ``bands``: the
-    draws' bandwidths (:func:`measurement_terms`). ``links``: the draws'
-    :func:`~raytrack.tracking.measurement.epoch_links` at ``state`` if the caller has them.
-    """
-    if field == "noise_level":
-        assert model.noise is not None
-        lo, hi = model.noise.min_level, model.noise.max_level
-    else:
-        assert model.wall is not None and field == "wall_index"
-        lo, hi = 0, model.num_wall_hypotheses - 1
-    at = int(getattr(state, field))
-    out = np.full(3, -np.inf)
-    if links is None:  # the same for every level
-        links = epoch_links(model, states[:, :2], toa_s, rss_dbm, None, state)
-    for j, level in enumerate(range(at - 1, at + 2)):
-        if lo <= level <= hi:
-            lw = current if j == 1 else links_measurement_terms(model, constraints, links, rss_dbm, arrivals_s, None,
-                                                                replace(state, **{field: level}), bands)[0]
-            top = float(np.max(lw))
-            if np.isfinite(top):
-                out[j] = top + float(np.log(np.mean(np.exp(lw - top))))
-    return out
-
-
-def move_particles(
-    states: np.ndarray,
-    dt_s: float,
-    config: ParticleFilterConfig,
-    rng: np.random.Generator,
-    wall_map: C.WallMap,
-    jitter_sigma: np.ndarray | None = None,
-) -> tuple[np.ndarray, np.ndarray]:
-    """Propagate with the CV physics (eqs. 13, 21–22) and apply the wall constraint (eq. 25).
-
-    Parameters
-    ----------
-    states : (n, 4) float64
-    dt_s : float
-    config : ParticleFilterConfig
-        ``accel_psd_m2_s3``, ``limits``, ``wall_policy`` and ``constraints`` are used.
-    rng : numpy.random.Generator
-    wall_map : WallMap
-    jitter_sigma : (4,) float64, optional
-        Roughening spread added to the propagation noise.
-
-    Returns
-    -------
-    new_states : (n, 4) float64
-        With ``wall_policy="reflect"`` a move through a wall is replaced by a bounce: the
-        particle keeps its old position with its velocity reversed.
-    log_weights : (n,) float64
-        The walls penalty (``"reject"``) plus, without ``clip_motion``, the speed and
-        acceleration penalties (bounced particles are exempt from the acceleration
-        bound: a collision).
-    """
-    cs, lim = config.constraints, config.limits
-    new = propagate_particles(states, dt_s, config.accel_psd_m2_s3, rng, lim if config.clip_motion else None,
-                              jitter_sigma)
-    blocked = C.wall_violation(wall_map, states[:, :2], new[:, :2]) > 0
-    bounced = np.zeros(len(new), dtype=bool)
-    lw = np.zeros(len(new))
-    if config.wall_policy == "reflect":
-        bounced = blocked
-        new[bounced, :2] = states[bounced, :2]
-        new[bounced, 2:] = -states[bounced, 2:]
-    else:
-        lw += cs.walls.log_weight(blocked.astype(np.float64))
-    if lim is not None and not config.clip_motion:
-        if cs.speed.mode != "off":
-            lw += cs.speed.log_weight(C.speed_violation_m_s(new, lim.v_max_m_s))  # eq. 21
-        if cs.acceleration.mode != "off":
-            acc = C.acceleration_violation_m_s2(states, new, dt_s, lim.a_max_m_s2)  # eq. 22
-            lw += cs.acceleration.log_weight(np.where(bounced, 0.0, acc))
-    return new, lw
 
 
 # --- the filter --------------------------------------------------------------------------

@@ -33,7 +33,8 @@ import numpy as np
 
 from raytrack.errors import InputError
 from raytrack.tracking.motion import clip_norm
-from raytrack.tracking.particle import ParticleFilter, measurement_log_weights
+from raytrack.tracking.particle import ParticleFilter
+from raytrack.tracking.particle_weights import measurement_log_weights
 from raytrack.tracking.proposal import sample_free_space
 from raytrack.tracking.resampling import normalise_log_weights
 from raytrack.tracking.results import StepResult
