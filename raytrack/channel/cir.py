@@ -123,11 +123,14 @@ def pulse_shape(t_s: np.ndarray, bandwidth_hz: float, pulse: Pulse = "sinc", rol
     beta = _checked_rolloff(rolloff)
     if beta == 0.0:
         return np.sinc(u)
-    # p(u) = sinc(u) cos(πβu) / (1 − (2βu)²); at |u| = 1/(2β) the limit is (π/4) sinc(1/(2β))
+    return _raised_cosine(np.sinc(u), np.cos(np.pi * beta * u), u, beta)
+
+
+def _raised_cosine(sinc_u: np.ndarray, cos_beta_u: np.ndarray, u: np.ndarray, beta: float) -> np.ndarray:
+    """``p(u) = sinc(u) cos(πβu) / (1 − (2βu)²)`` from its parts; at ``|u| = 1/(2β)`` the limit ``(π/4) sinc(1/(2β))``."""
     den = 1.0 - (2.0 * beta * u) ** 2
     singular = np.abs(den) < 1e-10
-    safe = np.where(singular, 1.0, den)
-    out = np.sinc(u) * np.cos(np.pi * beta * u) / safe
+    out = sinc_u * cos_beta_u / np.where(singular, 1.0, den)
     return np.where(singular, (np.pi / 4.0) * np.sinc(1.0 / (2.0 * beta)), out)
 
 
@@ -148,10 +151,7 @@ def _pulse_rows(phase: np.ndarray, offsets: np.ndarray, cycles: float, pulse: Pu
         return out
     a, b = beta * a, beta * b
     cos_bu = np.cos(a)[None, :] * np.cos(b)[:, None] + np.sin(a)[None, :] * np.sin(b)[:, None]  # cos(πβu)
-    den = 1.0 - (2.0 * beta * u) ** 2
-    singular = np.abs(den) < 1e-10
-    out = out * cos_bu / np.where(singular, 1.0, den)
-    return np.where(singular, (np.pi / 4.0) * np.sinc(1.0 / (2.0 * beta)), out)
+    return _raised_cosine(out, cos_bu, u, beta)
 
 
 def pulse_energy_s(bandwidth_hz: float, pulse: Pulse = "sinc", rolloff: float = 0.25) -> float:
@@ -292,6 +292,7 @@ def band_limited_cir(
     # tolerance accounts for), then scattered into its receiver's row.
     half = math.ceil(tail * fs)
     offsets = np.arange(-half, half + 1)
+    offsets_f = offsets.astype(np.float64)
     flat_h = np.zeros(r * num_t, dtype=np.complex128)
     step = max(1, _MAX_BLOCK // len(offsets))
     for start in range(0, len(delay), step):  # chunks of paths bound the (n, 2W+1) block
@@ -300,8 +301,8 @@ def band_limited_cir(
         k = centre.astype(np.int64)[:, None] - k0 + offsets  # sample indices (n, 2W+1)
         keep = (k >= 0) & (k < num_t)
         # the pulse at t = (centre + offset)/fs − delay, i.e. u = (offset − phase)/(fs·period)
-        contrib = amplitude[sl, None] * _pulse_rows(delay[sl] * fs - centre, offsets.astype(np.float64),
-                                                    1.0 / (fs * period), pulse, rolloff)
+        contrib = amplitude[sl, None] * _pulse_rows(delay[sl] * fs - centre, offsets_f, 1.0 / (fs * period),
+                                                    pulse, rolloff)
         flat = (paths.rx_index[sl, None] * num_t + k)[keep]
         # eq. (2): sum over each receiver's paths (bincount: real and imaginary parts)
         flat_h += np.bincount(flat, weights=contrib.real[keep], minlength=r * num_t)
